@@ -1,0 +1,1 @@
+"""flowpilot simulator: a quadrotor plant and an emulated autopilot."""
