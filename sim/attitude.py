@@ -1,0 +1,527 @@
+"""The emulated autopilot's attitude controller, after ArduCopter's (meant to run at 400 Hz).
+
+What it does, per call (ArduCopter AC_AttitudeControl / AC_AttitudeControl_Multi, re-derived):
+
+1. **Input.**  An attitude setpoint (quaternion, optionally with a body-rate feed-forward) or a
+   body-rate setpoint alone.  The setpoint's tilt is clipped to ``angle_max_rad`` keeping its
+   heading (the thrust-vector / heading split ArduCopter builds attitudes from).
+2. **Input shaping** (ArduCopter ``input_quaternion`` / ``input_rate_bf_roll_pitch_yaw`` with
+   ATC_RATE_FF_ENAB = 1).  A *target* attitude and a *target* body rate move toward the setpoint
+   with limited angular acceleration: per axis, the rate that would close the remaining angle
+   error with a first-order time constant ``input_tc_s`` (a square-root curve where the
+   acceleration limit binds), plus the feed-forward rate, clipped to the rate limit, then slewed by
+   at most accel_max * dt.  The target attitude integrates the target rate.
+3. **Attitude loop** (``attitude_controller_run_quat``).  The error from the measured attitude to
+   the target is split into a thrust-vector tilt (x, y) and a heading part (z); each axis gives a
+   rate correction through ArduCopter's square-root controller (angle P gain, deceleration
+   limited to half the acceleration limit).  The target rate, rotated into the body frame, is added
+   as feed-forward; while the thrust vector is more than 30 deg off, heading correction and
+   feed-forward fade out so the tilt is fixed first.
+4. **Rate loop** (AC_PID per axis): target low-pass, error low-pass, P + I + D on the error,
+   integrator clipped to IMAX and frozen while the mixer saturates that axis (and cleared while
+   the vehicle rests on the ground).  Its output is an angular acceleration demand; times the
+   inertia it is the torque demand.
+5. **Mixer.**  Thrust = ``thrust_norm`` * max thrust (linear, as ArduCopter's thrust
+   linearisation makes it; no tilt compensation: the caller asks for the thrust it wants) and the
+   torque go through :func:`sim.plant.rotor_speeds_for_wrench` (roll/pitch, then thrust, then yaw).
+
+Units: SI and radians; body rates FRD; quaternions (w, x, y, z) FRD -> NED.
+
+Gains in physical units.  ArduCopter's rate PIDs output a normalised motor command (1 = a 0.5
+differential on every motor's throttle); on this airframe one unit of output is an angular
+acceleration of 0.5 * kT w_max^2 * (sum of lever arms) / J: 101.9 rad/s^2 in roll (arms 0.22,
+0.20 m), 63.1 rad/s^2 in pitch (arm 0.13 m) and 0.5 * 4 kT w_max^2 (kQ/kT) / Jzz = 15.4 rad/s^2 in
+yaw.  The roll defaults below are ArduCopter's default gains times the roll factor; pitch and yaw
+are set for a comparable bandwidth (see the field comments).  Closed loop, level hover, 400 Hz:
+a 10 deg roll step rises 10-90 % in about 0.2 s with about 7 % overshoot.
+
+Sources
+-------
+[ATC]  ArduPilot libraries/AC_AttitudeControl/AC_AttitudeControl.h/.cpp: ATC_ANG_*_P = 4.5,
+       ATC_INPUT_TC 0.15 s, accel/controller limits (AC_ATTITUDE_ACCEL_RP_CONTROLLER_MIN/MAX 40/720
+       deg/s^2, yaw 10/120 deg/s^2), AC_ATTITUDE_THRUST_ERROR_ANGLE 30 deg.
+[MULTI] AC_AttitudeControl_Multi.h: RAT_RLL/PIT P 0.135, I 0.135, D 0.0036, IMAX 0.5, FLTT 20 Hz,
+       FLTD 20 Hz, FLTE 0; RAT_YAW P 0.18, I 0.018, D 0, IMAX 0.5, FLTT 20 Hz, FLTE 2.5 Hz.
+[IRIS] ArduPilot Tools/Frame_params/3DR_Iris+.param (2014-10-23): ANGLE_MAX 3000 cdeg,
+       ATC_ACCEL_RP_MAX 108000 cdeg/s^2, ATC_ACCEL_Y_MAX 18000 cdeg/s^2, ATC_RATE_RP_MAX 18000
+       cdeg/s, ATC_RATE_Y_MAX 9000 cdeg/s.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numba
+import numpy as np
+
+from companion.frames import rotation_from_quat_kernel
+from sim.params import QuadParams
+from sim.plant import (
+    P_J,
+    P_KT,
+    P_WMAX,
+    S_GROUND,
+    S_Q,
+    S_W,
+    PlantState,
+    RotorCommand,
+    _quat_conj,
+    _quat_from_rotvec,
+    _quat_mul,
+    _quat_normalised,
+    _quat_split_tilt_heading,
+    _quat_to_rotvec,
+    mix_kernel,
+)
+
+_DEG = math.pi / 180.0
+def _xyz(rp: float, yaw: float) -> tuple[float, float, float]:
+    return (rp, rp, yaw)
+
+
+@dataclass(frozen=True)
+class AttitudeControllerParams:
+    """Gains and limits; per-axis tuples are (roll, pitch, yaw) about FRD x, y, z."""
+
+    angle_max_rad: float = 30.0 * _DEG  # ANGLE_MAX 3000 cdeg [IRIS], also ArduCopter's default
+    input_tc_s: float = 0.15  # ATC_INPUT_TC [ATC] default ("medium")
+    angle_p_1_s: tuple[float, float, float] = (4.5, 4.5, 4.5)  # ATC_ANG_RLL_P / PIT_P / YAW_P [ATC]
+    accel_max_rad_s2: tuple[float, float, float] = _xyz(1080.0 * _DEG, 180.0 * _DEG)  # ATC_ACCEL_*_MAX [IRIS]
+    rate_max_rad_s: tuple[float, float, float] = _xyz(180.0 * _DEG, 90.0 * _DEG)  # ATC_RATE_RP/Y_MAX [IRIS]
+    rate_ff_enabled: bool = True  # ATC_RATE_FF_ENAB default 1 [ATC]: input shaping and feed-forward
+    thrust_error_angle_rad: float = 30.0 * _DEG  # AC_ATTITUDE_THRUST_ERROR_ANGLE [ATC]
+    # the attitude loop decelerates at half accel_max, clipped to these [ATC]
+    stab_accel_min_rad_s2: tuple[float, float, float] = _xyz(40.0 * _DEG, 10.0 * _DEG)
+    stab_accel_max_rad_s2: tuple[float, float, float] = _xyz(720.0 * _DEG, 120.0 * _DEG)
+    # Rate PIDs, output = angular acceleration.  Roll: ArduCopter's defaults [MULTI] times the roll
+    # authority (101.9 rad/s^2 per unit).  Pitch: the same physical gains (Jxx = Jyy), i.e. what
+    # RAT_PIT_P = 0.218 would give with the shorter 0.13 m pitch arm.  Yaw: the default RAT_YAW_P
+    # 0.18 would give only 2.8 1/s here, slower than the yaw angle loop (4.5 1/s) and visibly
+    # oscillating; 8 1/s (RAT_YAW_P = 0.52 on this airframe, inside ArduPilot's 0.1-2.5 range) with
+    # the default I/P ratio of 0.1 and IMAX 0.5.
+    rate_p_1_s: tuple[float, float, float] = (0.135 * 101.9, 0.135 * 101.9, 8.0)  # rad/s^2 per rad/s
+    rate_i_1_s2: tuple[float, float, float] = (0.135 * 101.9, 0.135 * 101.9, 0.8)  # rad/s^2 per rad
+    rate_d: tuple[float, float, float] = (0.0036 * 101.9, 0.0036 * 101.9, 0.0)  # rad/s^2 per rad/s^2
+    rate_imax_rad_s2: tuple[float, float, float] = (0.5 * 101.9, 0.5 * 63.1, 0.5 * 15.35)  # IMAX 0.5 of output
+    rate_filt_target_hz: tuple[float, float, float] = (20.0, 20.0, 20.0)  # FLTT [MULTI]
+    rate_filt_error_hz: tuple[float, float, float] = (0.0, 0.0, 2.5)  # FLTE [MULTI]; 0 = no filter
+    rate_filt_d_hz: tuple[float, float, float] = (20.0, 20.0, 0.0)  # FLTD [MULTI]; 0 = no filter
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.angle_max_rad < 0.5 * math.pi:
+            raise ValueError(f"AttitudeControllerParams.angle_max_rad must be in (0, pi/2), got {self.angle_max_rad}")
+        if self.input_tc_s < 0.0:
+            raise ValueError(f"AttitudeControllerParams.input_tc_s must be >= 0, got {self.input_tc_s}")
+        for name in ("angle_p_1_s", "accel_max_rad_s2", "rate_max_rad_s", "rate_p_1_s", "rate_i_1_s2", "rate_d",
+                     "rate_imax_rad_s2", "rate_filt_target_hz", "rate_filt_error_hz", "rate_filt_d_hz",
+                     "stab_accel_min_rad_s2", "stab_accel_max_rad_s2"):
+            v = getattr(self, name)
+            if len(v) != 3 or any(not (x >= 0.0) for x in v):
+                raise ValueError(f"AttitudeControllerParams.{name} must be three values >= 0, got {v}")
+        if any(x <= 0.0 for x in self.rate_max_rad_s):
+            raise ValueError("AttitudeControllerParams.rate_max_rad_s must be > 0 (math.inf for no limit)")
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """Flat read-only vector for the compiled kernel (layout ``A_*``)."""
+        a = np.zeros(A_SIZE)
+        a[A_ANGLE_MAX] = self.angle_max_rad
+        a[A_TC] = self.input_tc_s
+        a[A_ANGP : A_ANGP + 3] = self.angle_p_1_s
+        a[A_ACC : A_ACC + 3] = self.accel_max_rad_s2
+        a[A_RMAX : A_RMAX + 3] = self.rate_max_rad_s
+        a[A_FF] = 1.0 if self.rate_ff_enabled else 0.0
+        a[A_THR_ERR] = self.thrust_error_angle_rad
+        a[A_SMIN : A_SMIN + 3] = self.stab_accel_min_rad_s2
+        a[A_SMAX : A_SMAX + 3] = self.stab_accel_max_rad_s2
+        a[A_KP : A_KP + 3] = self.rate_p_1_s
+        a[A_KI : A_KI + 3] = self.rate_i_1_s2
+        a[A_KD : A_KD + 3] = self.rate_d
+        a[A_IMAX : A_IMAX + 3] = self.rate_imax_rad_s2
+        a[A_FT : A_FT + 3] = self.rate_filt_target_hz
+        a[A_FE : A_FE + 3] = self.rate_filt_error_hz
+        a[A_FD : A_FD + 3] = self.rate_filt_d_hz
+        a.flags.writeable = False
+        return a
+
+
+# parameter layout
+A_ANGLE_MAX, A_TC, A_ANGP, A_ACC, A_RMAX, A_FF, A_THR_ERR = 0, 1, 2, 5, 8, 11, 12
+A_SMIN, A_SMAX, A_KP, A_KI, A_KD, A_IMAX, A_FT, A_FE, A_FD = 13, 16, 19, 22, 25, 28, 31, 34, 37
+A_SIZE = 40
+
+# controller-state layout
+C_QT, C_WT, C_WB, C_I, C_TF, C_EF, C_DF, C_LIM, C_ACC, C_INIT = 0, 4, 7, 10, 13, 16, 19, 22, 25, 28
+C_SIZE = 29
+
+# input modes
+M_QUAT, M_RATE = 0, 1
+
+_NO_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+_NO_QUAT.flags.writeable = False
+_NO_RATE = np.zeros(3)
+_NO_RATE.flags.writeable = False
+
+
+def _ro_vec(value: object, n: int, name: str) -> np.ndarray:
+    a = np.array(value, dtype=np.float64)
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be a finite ({n},) vector, got {value!r}")
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class AttitudeTarget:
+    """A setpoint for the attitude controller (what MAVLink SET_ATTITUDE_TARGET carries).
+
+    quat_ned_frd    (4,) desired attitude (w, x, y, z), FRD -> NED, or None for rates only
+    rate_frd_rad_s  (3,) body rates, rad/s, FRD: feed-forward when a quaternion is given, the
+                    rate setpoint when it is not; None = zero
+    thrust_norm     0..1, fraction of the maximum total thrust (QuadParams.max_thrust_n), linear
+                    in thrust; along body -z, not compensated for tilt
+    """
+
+    quat_ned_frd: np.ndarray | None = None
+    rate_frd_rad_s: np.ndarray | None = None
+    thrust_norm: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.quat_ned_frd is not None:
+            q = _ro_vec(self.quat_ned_frd, 4, "AttitudeTarget.quat_ned_frd")
+            n = float(np.linalg.norm(q))
+            if n < 1e-9:
+                raise ValueError("AttitudeTarget.quat_ned_frd must be non-zero")
+            q = q / n
+            q.flags.writeable = False
+            object.__setattr__(self, "quat_ned_frd", q)
+        if self.rate_frd_rad_s is not None:
+            object.__setattr__(self, "rate_frd_rad_s", _ro_vec(self.rate_frd_rad_s, 3, "AttitudeTarget.rate_frd_rad_s"))
+        t = float(self.thrust_norm)
+        if not 0.0 <= t <= 1.0:
+            raise ValueError(f"AttitudeTarget.thrust_norm must be in [0, 1], got {self.thrust_norm}")
+        object.__setattr__(self, "thrust_norm", t)
+
+
+@dataclass(frozen=True, eq=False)
+class AttitudeControllerState:
+    """Memory of the attitude controller between calls, as one packed read-only vector.
+
+    ``AttitudeControllerState()`` is the state before the first call: the first call starts the
+    target at the measured attitude and rate (ArduCopter's relax_attitude_controllers).
+    Named views: :attr:`quat_target_ned_frd`, :attr:`rate_target_frd_rad_s`,
+    :attr:`rate_demand_frd_rad_s`, :attr:`integrator_frd_rad_s2`, :attr:`accel_demand_frd_rad_s2`,
+    :attr:`limited`, :attr:`initialised`.
+    """
+
+    packed: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.packed is None:
+            y = np.zeros(C_SIZE)
+            y[C_QT] = 1.0
+        else:
+            y = np.array(self.packed, dtype=np.float64)
+            if y.shape != (C_SIZE,):
+                raise ValueError(f"AttitudeControllerState.packed must have shape ({C_SIZE},), got {y.shape}")
+        y.flags.writeable = False
+        object.__setattr__(self, "packed", y)
+
+    @classmethod
+    def _wrap(cls, y: np.ndarray) -> "AttitudeControllerState":
+        y.flags.writeable = False
+        s = object.__new__(cls)
+        object.__setattr__(s, "packed", y)
+        return s
+
+    @property
+    def quat_target_ned_frd(self) -> np.ndarray:
+        """(4,) the shaped target attitude the attitude loop tracks."""
+        return self.packed[C_QT : C_QT + 4]
+
+    @property
+    def rate_target_frd_rad_s(self) -> np.ndarray:
+        """(3,) the shaped target body rate (feed-forward), in the target's body frame."""
+        return self.packed[C_WT : C_WT + 3]
+
+    @property
+    def rate_demand_frd_rad_s(self) -> np.ndarray:
+        """(3,) the rate the rate loop was asked for last call (attitude correction + feed-forward)."""
+        return self.packed[C_WB : C_WB + 3]
+
+    @property
+    def integrator_frd_rad_s2(self) -> np.ndarray:
+        """(3,) rate-loop integrators, as angular acceleration."""
+        return self.packed[C_I : C_I + 3]
+
+    @property
+    def accel_demand_frd_rad_s2(self) -> np.ndarray:
+        """(3,) the rate loop's last output: the angular acceleration asked of the mixer."""
+        return self.packed[C_ACC : C_ACC + 3]
+
+    @property
+    def limited(self) -> np.ndarray:
+        """(3,) bool: the mixer could not give the last roll, pitch, yaw demand in full."""
+        return self.packed[C_LIM : C_LIM + 3] > 0.5
+
+    @property
+    def initialised(self) -> bool:
+        return bool(self.packed[C_INIT] > 0.5)
+
+
+# --- compiled pieces ------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def _sqrt_controller(error: float, p: float, second_ord_lim: float, dt: float) -> float:
+    """Proportional near zero, square root beyond: the rate that stops at zero error with
+    deceleration second_ord_lim (ArduPilot's sqrt_controller, restated)."""
+    if second_ord_lim <= 0.0:
+        c = error * p
+    elif p == 0.0:
+        c = math.copysign(math.sqrt(2.0 * second_ord_lim * abs(error)), error)
+    else:
+        linear = second_ord_lim / (p * p)
+        if error > linear:
+            c = math.sqrt(2.0 * second_ord_lim * (error - 0.5 * linear))
+        elif error < -linear:
+            c = -math.sqrt(2.0 * second_ord_lim * (-error - 0.5 * linear))
+        else:
+            c = error * p
+    if dt > 0.0:  # never overshoot zero within one step
+        lim = abs(error) / dt
+        c = min(max(c, -lim), lim)
+    return c
+
+
+@numba.njit(cache=True)
+def _slew(target: float, desired: float, accel_max: float, dt: float) -> float:
+    """Move a rate toward desired by at most accel_max * dt."""
+    if accel_max > 0.0:
+        d = accel_max * dt
+        return min(max(desired, target - d), target + d)
+    return desired
+
+
+@numba.njit(cache=True)
+def _shape_angle(err: float, tc: float, accel_max: float, target: float, ff: float, rate_max: float, dt: float) -> float:
+    """Target rate closing an angle error with time constant tc, limited acceleration, plus ff."""
+    desired = ff + _sqrt_controller(err, 1.0 / max(tc, 0.01), accel_max, dt)
+    desired = min(max(desired, -rate_max), rate_max)
+    return _slew(target, desired, accel_max, dt)
+
+
+@numba.njit(cache=True)
+def _lowpass_alpha(dt: float, hz: float) -> float:
+    if hz <= 0.0:
+        return 1.0
+    return dt / (dt + 1.0 / (2.0 * math.pi * hz))
+
+
+@numba.njit(cache=True)
+def _limit_tilt(q: np.ndarray, angle_max: float) -> np.ndarray:
+    """q with its tilt clipped to angle_max, keeping its heading."""
+    q_tilt, q_head = _quat_split_tilt_heading(q)
+    w = min(1.0, abs(q_tilt[0]))
+    tilt = 2.0 * math.acos(w)
+    if tilt <= angle_max:
+        return q
+    s = math.sqrt(q_tilt[1] ** 2 + q_tilt[2] ** 2 + q_tilt[3] ** 2)
+    sign = 1.0 if q_tilt[0] >= 0.0 else -1.0
+    k = sign * math.sin(0.5 * angle_max) / s
+    q_new = np.empty(4)
+    q_new[0] = math.cos(0.5 * angle_max)
+    q_new[1] = q_tilt[1] * k
+    q_new[2] = q_tilt[2] * k
+    q_new[3] = q_tilt[3] * k
+    return _quat_mul(q_new, q_head)
+
+
+@numba.njit(cache=True)
+def _thrust_heading_error(q_target: np.ndarray, q_body: np.ndarray) -> tuple[np.ndarray, float]:
+    """Body-frame rotation (x, y: thrust-vector tilt; z: remaining heading) from q_body to
+    q_target, and the angle between the two thrust vectors (rad)."""
+    rt = rotation_from_quat_kernel(q_target)
+    rb = rotation_from_quat_kernel(q_body)
+    # thrust directions (body -z) in NED
+    t0, t1, t2 = -rt[0, 2], -rt[1, 2], -rt[2, 2]
+    b0, b1, b2 = -rb[0, 2], -rb[1, 2], -rb[2, 2]
+    c0 = b1 * t2 - b2 * t1
+    c1 = b2 * t0 - b0 * t2
+    c2 = b0 * t1 - b1 * t0
+    angle = math.acos(min(1.0, max(-1.0, b0 * t0 + b1 * t1 + b2 * t2)))
+    n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    axis_b = np.zeros(3)
+    if n > 1e-12 and angle > 0.0:
+        c0 /= n
+        c1 /= n
+        c2 /= n
+        axis_b[0] = rb[0, 0] * c0 + rb[1, 0] * c1 + rb[2, 0] * c2
+        axis_b[1] = rb[0, 1] * c0 + rb[1, 1] * c1 + rb[2, 1] * c2
+        axis_b[2] = rb[0, 2] * c0 + rb[1, 2] * c1 + rb[2, 2] * c2
+    rv = axis_b * angle
+    q_corr = _quat_from_rotvec(rv)
+    q_head = _quat_mul(_quat_conj(q_corr), _quat_mul(_quat_conj(q_body), q_target))
+    err = np.empty(3)
+    err[0] = rv[0]
+    err[1] = rv[1]
+    err[2] = _quat_to_rotvec(q_head)[2]
+    return err, angle
+
+
+@numba.njit(cache=True)
+def attitude_kernel(
+    a: np.ndarray,
+    qp: np.ndarray,
+    cs: np.ndarray,
+    ps: np.ndarray,
+    mode: int,
+    q_des: np.ndarray,
+    w_des: np.ndarray,
+    thrust_norm: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One controller step: (rotor speed command (4,), next packed controller state)."""
+    c = cs.copy()
+    q_body = ps[S_Q : S_Q + 4].copy()
+    gyro = ps[S_W : S_W + 3]
+    on_ground = ps[S_GROUND] > 0.5
+    reset = c[C_INIT] < 0.5
+    if reset:
+        c[C_QT : C_QT + 4] = q_body
+        c[C_WT : C_WT + 3] = gyro
+        c[C_I : C_I + 3] = 0.0
+        c[C_LIM : C_LIM + 3] = 0.0
+        c[C_INIT] = 1.0
+    qt = c[C_QT : C_QT + 4].copy()
+    wt = c[C_WT : C_WT + 3].copy()
+    ff_on = a[A_FF] > 0.5
+
+    # 1-2: input and shaping
+    if mode == M_QUAT:
+        qd = _limit_tilt(q_des, a[A_ANGLE_MAX])
+        if ff_on:
+            err = _quat_to_rotvec(_quat_mul(_quat_conj(qt), qd))
+            for i in range(3):
+                ff = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
+                wt[i] = _shape_angle(err[i], a[A_TC], a[A_ACC + i], wt[i], ff, a[A_RMAX + i], dt)
+        else:
+            qt = qd.copy()
+            for i in range(3):
+                wt[i] = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
+    else:
+        if ff_on:
+            for i in range(3):
+                desired = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
+                wt[i] = _slew(wt[i], desired, a[A_ACC + i], dt)
+        else:
+            qt = _quat_normalised(_quat_mul(qt, _quat_from_rotvec(w_des * dt)))
+            wt[:] = 0.0
+
+    # 3: attitude loop
+    err, thrust_err = _thrust_heading_error(qt, q_body)
+    wb = np.empty(3)
+    for i in range(3):
+        acc = a[A_ACC + i]
+        if acc > 0.0:
+            lim = min(max(0.5 * acc, a[A_SMIN + i]), a[A_SMAX + i])
+            wb[i] = _sqrt_controller(err[i], a[A_ANGP + i], lim, dt)
+        else:
+            wb[i] = a[A_ANGP + i] * err[i]
+        wb[i] = min(max(wb[i], -a[A_RMAX + i]), a[A_RMAX + i])
+    rt = rotation_from_quat_kernel(qt)
+    rb = rotation_from_quat_kernel(q_body)
+    ff_b = np.zeros(3)  # the target-frame rate seen in the body frame: rb^T rt wt
+    for i in range(3):
+        wn = rt[i, 0] * wt[0] + rt[i, 1] * wt[1] + rt[i, 2] * wt[2]  # NED
+        for j in range(3):
+            ff_b[j] += rb[i, j] * wn
+    thr = a[A_THR_ERR]
+    if thrust_err > 2.0 * thr:  # fix the tilt first: no heading correction, no feed-forward
+        wb[2] = gyro[2]
+    elif thrust_err > thr:
+        k = 1.0 - (thrust_err - thr) / thr
+        wb[0] += ff_b[0] * k
+        wb[1] += ff_b[1] * k
+        wb[2] = gyro[2] * (1.0 - k) + (wb[2] + ff_b[2]) * k
+    else:
+        wb += ff_b
+    if ff_on:
+        qt = _quat_mul(qt, _quat_from_rotvec(wt * dt))
+    qt = _quat_normalised(qt)
+
+    # 4: rate PIDs
+    acc_dem = np.empty(3)
+    for i in range(3):
+        if reset:
+            c[C_TF + i] = wb[i]
+            c[C_EF + i] = wb[i] - gyro[i]
+            c[C_DF + i] = 0.0
+        else:
+            c[C_TF + i] += _lowpass_alpha(dt, a[A_FT + i]) * (wb[i] - c[C_TF + i])
+            e_last = c[C_EF + i]
+            c[C_EF + i] += _lowpass_alpha(dt, a[A_FE + i]) * ((c[C_TF + i] - gyro[i]) - c[C_EF + i])
+            d = (c[C_EF + i] - e_last) / dt
+            c[C_DF + i] += _lowpass_alpha(dt, a[A_FD + i]) * (d - c[C_DF + i])
+        e = c[C_EF + i]
+        integ = c[C_I + i]
+        if on_ground:
+            integ = 0.0
+        elif c[C_LIM + i] < 0.5 or (integ > 0.0 and e < 0.0) or (integ < 0.0 and e > 0.0):
+            integ = min(max(integ + a[A_KI + i] * e * dt, -a[A_IMAX + i]), a[A_IMAX + i])
+        c[C_I + i] = integ
+        acc_dem[i] = a[A_KP + i] * e + integ + a[A_KD + i] * c[C_DF + i]
+
+    # 5: mixer
+    max_thrust = 4.0 * qp[P_KT] * qp[P_WMAX] * qp[P_WMAX]
+    thrust = min(max(thrust_norm, 0.0), 1.0) * max_thrust
+    w_cmd = np.empty(4)
+    res = mix_kernel(
+        qp, thrust, qp[P_J] * acc_dem[0], qp[P_J + 1] * acc_dem[1], qp[P_J + 2] * acc_dem[2], w_cmd
+    )
+    lim_rp = 1.0 if res[0] < 1.0 - 1e-9 else 0.0
+    c[C_LIM] = lim_rp
+    c[C_LIM + 1] = lim_rp
+    c[C_LIM + 2] = 1.0 if res[1] < 1.0 - 1e-9 else 0.0
+
+    c[C_QT : C_QT + 4] = qt
+    c[C_WT : C_WT + 3] = wt
+    c[C_WB : C_WB + 3] = wb
+    c[C_ACC : C_ACC + 3] = acc_dem
+    return w_cmd, c
+
+
+def attitude_control_step(
+    params: AttitudeControllerParams,
+    quad: QuadParams,
+    ctrl_state: AttitudeControllerState,
+    plant_state: PlantState,
+    target: AttitudeTarget,
+    dt_s: float,
+) -> tuple[RotorCommand, AttitudeControllerState]:
+    """One step of the emulated attitude controller (ArduCopter runs it at 400 Hz, dt_s 0.0025).
+
+    params       gains and limits
+    quad         the airframe (inertia, rotor limits, max thrust, mixer geometry)
+    ctrl_state   the controller's memory from the previous call (``AttitudeControllerState()`` first)
+    plant_state  the measured vehicle state (attitude, body rate, on_ground are used)
+    target       the setpoint (see :class:`AttitudeTarget`); a quaternion setpoint's tilt is
+                 clipped to params.angle_max_rad
+    dt_s         time since the previous call, s (> 0)
+
+    Returns the rotor speed command for :func:`sim.plant.step` and the next controller state.
+    """
+    if not dt_s > 0.0:
+        raise ValueError(f"dt_s must be > 0, got {dt_s}")
+    if target.quat_ned_frd is None:
+        mode, q_des = M_RATE, _NO_QUAT
+    else:
+        mode, q_des = M_QUAT, target.quat_ned_frd
+    w_des = _NO_RATE if target.rate_frd_rad_s is None else target.rate_frd_rad_s
+    w_cmd, c = attitude_kernel(
+        params.packed, quad.packed, ctrl_state.packed, plant_state.packed, mode, q_des, w_des,
+        target.thrust_norm, float(dt_s),
+    )
+    return RotorCommand.from_array(w_cmd), AttitudeControllerState._wrap(c)
