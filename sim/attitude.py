@@ -33,7 +33,8 @@ acceleration of 0.5 * kT w_max^2 * (sum of lever arms) / J: 101.9 rad/s^2 in rol
 0.20 m), 63.1 rad/s^2 in pitch (arm 0.13 m) and 0.5 * 4 kT w_max^2 (kQ/kT) / Jzz = 15.4 rad/s^2 in
 yaw.  The roll defaults below are ArduCopter's default gains times the roll factor; pitch and yaw
 are set for a comparable bandwidth (see the field comments).  Closed loop, level hover, 400 Hz:
-a 10 deg roll step rises 10-90 % in about 0.2 s with about 7 % overshoot.
+a 10 deg roll step rises 10-90 % in 0.23 s, overshoots 7-8 % and is within 2 % after 0.8 s
+(without drag; with the IRIS drag the growing sideways speed leaves it 0.4 deg short after 2 s).
 
 Sources
 -------
