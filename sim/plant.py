@@ -609,7 +609,8 @@ def step(
     params         vehicle parameters
     state          state at the start of the step
     command        :class:`WrenchCommand` (torques straight into the body) or :class:`RotorCommand`
-    dt_s           step length, s (> 0); RK4 is accurate to ~1e-9 m over seconds at 1-2.5 ms
+    dt_s           step length, s (> 0); fourth order: at 2.5 ms a tumbling, accelerating flight
+                   stays within ~2e-8 (m, m/s, rad/s) of the converged answer after 0.5 s
     wind_ned_m_s   (3,) air velocity over the ground, NED m/s (default calm); drag acts on v - wind
     """
     if not dt_s > 0.0:
