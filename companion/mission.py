@@ -12,8 +12,10 @@ Positions are local ENU metres relative to the home point (x east, y north), or 
 latitude/longitude converted to local ENU through the home point (:mod:`companion.frames`).
 Altitudes are metres above home.  Headings and yaw are MAVLink's: degrees clockwise from north.
 
-Mission file (every key except ``start``, ``altitude_m`` and ``path`` is optional; defaults shown)
-----------------------------------------------------------------------------------------------------
+Mission file
+------------
+Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are the defaults, except
+``name``, ``description``, ``home`` and ``obstacles``, which are examples.
 ::
 
     name: paper_circle              # default: the file name without .yaml
@@ -36,15 +38,15 @@ Mission file (every key except ``start``, ``altitude_m`` and ``path`` is optiona
       speed_m_s: 2.0                # Kv of eq. (37), > 0, <= limits.speed_max_m_s
       variant: default              # default (FieldOptions.default()) | published
                                     # (FieldOptions.published(), the field exactly as in the paper)
-      vortex: 1.0                   # overrides of the variant's options: 0 <= vortex < 2
-      margin_m: 0.0                 #   >= 0
-      smooth_blend: false           #   true | false
+      vortex: 1.0                   # overrides of the variant's options (values shown: those of
+      margin_m: 0.0                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
+      smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false
     obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
     # obstacles:
     #   - {name: A, centre: POSITION, radius_m: 2, sense: counter-clockwise}
     #                               # name optional (unique when given); radius_m > 0; sense
     #                               # optional: counter-clockwise | clockwise, default: the path's
-    control:                        # defaults: the paper's Table 1 (SaturationGains, HoldGains)
+    control:                        # defaults: SaturationGains (Table 1), HoldGains, ReferenceLimits
       saturators: 3                 # 3 | 4
       k1_per_s: 0.5                 # k1..k4 > 0 (1/s); k1, b1 used with 4 saturators only
       k2_per_s: 2
@@ -109,6 +111,9 @@ max(field.margin_m, limits.min_clearance_m)``:
 * the start, the circle (or the stretch of line flown in ``end.time_s``) and every obstacle lie
   inside the fence, and the altitude below its ceiling;
 * ``end`` gives ``laps`` or ``time_s``, and ``laps`` only with a circle.
+
+Each problem is reported where a user would edit: a cross-check at the item to change (the start,
+the obstacle, ``field.speed_m_s``), naming the other item's file and line in the message.
 """
 
 from __future__ import annotations
