@@ -46,15 +46,21 @@ model's tilt is clipped to it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import math
+from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from companion import frames
-from companion.field import FieldSample, VelocityField
+from companion.field import FieldSample, VelocityField, _field_unit
 
 G_M_S2 = 9.80665
+G_M_S2 = 9.80665
 _TILT_BRAKE_PER_S = 10.0
+_B_Z_MIN = 0.1  # cos(84 deg): below it (nearly on the side, or inverted) t is computed as if at 84 deg
+_jit = numba.njit(cache=True)
+OUTPUTS = ("torque", "attitude")
 
 
 @dataclass(frozen=True)
@@ -106,10 +112,16 @@ class ReferenceLimits:
 
 @dataclass(frozen=True)
 class VehicleModel:
-    """What the torque output needs of the vehicle: mass and principal inertia (FLU = FRD axes)."""
+    """What the law knows of the vehicle.  Mass and principal inertia (FLU = FRD axes) are used by
+    the torque output only.  ``drag_per_s`` is the linear horizontal drag D of the chain model
+    ``p'' = g t - D p' - C |p'| p'`` (rotor drag, linear, the dominant aerodynamic force on a
+    multirotor, and body drag, quadratic; both 0 in the paper's model): the law then runs exactly
+    linear on the drag-corrected tilt.  D can be read off a steady flight: D = g tan(tilt) / speed."""
 
     mass_kg: float = 1.5
     inertia_kg_m2: tuple[float, float, float] = (0.029125, 0.029125, 0.055225)
+    drag_per_s: float = 0.0
+    drag_quadratic_per_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -124,6 +136,10 @@ class ControllerConfig:
     hover_thrust_norm: float = 0.5
     output: str = "torque"  # "torque" or "attitude"
     vehicle: VehicleModel = field(default_factory=VehicleModel)
+    observer_bandwidth_rad_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_packed", pack_config(self))
 
 
 @dataclass(frozen=True)
@@ -136,21 +152,57 @@ class VehicleState:
     r_enu_flu: np.ndarray
     rate_flu_rad_s: np.ndarray
 
+    @classmethod
+    def from_ned(cls, pos_ned_m, vel_ned_m_s, quat_ned_frd, rate_frd_rad_s) -> "VehicleState":
+        """From MAVLink's frames: NED position/velocity, FRD->NED quaternion, FRD body rates."""
+        return cls(
+            pos_enu_m=frames.enu_from_ned(pos_ned_m),
+            vel_enu_m_s=frames.enu_from_ned(vel_ned_m_s),
+            r_enu_flu=frames.r_enu_flu_from_r_ned_frd(frames.rotation_from_quat(quat_ned_frd)),
+            rate_flu_rad_s=frames.flu_from_frd(rate_frd_rad_s),
+        )
+
 
 @dataclass(frozen=True)
 class LawState:
     """The law's own state: integral of the velocity error (four saturators), reference-model tilt
-    and tilt rate (attitude output)."""
+    and tilt rate (attitude output, in the disturbance-corrected tilt), and the disturbance
+    observer's velocity estimate, disturbance estimate and last vertical acceleration command."""
 
     vel_error_integral_m: np.ndarray
     tilt_ref: np.ndarray
     tilt_rate_ref_per_s: np.ndarray
+    obs_vel_enu_m_s: np.ndarray
+    disturbance_enu_m_s2: np.ndarray
+    disturbance_rate_enu_m_s3: np.ndarray
+    accel_up_cmd_m_s2: float = 0.0
+    tilt_cmd: np.ndarray | None = None
 
     @classmethod
     def engage(cls, state: VehicleState) -> "LawState":
-        """Initial state at engagement: no accumulated error, reference model at the measured tilt."""
+        """Initial state at engagement: no accumulated error or disturbance, reference model at
+        the measured tilt."""
         t, t_dot = tilt_and_rate(state)
-        return cls(np.zeros(2), t, t_dot)
+        return cls(np.zeros(2), t, t_dot, np.array(state.vel_enu_m_s, dtype=float), np.zeros(3), np.zeros(3), 0.0, t)
+
+    def packed(self) -> np.ndarray:
+        y = np.empty(L_SIZE)
+        y[L_INT : L_INT + 2] = self.vel_error_integral_m
+        y[L_TREF : L_TREF + 2] = self.tilt_ref
+        y[L_TDREF : L_TDREF + 2] = self.tilt_rate_ref_per_s
+        y[L_OBSV : L_OBSV + 3] = self.obs_vel_enu_m_s
+        y[L_DIST : L_DIST + 3] = self.disturbance_enu_m_s2
+        y[L_DRATE : L_DRATE + 3] = self.disturbance_rate_enu_m_s3
+        y[L_AZ] = self.accel_up_cmd_m_s2
+        y[L_TCMD : L_TCMD + 2] = self.tilt_ref if self.tilt_cmd is None else self.tilt_cmd
+        return y
+
+    @classmethod
+    def unpack(cls, y: np.ndarray) -> "LawState":
+        return cls(
+            y[L_INT : L_INT + 2], y[L_TREF : L_TREF + 2], y[L_TDREF : L_TDREF + 2], y[L_OBSV : L_OBSV + 3],
+            y[L_DIST : L_DIST + 3], y[L_DRATE : L_DRATE + 3], float(y[L_AZ]), y[L_TCMD : L_TCMD + 2],
+        )
 
 
 @dataclass(frozen=True)
@@ -177,200 +229,357 @@ class ControlOutput:
     tilt_accel_cmd: np.ndarray
     z: np.ndarray
     saturated: np.ndarray
+    disturbance_enu_m_s2: np.ndarray
 
 
-_B_Z_MIN = 0.1  # cos(84 deg): below it (nearly on the side, or inverted) t is computed as if at 84 deg
+# --- compiled pieces (plain arrays; the dataclasses above are packed into them) ---------------
+
+# packed configuration
+(C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
+ C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
+ C_HEADING, C_KV, C_SIZE) = range(30)
+# packed law state
+L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_SIZE = 0, 2, 4, 6, 9, 12, 15, 16, 18
 
 
-def tilt_and_rate(state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
+@_jit
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@_jit
+def _mv(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r @ v for a 3x3 matrix (numba's @ needs SciPy's BLAS)."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = r[i, 0] * v[0] + r[i, 1] * v[1] + r[i, 2] * v[2]
+    return out
+
+
+@_jit
+def _mtv(r: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """r.T @ v for a 3x3 matrix."""
+    out = np.empty(3)
+    for i in range(3):
+        out[i] = r[0, i] * v[0] + r[1, i] * v[1] + r[2, i] * v[2]
+    return out
+
+
+@_jit
+def _tilt_and_rate(r_enu_flu: np.ndarray, rate_flu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tilt vector t = b_xy / b_z and its time derivative from attitude and body rates."""
-    b = state.r_enu_flu[:, 2]
-    w_world = state.r_enu_flu @ state.rate_flu_rad_s
-    b_dot = np.cross(w_world, b)
-    b_z = max(float(b[2]), _B_Z_MIN)
+    b = r_enu_flu[:, 2].copy()
+    w_world = _mv(r_enu_flu, rate_flu)
+    b_dot = _cross(w_world, b)
+    b_z = max(b[2], _B_Z_MIN)
     t = b[:2] / b_z
     return t, (b_dot[:2] - t * b_dot[2]) / b_z
 
 
+@_jit
 def clip_norm(v: np.ndarray, bound: float) -> np.ndarray:
     """v scaled down to length `bound` if longer."""
-    n = float(np.hypot(v[0], v[1]))
+    n = math.hypot(v[0], v[1])
     return v if n <= bound else v * (bound / n)
 
 
-def _sat(x: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray]:
-    return np.clip(x, -bound, bound), np.abs(x) > bound
+@_jit
+def _sat(x: np.ndarray, bound: float, flags: np.ndarray, row: int) -> np.ndarray:
+    """sigma_b(x) = clip(x, -b, b) per axis, recording which axes were clipped."""
+    out = x.copy()
+    for i in range(2):
+        if abs(x[i]) > bound:
+            out[i] = math.copysign(bound, x[i])
+            flags[row, i] = 1.0
+    return out
 
 
-def nested_saturation(
-    gains: SaturationGains,
-    e_x: np.ndarray,
-    e_v: np.ndarray,
-    e_t: np.ndarray,
-    e_r: np.ndarray,
-    t_ddot_des: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+@_jit
+def nested_saturation(c: np.ndarray, e_x, e_v, e_t, e_r, t_ddot_des):
     """Eqs. (22)-(23) (three saturators) or (19) (four), per axis on arrays of shape (2,).
 
     Returns the commanded tilt acceleration u (2,), the z values (4, 2) and the saturated flags
-    (4, 2), rows for saturators 1..4."""
-    k1, k2, k3, k4 = gains.k1_per_s, gains.k2_per_s, gains.k3_per_s, gains.k4_per_s
+    (4, 2) (1.0 where clipped), rows for saturators 1..4."""
+    k1, k2, k3, k4 = c[C_K1], c[C_K2], c[C_K3], c[C_K4]
     g = G_M_S2
-    z2 = (k3 * k4 / g) * e_v + (k3 + k4) * e_t + e_r
-    z3 = k4 * e_t + e_r
-    z4 = e_r
-    if gains.saturators == 4:
-        z1 = (k2 * k3 * k4 / g) * e_x + ((k2 * k3 + k2 * k4 + k3 * k4) / g) * e_v + (k2 + k3 + k4) * e_t + e_r
-        s1, f1 = _sat(k1 * z1, gains.b1_rad_s2)
-    else:
-        z1 = np.zeros(2)
-        s1, f1 = np.zeros(2), np.zeros(2, dtype=bool)
-    s2, f2 = _sat(k2 * z2 + s1, gains.b2_rad_s2)
-    s3, f3 = _sat(k3 * z3 + s2, gains.b3_rad_s2)
-    s4, f4 = _sat(k4 * z4 + s3, gains.b4_rad_s2)
-    return t_ddot_des - s4, np.array([z1, z2, z3, z4]), np.array([f1, f2, f3, f4])
+    z = np.zeros((4, 2))
+    flags = np.zeros((4, 2))
+    z[1] = (k3 * k4 / g) * e_v + (k3 + k4) * e_t + e_r
+    z[2] = k4 * e_t + e_r
+    z[3] = e_r
+    s1 = np.zeros(2)
+    if c[C_SATS] == 4.0:
+        z[0] = (k2 * k3 * k4 / g) * e_x + ((k2 * k3 + k2 * k4 + k3 * k4) / g) * e_v + (k2 + k3 + k4) * e_t + e_r
+        s1 = _sat(k1 * z[0], c[C_B1], flags, 0)
+    s2 = _sat(k2 * z[1] + s1, c[C_B2], flags, 1)
+    s3 = _sat(k3 * z[2] + s2, c[C_B3], flags, 2)
+    s4 = _sat(k4 * z[3] + s3, c[C_B4], flags, 3)
+    return t_ddot_des - s4, z, flags
 
 
+@_jit
 def limit_tilt_accel(t: np.ndarray, t_dot: np.ndarray, u: np.ndarray, t_max: float) -> np.ndarray:
     """Limit the radial part of the tilt acceleration so |t| approaches t_max critically damped and
     does not pass it; the tangential part is kept."""
-    r = float(np.hypot(t[0], t[1]))
+    r = math.hypot(t[0], t[1])
     if r < 1e-9:
         return u
     n = t / r
-    u_r = float(u @ n)
-    rate_r = float(t_dot @ n)
+    u_r = u[0] * n[0] + u[1] * n[1]
+    rate_r = t_dot[0] * n[0] + t_dot[1] * n[1]
     k = _TILT_BRAKE_PER_S
     cap = k * (k * (t_max - r) - rate_r)
     return u if u_r <= cap else u + (cap - u_r) * n
 
 
-def _body_accel_for_tilt_accel(state: VehicleState, u: np.ndarray, yaw_accel: float) -> np.ndarray:
+@_jit
+def _drag(c: np.ndarray, vel_xy: np.ndarray, acc_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal drag acceleration ``-D v - C |v| v`` (m/s^2) and its time derivative for the
+    given acceleration (m/s^3)."""
+    speed = math.hypot(vel_xy[0], vel_xy[1])
+    k = c[C_DRAG] + c[C_DRAG2] * speed
+    accel = -k * vel_xy
+    rate = -k * acc_xy
+    if speed > 1e-9:
+        rate = rate - c[C_DRAG2] * (vel_xy[0] * acc_xy[0] + vel_xy[1] * acc_xy[1]) / speed * vel_xy
+    return accel, rate
+
+
+@_jit
+def _body_accel_for_tilt_accel(r, rate_flu, u, yaw_accel):
     """Body angular acceleration (FLU) giving t'' = u exactly, with `yaw_accel` about body z."""
-    r = state.r_enu_flu
-    b = r[:, 2]
-    w = r @ state.rate_flu_rad_s
-    b_dot = np.cross(w, b)
-    t, t_dot = tilt_and_rate(state)
-    c = np.cross(w, b_dot)  # b'' = alpha x b + c
+    b = r[:, 2].copy()
+    w = _mv(r, rate_flu)
+    b_dot = _cross(w, b)
+    t, t_dot = _tilt_and_rate(r, rate_flu)
+    c = _cross(w, b_dot)  # b'' = alpha x b + c
     rhs = b[2] * u + 2.0 * b_dot[2] * t_dot  # required b''_xy - t b''_z
     q = rhs - c[:2] + t * c[2]  # required m_xy - t m_z, m = alpha_perp x b
-    m_z = -b[2] * float(b[0] * q[0] + b[1] * q[1])
+    m_z = -b[2] * (b[0] * q[0] + b[1] * q[1])
     m = np.array([q[0] + t[0] * m_z, q[1] + t[1] * m_z, m_z])
-    alpha_world = np.cross(b, m) + yaw_accel * b
-    return r.T @ alpha_world
+    alpha_world = _cross(b, m) + yaw_accel * b
+    return _mtv(r, alpha_world)
 
 
-def attitude_from_tilt(tilt: np.ndarray, tilt_rate: np.ndarray, heading_enu_rad: float):
+@_jit
+def attitude_from_tilt_kernel(tilt: np.ndarray, tilt_rate: np.ndarray, heading_enu_rad: float):
     """Attitude FLU->ENU with body z along (t_x, t_y, 1) and the given heading, and its body rates
     (FLU) for a tilt moving at `tilt_rate` with the heading held."""
     u = np.array([tilt[0], tilt[1], 1.0])
     u_dot = np.array([tilt_rate[0], tilt_rate[1], 0.0])
-    nu = np.linalg.norm(u)
+    nu = math.sqrt(u[0] ** 2 + u[1] ** 2 + 1.0)
     b3 = u / nu
-    b3_dot = (u_dot - b3 * (b3 @ u_dot)) / nu
-    x_c = np.array([np.cos(heading_enu_rad), np.sin(heading_enu_rad), 0.0])
-    v = np.cross(b3, x_c)
-    nv = np.linalg.norm(v)
+    b3_dot = (u_dot - b3 * (b3[0] * u_dot[0] + b3[1] * u_dot[1])) / nu
+    x_c = np.array([math.cos(heading_enu_rad), math.sin(heading_enu_rad), 0.0])
+    v = _cross(b3, x_c)
+    nv = math.sqrt(v[0] ** 2 + v[1] ** 2 + v[2] ** 2)
     b2 = v / nv
-    v_dot = np.cross(b3_dot, x_c)
-    b2_dot = (v_dot - b2 * (b2 @ v_dot)) / nv
-    b1 = np.cross(b2, b3)
-    b1_dot = np.cross(b2_dot, b3) + np.cross(b2, b3_dot)
-    r = np.column_stack([b1, b2, b3])
-    w_world = np.cross(b3, b3_dot) + (b1_dot @ b2) * b3
-    return r, r.T @ w_world
+    v_dot = _cross(b3_dot, x_c)
+    b2_dot = (v_dot - b2 * (b2[0] * v_dot[0] + b2[1] * v_dot[1] + b2[2] * v_dot[2])) / nv
+    b1 = _cross(b2, b3)
+    b1_dot = _cross(b2_dot, b3) + _cross(b2, b3_dot)
+    r = np.empty((3, 3))
+    r[:, 0] = b1
+    r[:, 1] = b2
+    r[:, 2] = b3
+    w_world = _cross(b3, b3_dot) + (b1_dot[0] * b2[0] + b1_dot[1] * b2[1] + b1_dot[2] * b2[2]) * b3
+    return r, _mtv(r, w_world)
 
 
-def _heading_enu(r_enu_flu: np.ndarray) -> float:
-    return float(np.arctan2(r_enu_flu[1, 0], r_enu_flu[0, 0]))
+def attitude_from_tilt(tilt, tilt_rate, heading_enu_rad: float):
+    """Python entry to :func:`attitude_from_tilt_kernel`."""
+    return attitude_from_tilt_kernel(np.asarray(tilt, dtype=float), np.asarray(tilt_rate, dtype=float), float(heading_enu_rad))
+
+
+@_jit
+def _observe(omega, law, vel, model_accel, dt):
+    """One step of the disturbance observer (see :func:`control_step`).  Returns the new velocity,
+    disturbance and disturbance-rate estimates."""
+    e = vel - law[L_OBSV : L_OBSV + 3]
+    d = law[L_DIST : L_DIST + 3]
+    r = law[L_DRATE : L_DRATE + 3]
+    xi = law[L_OBSV : L_OBSV + 3] + dt * (model_accel + d + 3.0 * omega * e)
+    return xi, d + dt * (r + 3.0 * omega * omega * e), r + dt * omega**3 * e
+
+
+@_jit
+def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obstacles, vortex, law, pos, vel, r, rate_flu, dt):
+    g = G_M_S2
+    kv = c[C_KV]
+    torque_out = c[C_OUTPUT] == 0.0
+    t_meas, t_dot_meas = _tilt_and_rate(r, rate_flu)
+    drag_meas, _ = _drag(c, vel[:2], g * t_meas)
+    omega = c[C_OBS]
+    if omega > 0.0:
+        # the tilt the law believes the vehicle has: measured for the torque output, commanded for
+        # the attitude output (so the estimate also covers an autopilot holding a steady offset)
+        t_model = t_meas if torque_out else law[L_TCMD : L_TCMD + 2]
+        model = np.array([g * t_model[0] + drag_meas[0], g * t_model[1] + drag_meas[1], law[L_AZ]])
+        obs_vel, dist, dist_rate = _observe(omega, law, vel, model, dt)
+    else:
+        obs_vel = law[L_OBSV : L_OBSV + 3].copy()
+        dist = law[L_DIST : L_DIST + 3].copy()
+        dist_rate = law[L_DRATE : L_DRATE + 3].copy()
+    offset = (dist[:2] + drag_meas) / g  # corrected tilt = actual tilt + offset
+    if torque_out:
+        t_src = t_meas + offset
+        t_dot_src = t_dot_meas + (dist_rate[:2] + _drag(c, vel[:2], g * t_src)[1]) / g
+    else:
+        t_src = law[L_TREF : L_TREF + 2].copy()
+        t_dot_src = law[L_TDREF : L_TDREF + 2].copy()
+
+    p_jet = np.empty((2, 4))
+    p_jet[:, 0] = pos[:2]
+    p_jet[:, 1] = vel[:2]
+    p_jet[:, 2] = 0.5 * g * t_src
+    p_jet[:, 3] = g * t_dot_src / 6.0
+    v_jet = _field_unit(field_args_kind, path_params, direction, gamma, smooth, obstacles, vortex, p_jet)
+    derivs = np.empty((4, 2))
+    for k in range(4):
+        fact = 1.0 if k < 2 else (2.0 if k == 2 else 6.0)
+        derivs[k, 0] = v_jet[0, k] * fact
+        derivs[k, 1] = v_jet[1, k] * fact
+
+    t_max = c[C_TMAX]
+    vel_des = kv * derivs[0]
+    tilt_des = clip_norm(kv * derivs[1] / g, t_max)
+    e_v = vel[:2] - vel_des
+    e_t = t_src - tilt_des
+    e_r = t_dot_src - clip_norm(kv * derivs[2] / g, c[C_RATE_MAX])
+    t_ddot_des = clip_norm(kv * derivs[3] / g, c[C_ACC_MAX])
+    u, z, flags = nested_saturation(c, law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
+    offset_rate = (dist_rate[:2] + _drag(c, vel[:2], g * t_src)[1]) / g
+    u = limit_tilt_accel(t_src - offset, t_dot_src - offset_rate, u, t_max)
+
+    # altitude (8): thrust along body z giving z'' = -kp (z - zd) - kv z' (less the vertical estimate)
+    e_z = pos[2] - c[C_ALT]
+    az = -c[C_KPZ] * e_z - c[C_KVZ] * vel[2]
+    b_z = max(r[2, 2], _B_Z_MIN)
+    thrust_per_weight = (az - dist[2] + g) / (g * b_z)
+    climb_rate = min(max(-c[C_KPZ] / c[C_KVZ] * e_z, -c[C_CLIMB]), c[C_CLIMB])
+
+    new = np.empty(L_SIZE)
+    # integral of the velocity error for four saturators, clamped so it cannot alone saturate s1
+    integral = law[L_INT : L_INT + 2].copy()
+    if c[C_SATS] == 4.0:
+        bound = c[C_B1] / (c[C_K1] * c[C_K2] * c[C_K3] * c[C_K4] / g)
+        for i in range(2):
+            integral[i] = min(max(integral[i] + e_v[i] * dt, -bound), bound)
+    # reference model (attitude output): exact integration of t_c'' = u over the tick; the
+    # commanded actual tilt t_c - offset is kept inside the lean limit
+    t_ref = law[L_TREF : L_TREF + 2] + law[L_TDREF : L_TDREF + 2] * dt + 0.5 * u * dt * dt
+    t_dot_ref = law[L_TDREF : L_TDREF + 2] + u * dt
+    t_cmd = t_ref - offset
+    r_cmd = math.hypot(t_cmd[0], t_cmd[1])
+    if r_cmd > t_max:
+        n = t_cmd / r_cmd
+        t_cmd = n * t_max
+        t_ref = t_cmd + offset
+        t_dot_ref = t_dot_ref - max(t_dot_ref[0] * n[0] + t_dot_ref[1] * n[1], 0.0) * n
+    new[L_INT : L_INT + 2] = integral
+    new[L_TREF : L_TREF + 2] = t_ref
+    new[L_TDREF : L_TDREF + 2] = t_dot_ref
+    new[L_OBSV : L_OBSV + 3] = obs_vel
+    new[L_DIST : L_DIST + 3] = dist
+    new[L_DRATE : L_DRATE + 3] = dist_rate
+    new[L_AZ] = az
+    new[L_TCMD : L_TCMD + 2] = t_cmd
+
+    # yaw (7)
+    heading = math.atan2(r[1, 0], r[0, 0])
+    err = (heading - c[C_HEADING] + math.pi) % (2.0 * math.pi) - math.pi
+    yaw_rate = _mv(r, rate_flu)[2]
+    yaw_accel = -c[C_KPY] * err - c[C_KVY] * yaw_rate
+
+    torque = np.zeros(3)
+    thrust_n = np.nan
+    if torque_out:
+        # actual t'' = u - offset''; the drag's second derivative linearised: the drag-rate operator
+        # applied to the jerk g t_c'
+        drag_jerk = _drag(c, vel[:2], g * t_dot_src)[1]
+        alpha = _body_accel_for_tilt_accel(r, rate_flu, u - drag_jerk / g, yaw_accel)
+        j = np.array([c[C_JX], c[C_JY], c[C_JZ]])
+        torque = j * alpha + _cross(rate_flu, j * rate_flu)
+        thrust_n = c[C_MASS] * g * thrust_per_weight
+        r_sp = r.copy()
+        w_sp = rate_flu.copy()
+    else:
+        r_sp, w_sp = attitude_from_tilt_kernel(t_cmd, t_dot_ref - (dist_rate[:2] + _drag(c, vel[:2], g * t_ref)[1]) / g, c[C_HEADING])
+    quat = frames.quat_from_rotation_kernel(frames.swap_attitude_frames_kernel(r_sp))
+    rate_frd = np.array([w_sp[0], -w_sp[1], -w_sp[2]])
+    thrust_norm = min(max(c[C_HOVER] * thrust_per_weight, 0.0), 1.0)
+    scalars = np.array([thrust_n, thrust_norm, climb_rate])
+    return new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist
+
+
+def pack_config(config: ControllerConfig) -> np.ndarray:
+    """The configuration as the flat array the compiled tick reads (``C_*`` layout)."""
+    if config.output not in OUTPUTS:
+        raise ValueError(f"output must be one of {OUTPUTS}, got {config.output!r}")
+    g, h, v = config.gains, config.hold, config.vehicle
+    c = np.zeros(C_SIZE)
+    c[C_K1], c[C_K2], c[C_K3], c[C_K4] = g.k1_per_s, g.k2_per_s, g.k3_per_s, g.k4_per_s
+    c[C_B1], c[C_B2], c[C_B3], c[C_B4] = g.b1_rad_s2, g.b2_rad_s2, g.b3_rad_s2, g.b4_rad_s2
+    c[C_SATS] = g.saturators
+    c[C_KPZ], c[C_KVZ], c[C_KPY], c[C_KVY], c[C_CLIMB] = (
+        h.kp_z_per_s2, h.kv_z_per_s, h.kp_yaw_per_s2, h.kv_yaw_per_s, h.climb_rate_max_m_s)
+    c[C_TMAX] = math.tan(config.angle_max_rad)
+    c[C_RATE_MAX], c[C_ACC_MAX] = config.limits.tilt_rate_max_rad_s, config.limits.tilt_accel_max_rad_s2
+    c[C_HOVER] = config.hover_thrust_norm
+    c[C_OUTPUT] = OUTPUTS.index(config.output)
+    c[C_MASS] = v.mass_kg
+    c[C_JX], c[C_JY], c[C_JZ] = v.inertia_kg_m2
+    c[C_DRAG], c[C_DRAG2] = v.drag_per_s, v.drag_quadratic_per_m
+    c[C_OBS] = config.observer_bandwidth_rad_s
+    c[C_ALT] = config.altitude_m
+    c[C_HEADING] = config.heading_enu_rad
+    c[C_KV] = config.field.speed_m_s
+    return c
+
+
+def tilt_and_rate(state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
+    """Tilt vector t = b_xy / b_z of a state and its time derivative."""
+    return _tilt_and_rate(np.asarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float))
 
 
 def control_step(
     config: ControllerConfig, law: LawState, state: VehicleState, dt_s: float
 ) -> tuple[ControlOutput, LawState]:
-    """One control tick: field, its derivatives, the law, the chosen output.  Pure."""
-    g = G_M_S2
-    kv = config.field.speed_m_s
-    t_meas, t_dot_meas = tilt_and_rate(state)
-    if config.output == "attitude":
-        t_src, t_dot_src = law.tilt_ref, law.tilt_rate_ref_per_s
-    else:
-        t_src, t_dot_src = t_meas, t_dot_meas
-    pos = state.pos_enu_m
-    vel = state.vel_enu_m_s
-    sample = config.field.evaluate(pos[:2], vel[:2], g * t_src, g * t_dot_src)
-    d = sample.unit_derivs
-    t_max = float(np.tan(config.angle_max_rad))
-    lim = config.limits
-    vel_des = kv * d[0]
-    tilt_des = clip_norm(kv * d[1] / g, t_max)
-    e_v = vel[:2] - vel_des
-    e_t = t_src - tilt_des
-    e_r = t_dot_src - clip_norm(kv * d[2] / g, lim.tilt_rate_max_rad_s)
-    gains = config.gains
-    t_ddot_des = clip_norm(kv * d[3] / g, lim.tilt_accel_max_rad_s2)
-    u, z, saturated = nested_saturation(gains, law.vel_error_integral_m, e_v, e_t, e_r, t_ddot_des)
-    u = limit_tilt_accel(t_src, t_dot_src, u, t_max)
+    """One control tick: field, its derivatives, the law, the chosen output.  Pure.
 
-    # altitude (8): thrust along body z that gives z'' = -kp (z - zd) - kv z'
-    hold = config.hold
-    e_z = pos[2] - config.altitude_m
-    az = -hold.kp_z_per_s2 * e_z - hold.kv_z_per_s * vel[2]
-    b_z = max(float(state.r_enu_flu[2, 2]), _B_Z_MIN)
-    thrust_per_weight = (az + g) / (g * b_z)
-    climb_rate = float(np.clip(-hold.kp_z_per_s2 / hold.kv_z_per_s * e_z, -hold.climb_rate_max_m_s, hold.climb_rate_max_m_s))
+    ``dt_s`` is the time since the previous tick (it integrates the reference model, the
+    observer and the four-saturator integral).
 
-    # integral of the velocity error for four saturators, clamped so it cannot alone saturate s1
-    integral = law.vel_error_integral_m
-    if gains.saturators == 4:
-        k = gains.k2_per_s * gains.k3_per_s * gains.k4_per_s / g
-        bound = gains.b1_rad_s2 / (gains.k1_per_s * k)
-        integral = np.clip(integral + e_v * dt_s, -bound, bound)
-
-    # reference model (attitude output): exact integration of t'' = u over the tick
-    t_ref = law.tilt_ref + law.tilt_rate_ref_per_s * dt_s + 0.5 * u * dt_s**2
-    t_dot_ref = law.tilt_rate_ref_per_s + u * dt_s
-    r_ref = float(np.hypot(t_ref[0], t_ref[1]))
-    if r_ref > t_max:
-        n = t_ref / r_ref
-        t_ref = n * t_max
-        t_dot_ref = t_dot_ref - max(float(t_dot_ref @ n), 0.0) * n
-    new_law = replace(law, vel_error_integral_m=integral, tilt_ref=t_ref, tilt_rate_ref_per_s=t_dot_ref)
-
-    heading_err = frames.wrap_pi(_heading_enu(state.r_enu_flu) - config.heading_enu_rad)
-    yaw_rate = float((state.r_enu_flu @ state.rate_flu_rad_s)[2])
-    yaw_accel = -hold.kp_yaw_per_s2 * heading_err - hold.kv_yaw_per_s * yaw_rate
-    if config.output == "torque":
-        veh = config.vehicle
-        inertia = np.asarray(veh.inertia_kg_m2)
-        alpha = _body_accel_for_tilt_accel(state, u, yaw_accel)
-        w = state.rate_flu_rad_s
-        torque = inertia * alpha + np.cross(w, inertia * w)
-        thrust_n = veh.mass_kg * g * thrust_per_weight
-        quat = frames.quat_from_rotation(frames.r_ned_frd_from_r_enu_flu(state.r_enu_flu))
-        rate_frd = frames.frd_from_flu(state.rate_flu_rad_s)
-    else:
-        torque = np.zeros(3)
-        thrust_n = float("nan")
-        r_sp, w_sp = attitude_from_tilt(t_ref, t_dot_ref, config.heading_enu_rad)
-        quat = frames.quat_from_rotation(frames.r_ned_frd_from_r_enu_flu(r_sp))
-        rate_frd = frames.frd_from_flu(w_sp)
-    thrust_norm = float(np.clip(config.hover_thrust_norm * thrust_per_weight, 0.0, 1.0))
+    The chain is ``p'' = g t + a_d``, ``a_d`` = the modelled drag of :class:`VehicleModel` plus the
+    disturbance observer's estimate ``d`` (both zero in the paper's model).  The law runs on the
+    corrected tilt ``t_c = t + a_d / g``, for which ``p'' = g t_c`` exactly; the attitude command is
+    the corrected tilt turned back into an actual one and the altitude law subtracts the vertical
+    estimate.  The observer is third order per axis, ``xi' = model + d + 3w (v - xi)``,
+    ``d' = r + 3w^2 (v - xi)``, ``r' = w^3 (v - xi)``, triple pole at ``-w``: it estimates ``d`` and its
+    rate ``r`` from the measured velocity alone (unmodelled drag, steady wind, a wrong hover
+    thrust, an autopilot that holds a steady attitude offset), and the rate lets it follow a
+    disturbance that turns with the vehicle without lag."""
+    packed = config._packed if hasattr(config, "_packed") else pack_config(config)
+    args = config.field.kernel_args()
+    new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist = _tick_kernel(
+        packed, *args, law.packed(), np.asarray(state.pos_enu_m, dtype=float), np.asarray(state.vel_enu_m_s, dtype=float),
+        np.ascontiguousarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float), float(dt_s),
+    )
     out = ControlOutput(
-        thrust_n=float(thrust_n),
+        thrust_n=float(scalars[0]),
         torque_flu_n_m=torque,
         quat_ned_frd=quat,
         rate_frd_rad_s=rate_frd,
-        thrust_norm=thrust_norm,
-        climb_rate_m_s=climb_rate,
-        sample=sample,
+        thrust_norm=float(scalars[1]),
+        climb_rate_m_s=float(scalars[2]),
+        sample=FieldSample(derivs),
         vel_des_enu_m_s=vel_des,
         vel_error_enu_m_s=e_v,
         tilt=t_src,
         tilt_des=tilt_des,
         tilt_accel_cmd=u,
         z=z,
-        saturated=saturated,
+        saturated=flags > 0.5,
+        disturbance_enu_m_s2=dist,
     )
-    return out, new_law
+    return out, LawState.unpack(new)

@@ -15,10 +15,12 @@ any number of obstacles; nothing is expanded by hand.
 
 Paths
 -----
-A path is anything with a compiled ``kernel(params, p_jet) -> (s_jet, n_jet)`` giving the signed
-distance ``s`` (positive on the side the unit normal ``n`` points to) and ``n`` itself, as jets,
-and a ``direction`` (+1 or -1): the tangential field is ``direction * perp(n)``, ``perp`` being the
-counter-clockwise quarter turn.  :class:`CirclePath` and :class:`LinePath` are the shapes provided.
+A path is a compiled kernel ``(params, p_jet) -> (s_jet, n_jet)`` giving the signed distance ``s``
+(positive on the side the unit normal ``n`` points to) and ``n`` itself, as jets, selected by the
+path's ``kind`` in :func:`_path_kernel`, and a ``direction`` (+1 or -1): the tangential field is
+``direction * perp(n)``, ``perp`` being the counter-clockwise quarter turn.  :class:`CirclePath` and
+:class:`LinePath` are the shapes provided; a new shape is a kernel, a line in :func:`_path_kernel`
+and a small class, and nothing else changes.
 
 The attractive field (35) is written without trigonometry (PAPER.md): with F1 = tanh(gamma s / 2),
 ``F1 V_ac = -tanh(gamma s / 2) n`` and ``V_tg = direction * perp(n)``.
@@ -103,10 +105,21 @@ def _line_kernel(params: np.ndarray, p: np.ndarray):
     return s, normal
 
 
+_CIRCLE, _LINE = 0, 1
+
+
+@_jit
+def _path_kernel(kind: int, params: np.ndarray, p: np.ndarray):
+    """The path kernels by kind; a new shape adds its kernel here and a class below."""
+    if kind == _CIRCLE:
+        return _circle_kernel(params, p)
+    return _line_kernel(params, p)
+
+
 class Path(Protocol):
     """What the field needs of a path (see the module docstring)."""
 
-    kernel: object
+    kind: int
     direction: float
 
     def kernel_params(self) -> np.ndarray: ...
@@ -116,11 +129,11 @@ class _PathQueries:
     """Closest point, tangent and signed distance, derived once from a path's kernel."""
 
     def signed_distance_m(self, pos_enu_m) -> float:
-        s, _ = self.kernel(self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
+        s, _ = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
         return float(s[0])
 
     def normal(self, pos_enu_m) -> np.ndarray:
-        _, n = self.kernel(self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
+        _, n = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
         return n[:, 0].copy()
 
     def closest_point_enu_m(self, pos_enu_m) -> np.ndarray:
@@ -140,7 +153,7 @@ class CirclePath(_PathQueries):
     centre_enu_m: tuple[float, float]
     radius_m: float
     clockwise: bool = False
-    kernel = staticmethod(_circle_kernel)
+    kind = _CIRCLE
 
     @property
     def direction(self) -> float:
@@ -156,7 +169,7 @@ class LinePath(_PathQueries):
 
     point_enu_m: tuple[float, float]
     heading_enu_rad: float
-    kernel = staticmethod(_line_kernel)
+    kind = _LINE
     direction = 1.0
 
     def kernel_params(self) -> np.ndarray:
@@ -219,8 +232,8 @@ class FieldSample:
 
 
 @_jit
-def _attractive(path_kernel, path_params, direction, gamma, smooth, p):
-    s, nrm = path_kernel(path_params, p)
+def _attractive(path_kind, path_params, direction, gamma, smooth, p):
+    s, nrm = _path_kernel(path_kind, path_params, p)
     half = 0.5 * gamma
     f1 = jets.tanh(s * half)
     if smooth:
@@ -265,9 +278,9 @@ def _evade(v, cx, cy, radius, sense, vortex, p):
 
 
 @_jit
-def _field_unit(path_kernel, path_params, direction, gamma, smooth, obstacles, vortex, p):
+def _field_unit(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, p):
     """Unit field jet (2, n) at position jet p (2, n).  obstacles: (N, 4) rows cx, cy, radius, sense."""
-    v = _attractive(path_kernel, path_params, direction, gamma, smooth, p)
+    v = _attractive(path_kind, path_params, direction, gamma, smooth, p)
     count = obstacles.shape[0]
     if count == 0:
         return v
@@ -281,13 +294,13 @@ def _field_unit(path_kernel, path_params, direction, gamma, smooth, obstacles, v
 
 
 @_jit
-def _field_grid(path_kernel, path_params, direction, gamma, smooth, obstacles, vortex, xs, ys):
+def _field_grid(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, xs, ys):
     out = np.empty((xs.shape[0], 2))
     p = np.empty((2, 1))
     for i in range(xs.shape[0]):
         p[0, 0] = xs[i]
         p[1, 0] = ys[i]
-        v = _field_unit(path_kernel, path_params, direction, gamma, smooth, obstacles, vortex, p)
+        v = _field_unit(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, p)
         out[i, 0] = v[0, 0]
         out[i, 1] = v[1, 0]
     return out
@@ -317,9 +330,10 @@ class VelocityField:
         object.__setattr__(self, "_obstacle_rows", np.array(rows, dtype=float).reshape(-1, 4))
         object.__setattr__(self, "_path_params", self.path.kernel_params())
 
-    def _args(self):
+    def kernel_args(self) -> tuple:
+        """The arguments of the compiled field kernels for this field (for compiled callers)."""
         return (
-            self.path.kernel,
+            int(self.path.kind),
             self._path_params,
             float(self.path.direction),
             float(self.gamma_per_m),
@@ -330,7 +344,7 @@ class VelocityField:
 
     def unit_jet(self, pos_jet: np.ndarray) -> np.ndarray:
         """Unit field as a jet (2, n) for a position jet (2, n) of Taylor coefficients."""
-        return _field_unit(*self._args(), np.ascontiguousarray(pos_jet, dtype=float))
+        return _field_unit(*self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
 
     def evaluate(self, pos_enu_m, vel_enu_m_s, acc_enu_m_s2, jerk_enu_m_s3) -> FieldSample:
         """V, V', V'', V''' (ENU, shape (4, 2)) at a horizontal position moving with the given
@@ -340,18 +354,18 @@ class VelocityField:
         p[:, 1] = np.asarray(vel_enu_m_s, dtype=float)[:2]
         p[:, 2] = 0.5 * np.asarray(acc_enu_m_s2, dtype=float)[:2]
         p[:, 3] = np.asarray(jerk_enu_m_s3, dtype=float)[:2] / 6.0
-        v = _field_unit(*self._args(), p)
+        v = _field_unit(*self.kernel_args(), p)
         return FieldSample(jets.derivatives(v).T.copy())
 
     def unit_at(self, pos_enu_m) -> np.ndarray:
         """V at one position (2,)."""
         p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_unit(*self._args(), p)[:, 0].copy()
+        return _field_unit(*self.kernel_args(), p)[:, 0].copy()
 
     def grid(self, xs_m: np.ndarray, ys_m: np.ndarray) -> np.ndarray:
         """V over the grid xs x ys: array (len(ys), len(xs), 2), for plots (Fig. 2 and 4)."""
         gx, gy = np.meshgrid(np.asarray(xs_m, dtype=float), np.asarray(ys_m, dtype=float))
-        flat = _field_grid(*self._args(), gx.ravel().copy(), gy.ravel().copy())
+        flat = _field_grid(*self.kernel_args(), gx.ravel().copy(), gy.ravel().copy())
         return flat.reshape(gx.shape + (2,))
 
     def nearest_clearance_m(self, pos_enu_m) -> tuple[float, int]:

@@ -28,8 +28,6 @@ import pymap3d
 
 # v_ned = _NED_ENU @ v_enu and v_enu = _NED_ENU @ v_ned (the swap is its own inverse).
 _NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-# v_frd = _FRD_FLU @ v_flu and back.
-_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
 
 def ned_from_enu(v_enu: np.ndarray) -> np.ndarray:
@@ -54,14 +52,27 @@ def flu_from_frd(v_frd: np.ndarray) -> np.ndarray:
     return np.asarray(v_frd, dtype=float) * np.array([1.0, -1.0, -1.0])
 
 
+@numba.njit(cache=True)
+def swap_attitude_frames_kernel(r: np.ndarray) -> np.ndarray:
+    """Compiled core of both attitude re-expressions: ``P r D`` with P the ENU<->NED swap and D
+    the FLU<->FRD sign change (each its own inverse, so one function serves both directions)."""
+    out = np.empty((3, 3))
+    for j in range(3):
+        sign = 1.0 if j == 0 else -1.0
+        out[0, j] = r[1, j] * sign
+        out[1, j] = r[0, j] * sign
+        out[2, j] = -r[2, j] * sign
+    return out
+
+
 def r_enu_flu_from_r_ned_frd(r_ned_frd: np.ndarray) -> np.ndarray:
     """Attitude matrix FRD->NED re-expressed as FLU->ENU."""
-    return _NED_ENU @ np.asarray(r_ned_frd, dtype=float) @ _FRD_FLU
+    return swap_attitude_frames_kernel(np.ascontiguousarray(r_ned_frd, dtype=np.float64))
 
 
 def r_ned_frd_from_r_enu_flu(r_enu_flu: np.ndarray) -> np.ndarray:
     """Attitude matrix FLU->ENU re-expressed as FRD->NED."""
-    return _NED_ENU @ np.asarray(r_enu_flu, dtype=float) @ _FRD_FLU
+    return swap_attitude_frames_kernel(np.ascontiguousarray(r_enu_flu, dtype=np.float64))
 
 
 def heading_enu_from_yaw_ned(yaw_ned_rad: float) -> float:
