@@ -66,6 +66,7 @@ from sim.plant import (
     S_GROUND,
     S_Q,
     S_W,
+    MODE_ROTOR,
     PlantState,
     RotorCommand,
     _quat_conj,
@@ -74,6 +75,7 @@ from sim.plant import (
     _quat_normalised,
     _quat_split_tilt_heading,
     _quat_to_rotvec,
+    _step_kernel,
     mix_kernel,
 )
 
@@ -526,3 +528,39 @@ def attitude_control_step(
         target.thrust_norm, float(dt_s),
     )
     return RotorCommand.from_array(w_cmd), AttitudeControllerState._wrap(c)
+
+
+@numba.njit(cache=True)
+def _fly_kernel(a, qp, cs, ps, mode, q_des, w_des, thrust_norm, dt, n, wind):
+    for _ in range(n):
+        w_cmd, cs = attitude_kernel(a, qp, cs, ps, mode, q_des, w_des, thrust_norm, dt)
+        ps = _step_kernel(qp, ps, w_cmd, MODE_ROTOR, dt, wind)
+    return ps, cs
+
+
+def fly(
+    params: AttitudeControllerParams,
+    quad: QuadParams,
+    ctrl_state: AttitudeControllerState,
+    plant_state: PlantState,
+    target: AttitudeTarget,
+    dt_s: float,
+    n: int,
+    wind_ned_m_s: np.ndarray | None = None,
+) -> tuple[PlantState, AttitudeControllerState]:
+    """``n`` fast-loop cycles under one setpoint: the attitude controller (:func:`attitude_control_step`)
+    then the plant (:func:`sim.plant.step`) at ``dt_s``, in one compiled loop.  Returns the plant
+    and controller states after ``n * dt_s`` seconds."""
+    if not dt_s > 0.0 or n < 1:
+        raise ValueError(f"need dt_s > 0 and n >= 1, got dt_s={dt_s}, n={n}")
+    if target.quat_ned_frd is None:
+        mode, q_des = M_RATE, _NO_QUAT
+    else:
+        mode, q_des = M_QUAT, target.quat_ned_frd
+    w_des = _NO_RATE if target.rate_frd_rad_s is None else target.rate_frd_rad_s
+    wind = np.zeros(3) if wind_ned_m_s is None else np.asarray(wind_ned_m_s, dtype=np.float64)
+    ps, cs = _fly_kernel(
+        params.packed, quad.packed, ctrl_state.packed, plant_state.packed, mode, q_des, w_des,
+        target.thrust_norm, float(dt_s), int(n), wind,
+    )
+    return PlantState.from_packed(ps), AttitudeControllerState._wrap(cs)

@@ -141,6 +141,19 @@ class QuadParams:
         """m g / max_thrust_n: the fraction of full thrust that hovers (ArduCopter MOT_THST_HOVER)."""
         return self.weight_n / self.max_thrust_n
 
+    @property
+    def linear_drag_per_s(self) -> float:
+        """Horizontal drag per unit speed near hover, 1/s: the rotor drag of four rotors at hover
+        speed, 4 c w_hover / m (the quadratic body drag, small at a few m/s, is left out).  What a
+        controller's linear drag model should use for this airframe."""
+        return 4.0 * self.rotor_drag_coefficient_n_s2_m * self.hover_rotor_rad_s / self.mass_kg
+
+    @property
+    def quadratic_drag_per_m(self) -> float:
+        """Horizontal body drag per speed squared, 1/m: c_x / m of the quadratic drag (x and y are
+        equal on this airframe)."""
+        return self.drag_quadratic_frd_n_s2_m2[0] / self.mass_kg
+
     @cached_property
     def packed(self) -> np.ndarray:
         """The parameters as the flat read-only float64 vector the compiled kernels read.

@@ -620,6 +620,29 @@ def step(
     return PlantState.from_packed(_step_kernel(params.packed, state.packed, cmd, mode, float(dt_s), wind))
 
 
+@numba.njit(cache=True)
+def _steps_kernel(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, dt: float, n: int, wind: np.ndarray) -> np.ndarray:
+    for _ in range(n):
+        y = _step_kernel(p, y, cmd_in, mode, dt, wind)
+    return y
+
+
+def step_many(
+    params: QuadParams,
+    state: PlantState,
+    command: Command,
+    dt_s: float,
+    n: int,
+    wind_ned_m_s: np.ndarray | None = None,
+) -> PlantState:
+    """``n`` steps of :func:`step` under the same command and wind, in one compiled loop."""
+    if not dt_s > 0.0 or n < 1:
+        raise ValueError(f"need dt_s > 0 and n >= 1, got dt_s={dt_s}, n={n}")
+    mode, cmd = _mode_and_packed(command)
+    wind = _ZERO3 if wind_ned_m_s is None else np.asarray(wind_ned_m_s, dtype=np.float64)
+    return PlantState.from_packed(_steps_kernel(params.packed, state.packed, cmd, mode, float(dt_s), int(n), wind))
+
+
 def acceleration(
     params: QuadParams, state: PlantState, command: Command, wind_ned_m_s: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
