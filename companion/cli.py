@@ -1,0 +1,183 @@
+"""The ``companion`` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger("companion")
+
+
+def _progress_printer(stream=sys.stderr):
+    """A progress callback drawing one updating line on a terminal, or a line every 10 s
+    of simulated time otherwise."""
+    tty = stream.isatty()
+    start = time.monotonic()
+    last_line = [-10.0]
+
+    def show(t_s: float, total_s: float) -> None:
+        frac = min(1.0, t_s / total_s) if total_s > 0 else 1.0
+        wall = time.monotonic() - start
+        rate = t_s / wall if wall > 0 else 0.0
+        if tty:
+            bar = "#" * int(30 * frac)
+            stream.write(f"\r  [{bar:<30}] t = {t_s:6.1f} / {total_s:.0f} s  ({rate:5.0f}x real time)")
+            stream.flush()
+        elif t_s - last_line[0] >= 10.0:
+            last_line[0] = t_s
+            stream.write(f"  t = {t_s:6.1f} / {total_s:.0f} s ({rate:.0f}x real time)\n")
+            stream.flush()
+
+    def done() -> None:
+        if tty:
+            stream.write("\n")
+            stream.flush()
+
+    show.done = done  # type: ignore[attr-defined]
+    return show
+
+
+_SUMMARY_KEYS = (
+    ("status", "status", ""),
+    ("t_velocity_converged_s", "speed error first < 0.01 m/s", "s"),
+    ("t_velocity_settled_s", "speed error < 0.01 m/s from", "s"),
+    ("max_speed_error_after_settled_m_s", "largest speed error after that", "m/s"),
+    ("t_path_within_0_5m_s", "within 0.5 m of the path from", "s"),
+    ("t_path_settled_s", "within 0.05 m of the path from", "s"),
+    ("final_speed_m_s", "final speed", "m/s"),
+    ("min_clearance_m", "closest approach to an obstacle", "m"),
+    ("collided", "collided", ""),
+    ("max_tilt_deg", "largest tilt", "deg"),
+    ("laps", "laps", ""),
+)
+
+
+def print_summary(report: dict, stream=sys.stdout) -> None:
+    width = max(len(label) for _, label, _ in _SUMMARY_KEYS)
+    for key, label, unit in _SUMMARY_KEYS:
+        if key not in report:
+            continue
+        value = report[key]
+        text = "never" if value is None and key.startswith("t_") else ("-" if value is None else value)
+        stream.write(f"  {label:<{width}}  {text} {unit if value is not None else ''}\n".rstrip() + "\n")
+
+
+def _write_outputs(log_obj, report: dict, args) -> None:
+    from companion import plots
+
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"report: {args.report}")
+    if args.plot:
+        for p in plots.write_figures(log_obj, args.plot):
+            print(f"figure: {p}")
+
+
+def cmd_simulate(args) -> int:
+    from companion.field import FieldOptions
+    from companion.flightlog import FlightLog, FlightLogWriter
+    from companion.mission import MissionError, load_mission
+    from companion.simulate import SimulationSetup, simulate
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    options = {"published": FieldOptions.published(), "default": FieldOptions.default(), None: None}[args.field]
+    setup = SimulationSetup(
+        fidelity=args.fidelity,
+        saturators=args.saturators,
+        duration_s=args.duration,
+        field_options=options,
+        wind_ned_m_s=tuple(args.wind) if args.wind else (0.0, 0.0, 0.0),
+    )
+    print(f"simulating {mission.name} ({args.fidelity} fidelity, {setup.saturators or mission.gains.saturators} saturators)")
+    show = _progress_printer()
+    started = time.monotonic()
+    result = simulate(mission, setup, progress=show)
+    show.done()
+    wall = time.monotonic() - started
+    report = dict(result.report, wall_time_s=round(wall, 3))
+    log_obj = FlightLog(result.meta, result.columns)
+    if args.log:
+        with FlightLogWriter(args.log, result.meta) as w:
+            for row in result.rows:
+                w.append(row)
+        print(f"log: {args.log}")
+    print_summary(report)
+    _write_outputs(log_obj, report, args)
+    return 0
+
+
+def cmd_check(args) -> int:
+    from companion.mission import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    n = len(mission.obstacles)
+    print(f"{args.mission}: ok ({mission.name}: {type(mission.path).__name__}, {n} obstacle{'s' if n != 1 else ''}, "
+          f"speed {mission.speed_m_s} m/s, altitude {mission.altitude_m} m)")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from companion import plots
+    from companion.flightlog import read_flight_log
+    from companion.report import Status, flight_report
+
+    log_obj = read_flight_log(args.log)
+    out = args.out or str(Path(args.log).with_suffix("")) + "_plots"
+    for p in plots.write_figures(log_obj, out):
+        print(f"figure: {p}")
+    if len(log_obj):
+        report = flight_report(log_obj.columns, Status(log_obj.meta.get("status", "incomplete")))
+        print_summary(report)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description="flowpilot companion: velocity-field guidance over MAVLink")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="fly a mission's follow phase offline against the plant")
+    s.add_argument("mission", help="mission YAML file")
+    s.add_argument("--fidelity", choices=("paper", "autopilot"), default="paper",
+                   help="paper: torques straight into the body; autopilot: attitude setpoints through an emulated ArduCopter attitude loop")
+    s.add_argument("--saturators", type=int, choices=(3, 4), help="override the mission's nested-saturation order")
+    s.add_argument("--duration", type=float, metavar="S", help="fly S seconds instead of the mission's end condition")
+    s.add_argument("--field", choices=("default", "published"), help="override the mission's field options")
+    s.add_argument("--wind", type=float, nargs=3, metavar=("N", "E", "D"), help="steady wind, NED m/s")
+    s.add_argument("--report", metavar="FILE.json", help="write the JSON report")
+    s.add_argument("--plot", metavar="DIR", help="write the figures into DIR")
+    s.add_argument("--log", metavar="FILE.csv", help="write the controller log")
+    s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("check", help="validate a mission file")
+    c.add_argument("mission")
+    c.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("plot", help="draw the figures of a flight log")
+    p.add_argument("log", help="a flowpilot CSV log")
+    p.add_argument("--out", metavar="DIR", help="directory for the figures (default: next to the log)")
+    p.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""The flight report: figures of merit computed from a flight log's columns.
+
+The same function serves ``companion simulate`` and ``companion fly``; times are seconds from
+the first logged tick of the follow phase.  Definitions:
+
+``t_velocity_settled_s``        speed error < 0.01 m/s from then on (None: never)
+``t_velocity_converged_s``      the first time the speed error fell below 0.01 m/s
+``max_speed_error_after_settled_m_s``  the largest speed error after ``t_velocity_converged_s``:
+                                 the "humps" of the paper's Fig. 8 (after the first settling, which
+                                 is when the paper says the field is reached)
+``t_path_settled_s``            position error < 0.05 m from then on
+``t_path_within_0_5m_s``        position error < 0.5 m from then on
+``final_speed_m_s``             horizontal ground speed at the last tick
+``min_clearance_m``             closest approach to an obstacle's real wall (not the margin),
+                                negative inside; None without obstacles
+``collided``                    min_clearance_m < 0
+``max_tilt_deg``                largest tilt of the body z axis from the vertical
+``completed``                   the follow phase reached its end condition with status ``completed``
+
+The speed error is |v_xy - Kv V| (eq. 15's [e_x', e_y']); the position error is the distance to the
+closest point of the path (eq. 27's xi-tilde).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+
+import numpy as np
+
+
+class Status(str, enum.Enum):
+    """How a flight ended."""
+
+    COMPLETED = "completed"  # end condition reached
+    COLLIDED = "collided"  # entered an obstacle (the flight went on: obstacles are virtual)
+    DIVERGED = "diverged"  # left the fence or produced a non-finite state; stopped
+    FAILSAFE = "failsafe"  # a failsafe ended the follow phase
+    STOOD_DOWN = "stood_down"  # the pilot took control
+    INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
+    INCOMPLETE = "incomplete"  # ended (duration) before the end condition
+
+
+SPEED_SETTLED_M_S = 0.01
+PATH_SETTLED_M = 0.05
+PATH_NEAR_M = 0.5
+
+
+def settled_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    """First time after which err < threshold holds to the end; None if it does not hold at the
+    last sample."""
+    if len(t) == 0:
+        return None
+    bad = np.nonzero(~(err < threshold))[0]
+    if len(bad) == 0:
+        return float(t[0])
+    last = bad[-1]
+    return None if last + 1 >= len(t) else float(t[last + 1])
+
+
+def first_time_below(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
+    idx = np.nonzero(err < threshold)[0]
+    return float(t[idx[0]]) if len(idx) else None
+
+
+def _maybe(x: float | None, ndigits: int = 4) -> float | None:
+    if x is None or not math.isfinite(x):
+        return None
+    return round(float(x), ndigits)
+
+
+def flight_report(columns: dict, status: Status | str, extra: dict | None = None) -> dict:
+    """Report of the follow phase of a flight from its log columns (see module docstring)."""
+    phase = columns["phase"]
+    follow = np.array([p == "follow" for p in phase], dtype=bool)
+    t_all = columns["t_s"]
+    t = t_all[follow]
+    t = t - t[0] if len(t) else t
+    speed_err = columns["speed_error_m_s"][follow]
+    path_err = columns["path_error_m"][follow]
+    clearance = columns["clearance_m"][follow]
+    t_conv = first_time_below(t, speed_err, SPEED_SETTLED_M_S)
+    if t_conv is not None:
+        after = speed_err[t >= t_conv]
+        max_after = float(after.max()) if len(after) else None
+    else:
+        max_after = None
+    has_obstacles = bool(np.any(np.isfinite(clearance)))
+    min_clearance = float(np.nanmin(clearance)) if has_obstacles else None
+    speed = np.hypot(columns["vel_east_m_s"][follow], columns["vel_north_m_s"][follow])
+    status = Status(status)
+    report = {
+        "status": status.value,
+        "completed": status == Status.COMPLETED,
+        "duration_s": _maybe(float(t[-1]) if len(t) else 0.0, 3),
+        "t_velocity_settled_s": _maybe(settled_time(t, speed_err, SPEED_SETTLED_M_S), 3),
+        "t_velocity_converged_s": _maybe(t_conv, 3),
+        "t_path_settled_s": _maybe(settled_time(t, path_err, PATH_SETTLED_M), 3),
+        "t_path_within_0_5m_s": _maybe(settled_time(t, path_err, PATH_NEAR_M), 3),
+        "final_speed_m_s": _maybe(float(speed[-1]) if len(speed) else None),
+        "max_speed_error_after_settled_m_s": _maybe(max_after),
+        "final_path_error_m": _maybe(float(path_err[-1]) if len(path_err) else None),
+        "min_clearance_m": _maybe(min_clearance),
+        "collided": bool(min_clearance is not None and min_clearance < 0.0),
+        "max_tilt_deg": _maybe(float(np.max(columns["tilt_deg"][follow])) if len(t) else None, 3),
+        "max_speed_m_s": _maybe(float(np.max(speed)) if len(speed) else None),
+        "ticks": int(len(t)),
+    }
+    if report["collided"] and status == Status.COMPLETED:
+        report["status"] = Status.COLLIDED.value
+        report["completed"] = False
+    if extra:
+        report.update(extra)
+    return report
