@@ -96,6 +96,7 @@ def cmd_simulate(args) -> int:
         duration_s=args.duration,
         field_options=options,
         wind_ned_m_s=tuple(args.wind) if args.wind else (0.0, 0.0, 0.0),
+        observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
     )
     print(f"simulating {mission.name} ({args.fidelity} fidelity, {setup.saturators or mission.gains.saturators} saturators)")
     show = _progress_printer()
@@ -156,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--saturators", type=int, choices=(3, 4), help="override the mission's nested-saturation order")
     s.add_argument("--duration", type=float, metavar="S", help="fly S seconds instead of the mission's end condition")
     s.add_argument("--field", choices=("default", "published"), help="override the mission's field options")
+    s.add_argument("--law", choices=("default", "published"),
+                   help="published: the paper's law exactly (no disturbance observer); default: the mission's")
     s.add_argument("--wind", type=float, nargs=3, metavar=("N", "E", "D"), help="steady wind, NED m/s")
     s.add_argument("--report", metavar="FILE.json", help="write the JSON report")
     s.add_argument("--plot", metavar="DIR", help="write the figures into DIR")

@@ -32,12 +32,14 @@ Each obstacle bends the field left by the previous ones (eqs. 40-45), furthest f
 the order the obstacles were given.  :class:`FieldOptions` holds the improvements on the published
 field, each a named option; ``FieldOptions.published()`` is the field exactly as published.
 
-``vortex``     a tangential term ``vortex * sense * (r/rho)^2 * perp(xi)/|xi|`` added to each
-               obstacle's evasive field (a line vortex of strength decaying like the doublet).  It
-               has no normal component, so the wall condition holds; for 0 < vortex < 2 it moves
-               both stagnation points of each cylinder off the axis of the incoming flow, so an
-               exactly head-on approach is turned to one side instead of being led into the
-               upstream stagnation point.  ``sense`` is the obstacle's (default: the path's
+``vortex``     a tangential term ``vortex * sense * (r/rho)^4 * perp(xi)/|xi|`` added to each
+               obstacle's evasive field: a circulation equal to ``vortex`` at the wall that fades
+               within a few radii.  It has no normal component, so the wall condition holds; for
+               0 < vortex < 2 it moves both stagnation points of each cylinder off the axis of the
+               incoming flow (to sin(theta) = -vortex/2 on the wall), so an exactly head-on
+               approach is turned to one side instead of being led into the upstream stagnation
+               point, and no closed streamline appears (at 2 and above one would: the vehicle could
+               circle the obstacle for ever).  ``sense`` is the obstacle's (default: the path's
                direction of travel).
 ``margin_m``   the field treats each obstacle as larger by this much (clearance for tracking error).
 ``smooth_blend`` replaces F2 = 1 - tanh(gamma |s| / 2), whose kink at s = 0 makes the second
@@ -213,7 +215,7 @@ class FieldOptions:
     @classmethod
     def default(cls) -> "FieldOptions":
         """flowpilot's default; the README compares it with the published field."""
-        return cls(vortex=1.0, margin_m=0.0, smooth_blend=False)
+        return cls(vortex=1.5, margin_m=0.5, smooth_blend=False)
 
 
 @dataclass(frozen=True)
@@ -261,7 +263,9 @@ def _evade(v, cx, cy, radius, sense, vortex, p):
         xv = jets.dot2(xi, v)
         vev = jets.scale2(a + jets.constant(1.0, n), v) - jets.scale2(jets.div(jets.mul(a, xv), rho2) * 2.0, xi)
         if vortex != 0.0:
-            vev = vev + jets.scale2(a * (vortex * sense), jets.perp2(xi_hat))
+            # (r/rho)^4: as strong as the doublet at the wall, gone within a few radii (a slower
+            # (r/rho)^2 decay bent the field near obstacles beside the path twice as much)
+            vev = vev + jets.scale2(jets.mul(a, a) * (vortex * sense), jets.perp2(xi_hat))
     else:
         nv = jets.dot2(xi_hat, v)
         vev = (v - jets.scale2(nv, xi_hat)) * 2.0 + jets.scale2(

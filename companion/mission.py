@@ -38,8 +38,8 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       speed_m_s: 2.0                # Kv of eq. (37), > 0, <= limits.speed_max_m_s
       variant: default              # default (FieldOptions.default()) | published
                                     # (FieldOptions.published(), the field exactly as in the paper)
-      vortex: 1.0                   # overrides of the variant's options (values shown: those of
-      margin_m: 0.0                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
+      vortex: 1.5                   # overrides of the variant's options (values shown: those of
+      margin_m: 0.5                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
       smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false
     obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
     # obstacles:
@@ -63,7 +63,13 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       climb_rate_max_m_s: 2.5       # > 0
       tilt_rate_max_rad_s: 10       # feed-forward guards (ReferenceLimits), > 0
       tilt_accel_max_rad_s2: 100
+      observer_bandwidth_rad_s: 3   # disturbance observer, >= 0; 0 = the law exactly as published
       rate_hz: 50                   # control rate, 5..400
+    vehicle:                        # what the law knows of the vehicle (VehicleModel)
+      mass_kg: 1.5                  # > 0; with inertia_kg_m2, used by the torque output only
+      inertia_kg_m2: [0.029125, 0.029125, 0.055225]
+      drag_per_s: 0.0               # linear horizontal drag D >= 0: D = g tan(tilt) / speed in a
+      drag_quadratic_per_m: 0.0     #   steady flight; quadratic body drag C >= 0
     limits:
       angle_max_deg: 30             # lean limit (ArduCopter ANGLE_MAX), 5..80
       speed_max_m_s: 5              # > 0
@@ -148,6 +154,11 @@ from companion.frames import (
 )
 
 
+# The disturbance observer's default bandwidth: simulation against the emulated autopilot shows it
+# stable up to about 5 rad/s, so 3 leaves a margin (the README has the numbers).
+DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
+
+
 @dataclass(frozen=True)
 class Fence:
     """Inclusion cylinder around home (radius, ceiling) and the circular exclusion zones a
@@ -199,6 +210,8 @@ class Mission:
     gains: SaturationGains = field(default_factory=SaturationGains)
     hold: HoldGains = field(default_factory=HoldGains)
     reference_limits: ReferenceLimits = field(default_factory=ReferenceLimits)
+    observer_bandwidth_rad_s: float = DEFAULT_OBSERVER_BANDWIDTH_RAD_S
+    vehicle: VehicleModel = field(default_factory=VehicleModel)
     control_rate_hz: float = 50.0
     limits: Limits = field(default_factory=Limits)
     end: EndCondition = field(default_factory=EndCondition)
@@ -235,7 +248,8 @@ class Mission:
             limits=self.reference_limits,
             hover_thrust_norm=hover_thrust_norm,
             output=output,
-            vehicle=vehicle if vehicle is not None else VehicleModel(),
+            vehicle=vehicle if vehicle is not None else self.vehicle,
+            observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
         )
 
 
@@ -278,6 +292,7 @@ _TOP_KEYS = (
     "field",
     "obstacles",
     "control",
+    "vehicle",
     "limits",
     "end",
 )
@@ -302,7 +317,8 @@ _SATURATION_KEYS = (
 )
 _HOLD_KEYS = ("kp_z_per_s2", "kv_z_per_s", "kp_yaw_per_s2", "kv_yaw_per_s", "climb_rate_max_m_s")
 _REFERENCE_KEYS = ("tilt_rate_max_rad_s", "tilt_accel_max_rad_s2")
-_CONTROL_KEYS = ("saturators", *_SATURATION_KEYS, *_HOLD_KEYS, *_REFERENCE_KEYS, "rate_hz")
+_CONTROL_KEYS = ("saturators", *_SATURATION_KEYS, *_HOLD_KEYS, *_REFERENCE_KEYS, "observer_bandwidth_rad_s", "rate_hz")
+_VEHICLE_KEYS = ("mass_kg", "inertia_kg_m2", "drag_per_s", "drag_quadratic_per_m")
 _LIMITS_KEYS = ("angle_max_deg", "speed_max_m_s", "min_clearance_m", "telemetry_timeout_s", "fence")
 _FENCE_KEYS = ("radius_m", "alt_max_m")
 _END_KEYS = ("laps", "time_s", "action")
@@ -499,6 +515,17 @@ class _Map:
     def number(self, key: str, default: Any = _REQUIRED, **spec: Any) -> float | None:
         node, value = self._get(key, default, _range_text(**spec))
         return value if node is None else _number(self.file, node, self.path(key), **spec)
+
+    def number_list(self, key: str, default: Any, count: int, **spec: Any) -> tuple[float, ...] | None:
+        """A list of exactly ``count`` numbers, each checked against ``spec``."""
+        node, value = self._get(key, default, f"a list of {count} numbers")
+        if node is None:
+            return value
+        if not isinstance(node, SequenceNode) or len(node.value) != count:
+            self.file.report(_line(node), self.path(key), f"expected a list of {count} numbers, got {_describe(node)}")
+            return None
+        values = [_number(self.file, n, f"{self.path(key)}[{i}]", **spec) for i, n in enumerate(node.value)]
+        return None if None in values else tuple(values)
 
     def boolean(self, key: str, default: Any = _REQUIRED) -> bool | None:
         node, value = self._get(key, default, "true or false")
@@ -892,18 +919,34 @@ def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | 
     return {k: m.number(k, getattr(defaults, k), unit=_unit_of(k), lo=0.0, lo_open=True) for k in keys}
 
 
-def _read_control(cm: _Map) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None]:
+def _read_control(
+    cm: _Map,
+) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None]:
     saturation = _positive(cm, _SATURATION_KEYS, SaturationGains())
     saturation["saturators"] = cm.choice("saturators", _SATURATORS, SaturationGains().saturators)
     hold = _positive(cm, _HOLD_KEYS, HoldGains())
     reference = _positive(cm, _REFERENCE_KEYS, ReferenceLimits())
+    observer = cm.number(
+        "observer_bandwidth_rad_s", DEFAULT_OBSERVER_BANDWIDTH_RAD_S, unit="rad/s (0 = off)", lo=0.0, hi=20.0
+    )
     rate = cm.number("rate_hz", 50.0, unit="Hz", lo=5.0, hi=400.0)
     return (
         None if None in saturation.values() else SaturationGains(**saturation),
         None if None in hold.values() else HoldGains(**hold),
         None if None in reference.values() else ReferenceLimits(**reference),
+        observer,
         rate,
     )
+
+
+def _read_vehicle(vm: _Map) -> VehicleModel | None:
+    d = VehicleModel()
+    mass = vm.number("mass_kg", d.mass_kg, unit="kg", lo=0.0, lo_open=True)
+    inertia = vm.number_list("inertia_kg_m2", d.inertia_kg_m2, 3, unit="kg m^2 (x, y, z)", lo=0.0, lo_open=True)
+    drag = vm.number("drag_per_s", d.drag_per_s, unit="1/s", lo=0.0)
+    drag2 = vm.number("drag_quadratic_per_m", d.drag_quadratic_per_m, unit="1/m", lo=0.0)
+    parts = (mass, inertia, drag, drag2)
+    return None if None in parts else VehicleModel(mass, tuple(inertia), drag, drag2)
 
 
 def _read_limits(lm: _Map) -> Limits | None:
@@ -994,7 +1037,9 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     fm = read.field_map = top.section("field", _FIELD_KEYS)
     gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
     cm = top.section("control", _CONTROL_KEYS)
-    gains, hold, reference, rate = _read_control(cm) if cm is not None else (None, None, None, None)
+    gains, hold, reference, observer, rate = _read_control(cm) if cm is not None else (None,) * 5
+    vm = top.section("vehicle", _VEHICLE_KEYS)
+    vehicle = _read_vehicle(vm) if vm is not None else None
     lm = top.section("limits", _LIMITS_KEYS)
     limits = _read_limits(lm) if lm is not None else None
     end = _read_end(top, read)
@@ -1016,6 +1061,8 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         gains=gains,
         hold=hold,
         reference_limits=reference,
+        observer_bandwidth_rad_s=observer,
+        vehicle=vehicle,
         control_rate_hz=rate,
         limits=limits,
         end=end,
@@ -1064,7 +1111,9 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
     margin = mission.field_options.margin_m
     keep = max(margin, mission.limits.min_clearance_m)
     keep_source = "field.margin_m" if margin >= mission.limits.min_clearance_m else "limits.min_clearance_m"
-    keep_text = f"radius + {keep_source} {keep:g} m" if keep > 0 else "radius"
+
+    def keep_text(o: Obstacle) -> str:
+        return f"radius {o.radius_m:g} m + {keep_source} {keep:g} m" if keep > 0 else f"radius {o.radius_m:g} m"
     start = mission.start_enu_m
     path = mission.path
     circle = path if isinstance(path, CirclePath) else None
@@ -1077,7 +1126,7 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
             file.report(
                 read.top.key_line("start"),
                 "start",
-                f"is inside {p.label}: {distance:.3g} m from its centre, less than its {keep_text} = "
+                f"is inside {p.label}: {distance:.3g} m from its centre, less than its {keep_text(o)} = "
                 f"{o.radius_m + keep:.3g} m; start outside every obstacle",
             )
     if circle is not None and math.dist(start, circle.centre_enu_m) < _CENTRE_TOLERANCE_M:
@@ -1102,7 +1151,7 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
                 p.line,
                 p.field,
                 f"{path_text} passes {distance:.3g} m from this obstacle's centre, inside its "
-                f"{keep_text} = {o.radius_m + keep:.3g} m: the path must stay clear of every "
+                f"{keep_text(o)} = {o.radius_m + keep:.3g} m: the path must stay clear of every "
                 "obstacle; move or shrink the obstacle, or move the path",
             )
 

@@ -43,7 +43,8 @@ FIDELITIES = ("paper", "autopilot")
 @dataclass(frozen=True)
 class SimulationSetup:
     """How to fly a mission offline.  ``duration_s`` replaces the mission's end condition;
-    ``saturators`` and ``field_options`` override the mission's."""
+    ``saturators``, ``field_options`` and ``observer_bandwidth_rad_s`` (0: the law as published)
+    override the mission's."""
 
     fidelity: str = "paper"
     saturators: int | None = None
@@ -54,7 +55,6 @@ class SimulationSetup:
     attitude: AttitudeControllerParams | None = None
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     observer_bandwidth_rad_s: float | None = None
-    drag_per_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.fidelity not in FIDELITIES:
@@ -92,15 +92,19 @@ def simulate(
     simulated second."""
     quad = _airframe(setup)
     output = "torque" if setup.fidelity == "paper" else "attitude"
+    # The torque output needs the plant's own mass and inertia; the drag model is the mission's,
+    # except in paper fidelity, whose drag-free model (the paper's) must be matched by none.
+    model = mission.vehicle
+    vehicle = VehicleModel(
+        quad.mass_kg,
+        tuple(quad.inertia_frd_kg_m2),
+        0.0 if setup.fidelity == "paper" else model.drag_per_s,
+        0.0 if setup.fidelity == "paper" else model.drag_quadratic_per_m,
+    )
     config = mission.controller_config(
         output=output,
         hover_thrust_norm=quad.hover_thrust_norm,
-        vehicle=VehicleModel(
-            quad.mass_kg,
-            tuple(quad.inertia_frd_kg_m2),
-            quad.linear_drag_per_s if setup.drag_per_s is None else setup.drag_per_s,
-            quad.quadratic_drag_per_m if setup.drag_per_s is None else 0.0,
-        ),
+        vehicle=vehicle,
         saturators=setup.saturators,
         field_options=setup.field_options,
     )

@@ -1,7 +1,9 @@
-# Three virtual obstacles beside the approach to the circle of Sec. 6.2 (Fig. 4 and 7 of
-# Rascon-Enriquez et al. 2020 show them but give no coordinates; these are placeholders to tune).
-description: Sec. 6.2 obstacles, positions read off Fig. 4 approximately
+# Three virtual obstacles beside the approach to the circle of Sec. 6.2 (Rascon-Enriquez et al.
+# 2020).  Fig. 4 and 7 show three obstacles near the straight approach from (0, 0) but give no
+# coordinates; these positions, 3 to 4 m to either side of that approach, reproduce what Sec. 6.2
+# reports (the same convergence as without obstacles, small humps in the speed error).
+description: Sec. 6.2 obstacles, beside the approach from (0, 0) to the circle
 obstacles:
-  - {name: A, centre: {east_m: 10, north_m: 11}, radius_m: 2}
-  - {name: B, centre: {east_m: 18, north_m: 10}, radius_m: 2}
-  - {name: C, centre: {east_m: 27, north_m: 23}, radius_m: 2}
+  - {name: A, centre: {east_m: 4, north_m: 8}, radius_m: 2}
+  - {name: B, centre: {east_m: 16, north_m: 8}, radius_m: 2}
+  - {name: C, centre: {east_m: 22, north_m: 20}, radius_m: 2}

@@ -25,6 +25,9 @@ control:                        # Table 1
   b3_rad_s2: 0.4
   b4_rad_s2: 0.8
   rate_hz: 50
+vehicle:                        # what the law knows of the vehicle: here the IRIS of the built-in
+  drag_per_s: 0.37              #   simulator (sim.params: rotor drag 4 c w_hover / m = 0.37 1/s,
+  drag_quadratic_per_m: 0.022   #   body drag c_x / m = 0.022 1/m); for your vehicle D = g tan(tilt) / speed
 limits:
   angle_max_deg: 30
   speed_max_m_s: 3

@@ -105,9 +105,9 @@ def test_paper_obstacles_reads_the_fig4_obstacle_file():
     assert m.path == load_mission(MISSIONS / "paper_circle.yaml").path
     assert m.obstacles == load_obstacles(MISSIONS / "obstacles_fig4.yaml")
     assert [(o.name, o.centre_enu_m, o.radius_m) for o in m.obstacles] == [
-        ("A", (10.0, 11.0), 2.0),
-        ("B", (18.0, 10.0), 2.0),
-        ("C", (27.0, 23.0), 2.0),
+        ("A", (4.0, 8.0), 2.0),
+        ("B", (16.0, 8.0), 2.0),
+        ("C", (22.0, 20.0), 2.0),
     ]
 
 
@@ -636,7 +636,7 @@ def test_circle_path_passing_inside_an_obstacle(tmp_path):
         f"{path}:{line_of(path, 'circle:')}",
         "1 m from this obstacle's centre",
     )
-    assert "radius = 2 m" in text
+    assert "radius 2 m + field.margin_m 0.5 m = 2.5 m" in text  # the default field's margin
 
 
 def test_circle_path_inside_an_obstacle_margin(tmp_path):
@@ -668,7 +668,8 @@ def test_overlapping_obstacles(tmp_path):
         "obstacles:\n  - {name: A, centre: {east_m: 10, north_m: 0}, radius_m: 2}\n"
         "  - {name: B, centre: {east_m: 13, north_m: 0}, radius_m: 1.5}\nend:",
     )
-    reported(path, line_of(path, "name: B"), "obstacles[1]", "overlaps obstacles[0] 'A'", "3 m apart", "3.5 m")
+    # radii 2 + 1.5 and the default field's margin of 0.5 m on each
+    reported(path, line_of(path, "name: B"), "obstacles[1]", "overlaps obstacles[0] 'A'", "3 m apart", "4.5 m")
 
 
 def test_obstacles_overlapping_only_through_the_margin(tmp_path):
@@ -676,7 +677,7 @@ def test_obstacles_overlapping_only_through_the_margin(tmp_path):
         "obstacles:\n  - {name: A, centre: {east_m: 10, north_m: 0}, radius_m: 1.5}\n"
         "  - {name: B, centre: {east_m: 13.5, north_m: 0}, radius_m: 1.5}\nend:"
     )
-    assert load_mission(base_with(tmp_path, "end:", obstacles, "apart.yaml")).obstacles
+    assert load_mission(base_with(tmp_path, "end:", "  margin_m: 0\n" + obstacles, "apart.yaml")).obstacles
     path = base_with(tmp_path, "end:", "  margin_m: 0.3\n" + obstacles)
     reported(path, line_of(path, "name: B"), "obstacles[1]", "overlaps", "field.margin_m")
 
@@ -823,3 +824,35 @@ def test_any_corrupted_value_gives_a_mission_or_a_mission_error(tmp_path, garbag
                 assert problem.file == str(path)
                 assert 1 <= problem.line <= len(lines) + 1
                 assert problem.field and problem.message
+
+
+# --- observer and vehicle sections ----------------------------------------------------------------
+
+
+def test_observer_and_vehicle_sections_load(tmp_path):
+    f = tmp_path / "m.yaml"
+    f.write_text(
+        "start: {east_m: 0, north_m: 0}\naltitude_m: 10\n"
+        "path: {circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}}\n"
+        "control: {observer_bandwidth_rad_s: 0}\n"
+        "vehicle: {mass_kg: 1.2, inertia_kg_m2: [0.01, 0.02, 0.03], drag_per_s: 0.3, drag_quadratic_per_m: 0.02}\n"
+    )
+    m = load_mission(f)
+    assert m.observer_bandwidth_rad_s == 0.0
+    assert m.vehicle.mass_kg == 1.2 and m.vehicle.inertia_kg_m2 == (0.01, 0.02, 0.03)
+    cfg = m.controller_config("attitude")
+    assert cfg.vehicle.drag_per_s == 0.3 and cfg.observer_bandwidth_rad_s == 0.0
+
+
+def test_vehicle_inertia_must_be_three_numbers(tmp_path):
+    f = tmp_path / "m.yaml"
+    f.write_text(
+        "start: {east_m: 0, north_m: 0}\naltitude_m: 10\n"
+        "path: {circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}}\n"
+        "vehicle:\n  inertia_kg_m2: [0.01, 0.02]\n  drag_per_s: -1\n"
+    )
+    with pytest.raises(MissionError) as e:
+        load_mission(f)
+    text = str(e.value)
+    assert "m.yaml:5: vehicle.inertia_kg_m2: expected a list of 3 numbers" in text
+    assert "m.yaml:6: vehicle.drag_per_s" in text

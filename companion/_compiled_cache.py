@@ -1,0 +1,38 @@
+"""Where numba keeps the compiled kernels of flowpilot.
+
+numba's on-disk cache is keyed by the source file of each compiled function only, so a kernel
+that inlines a kernel of another module (the control tick inlines the field, the attitude
+controller inlines the plant) would keep running stale code after that other module changed.
+flowpilot therefore puts its cache in a directory named by a hash of all its compiled sources:
+any change to any of them starts a fresh cache.  A ``NUMBA_CACHE_DIR`` set by the user wins.
+
+Imported (for its effect) by ``companion/__init__.py`` and ``sim/__init__.py`` before numba.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+_PACKAGES = ("companion", "sim")
+
+
+def _sources_digest() -> str:
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for package in _PACKAGES:
+        for path in sorted((root / package).glob("*.py")):
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def configure() -> None:
+    if "NUMBA_CACHE_DIR" in os.environ:
+        return
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = str(base / "flowpilot-numba" / _sources_digest())
+
+
+configure()
