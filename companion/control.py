@@ -122,6 +122,9 @@ class VehicleModel:
     inertia_kg_m2: tuple[float, float, float] = (0.029125, 0.029125, 0.055225)
     drag_per_s: float = 0.0
     drag_quadratic_per_m: float = 0.0
+    # The torque output never asks more angular acceleration than this (roll, pitch, yaw; rad/s^2):
+    # ArduCopter's ATC_ACCEL_R/P/Y_MAX of the 3DR IRIS+ parameter file, 108000 and 18000 cdeg/s^2.
+    angular_accel_max_rad_s2: tuple[float, float, float] = (18.85, 18.85, 3.14)
 
 
 @dataclass(frozen=True)
@@ -237,7 +240,7 @@ class ControlOutput:
 # packed configuration
 (C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
  C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
- C_HEADING, C_KV, C_SIZE) = range(30)
+ C_HEADING, C_KV, C_AMAX, C_SIZE) = (*range(29), 29, 32)
 # packed law state
 L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_SIZE = 0, 2, 4, 6, 9, 12, 15, 16, 18
 
@@ -498,6 +501,8 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
         # applied to the jerk g t_c'
         drag_jerk = _drag(c, vel[:2], g * t_dot_src)[1]
         alpha = _body_accel_for_tilt_accel(r, rate_flu, u - drag_jerk / g, yaw_accel)
+        for i in range(3):  # the vehicle's angular-acceleration limits
+            alpha[i] = min(max(alpha[i], -c[C_AMAX + i]), c[C_AMAX + i])
         j = np.array([c[C_JX], c[C_JY], c[C_JZ]])
         torque = j * alpha + _cross(rate_flu, j * rate_flu)
         thrust_n = c[C_MASS] * g * thrust_per_weight
@@ -530,6 +535,7 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
     c[C_MASS] = v.mass_kg
     c[C_JX], c[C_JY], c[C_JZ] = v.inertia_kg_m2
     c[C_DRAG], c[C_DRAG2] = v.drag_per_s, v.drag_quadratic_per_m
+    c[C_AMAX : C_AMAX + 3] = v.angular_accel_max_rad_s2
     c[C_OBS] = config.observer_bandwidth_rad_s
     c[C_ALT] = config.altitude_m
     c[C_HEADING] = config.heading_enu_rad

@@ -140,8 +140,15 @@ def simulate(
             status = Status.COMPLETED
             break
         p = state.pos_enu_m
-        if not np.all(np.isfinite(p)) or math.hypot(p[0], p[1]) > fence.radius_m or p[2] > fence.alt_max_m:
-            status = Status.DIVERGED
+        command_finite = np.all(np.isfinite(out.torque_flu_n_m)) and np.all(np.isfinite(out.quat_ned_frd))
+        if (
+            not command_finite
+            or not np.all(np.isfinite(p))
+            or math.hypot(p[0], p[1]) > fence.radius_m
+            or p[2] > fence.alt_max_m
+            or p[2] < 0.0
+        ):
+            status = Status.DIVERGED  # left the fence, hit the ground, or the command stopped being finite
             break
         if setup.fidelity == "paper":
             cmd = WrenchCommand(out.thrust_n, frames.frd_from_flu(out.torque_flu_n_m))

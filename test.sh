@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Runs flowpilot's test suite; creates .venv and installs everything on first use.
+#   ./test.sh [pytest arguments]
+set -euo pipefail
+cd "$(dirname "$0")"
+. ./scripts/env.sh
+exec python -m pytest -q "$@"
