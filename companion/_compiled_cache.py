@@ -28,6 +28,12 @@ def _sources_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def is_warm() -> bool:
+    """Whether compiled kernels for these sources are already on disk."""
+    d = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
+    return d.is_dir() and any(d.rglob("*.nbi"))
+
+
 def configure() -> None:
     if "NUMBA_CACHE_DIR" in os.environ:
         return

@@ -98,6 +98,10 @@ def cmd_simulate(args) -> int:
         wind_ned_m_s=tuple(args.wind) if args.wind else (0.0, 0.0, 0.0),
         observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
     )
+    from companion import _compiled_cache
+
+    if not _compiled_cache.is_warm():
+        print("compiling the guidance and plant kernels (once after an install or an update, about a minute)")
     print(f"simulating {mission.name} ({args.fidelity} fidelity, {setup.saturators or mission.gains.saturators} saturators)")
     show = _progress_printer()
     started = time.monotonic()

@@ -119,15 +119,20 @@ def plot_errors(log: FlightLog, path: Path) -> None:
     t, follow = _follow_time(log)
     c = log.columns
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    a1.plot(t, c["path_error_m"][follow], color="tab:blue")
-    a1.axhline(0.5, color="0.6", ls=":", lw=1)
-    a1.axhline(0.05, color="0.6", ls="--", lw=1)
+    floor = 1e-4  # errors are >= 0; a log axis shows both the approach and the settled tail
+    a1.plot(t, np.maximum(c["path_error_m"][follow], floor), color="tab:blue")
+    a1.axhline(0.5, color="0.6", ls=":", lw=1, label="0.5 m")
+    a1.axhline(0.05, color="0.6", ls="--", lw=1, label="0.05 m")
     a1.set(ylabel="position error (m)", title="Position error |xi~| and speed error |[e_x', e_y']|")
-    a1.set_yscale("symlog", linthresh=0.1)
-    a2.plot(t, c["speed_error_m_s"][follow], color="tab:red")
-    a2.axhline(0.01, color="0.6", ls="--", lw=1)
-    a2.set_yscale("symlog", linthresh=0.02)
-    a2.set(xlabel="time (s)", ylabel="speed error (m/s)")
+    a1.set_yscale("log")
+    a1.set_ylim(bottom=floor)
+    a1.legend(fontsize=8, loc="upper right")
+    a2.plot(t, np.maximum(c["speed_error_m_s"][follow], floor), color="tab:red")
+    a2.axhline(0.01, color="0.6", ls="--", lw=1, label="0.01 m/s")
+    a2.set_yscale("log")
+    a2.set_ylim(bottom=floor)
+    a2.legend(fontsize=8, loc="upper right")
+    a2.set(xlabel="time since engagement (s)", ylabel="speed error (m/s)")
     for a in (a1, a2):
         a.grid(alpha=0.3)
     fig.tight_layout()
@@ -146,10 +151,12 @@ def plot_control(log: FlightLog, path: Path) -> None:
             axes[1].plot(t, c[f"z{k}_{axis}"][follow], color=colour, ls=ls, label=f"z{k} {axis}")
     for k in range(1, 5):
         active = np.maximum(c[f"sat{k}_east"][follow], c[f"sat{k}_north"][follow])
-        axes[2].fill_between(t, k - 0.4, k - 0.4 + 0.8 * active, step="post", color="tab:red", alpha=0.7)
+        axes[2].fill_between(t, k - 0.4, k + 0.4, where=active > 0.5, step="post", color="tab:red", alpha=0.7, lw=0)
     axes[0].set(ylabel="tilt t = b_xy/b_z")
     axes[1].set(ylabel="z values")
-    axes[2].set(ylabel="saturator clipping", xlabel="time (s)", yticks=[1, 2, 3, 4], ylim=(0.4, 4.6))
+    axes[2].set(ylabel="saturator clipping", xlabel="time since engagement (s)", yticks=[1, 2, 3, 4],
+                yticklabels=["s1", "s2", "s3", "s4"], ylim=(0.4, 4.6))
+    axes[2].grid(alpha=0.3)
     for a in axes[:2]:
         a.legend(fontsize=7, ncol=3)
         a.grid(alpha=0.3)
