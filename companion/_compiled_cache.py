@@ -3,8 +3,8 @@
 numba's on-disk cache is keyed by the source file of each compiled function only, so a kernel
 that inlines a kernel of another module (the control tick inlines the field, the attitude
 controller inlines the plant) would keep running stale code after that other module changed.
-flowpilot therefore puts its cache in a directory named by a hash of all its compiled sources:
-any change to any of them starts a fresh cache.  A ``NUMBA_CACHE_DIR`` set by the user wins.
+flowpilot therefore puts its cache in a directory named by a hash of all its modules that use
+numba: any change to any of them starts a fresh cache.  A ``NUMBA_CACHE_DIR`` set by the user wins.
 
 Imported (for its effect) by ``companion/__init__.py`` and ``sim/__init__.py`` before numba.
 """
@@ -23,8 +23,10 @@ def _sources_digest() -> str:
     h = hashlib.sha256()
     for package in _PACKAGES:
         for path in sorted((root / package).glob("*.py")):
-            h.update(path.name.encode())
-            h.update(path.read_bytes())
+            source = path.read_bytes()
+            if b"numba" in source and path.name != "_compiled_cache.py":  # the compiled modules
+                h.update(path.name.encode())
+                h.update(source)
     return h.hexdigest()[:16]
 
 
