@@ -132,7 +132,66 @@ def cmd_check(args) -> int:
     n = len(mission.obstacles)
     print(f"{args.mission}: ok ({mission.name}: {type(mission.path).__name__}, {n} obstacle{'s' if n != 1 else ''}, "
           f"speed {mission.speed_m_s} m/s, altitude {mission.altitude_m} m)")
+    if not args.connect:
+        return 0
+    import asyncio
+
+    from companion.app import Flight, FlyOptions
+
+    flight = Flight(mission, FlyOptions(connect=args.connect, backend=args.backend, check_only=True,
+                                        status_line=False, connect_timeout_s=args.timeout))
+    report = asyncio.run(flight.run())
+    if report.get("refused"):
+        print(f"{args.connect}: refused: {report['refused']}", file=sys.stderr)
+        return 3
+    print(f"{args.connect}: ok ({flight.pre.firmware}, thrust as {flight.pre.thrust_mode}, "
+          f"hover thrust {flight.pre.hover_thrust_norm:.3f})")
     return 0
+
+
+def cmd_fly(args) -> int:
+    import asyncio
+
+    from companion.app import Flight, FlyOptions
+    from companion.flightlog import FlightLog
+    from companion.mission import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    if args.takeoff and not args.arm:
+        print("--takeoff needs --arm: the companion takes off only when it also arms (asked explicitly)", file=sys.stderr)
+        return 2
+    options = FlyOptions(
+        connect=args.connect,
+        backend=args.backend,
+        arm=args.arm,
+        takeoff=args.takeoff,
+        log_dir=Path(args.log_dir),
+        report=Path(args.report) if args.report else None,
+        connect_timeout_s=args.timeout,
+        status_line=not args.quiet,
+    )
+    flight = Flight(mission, options)
+    report = asyncio.run(flight.run())
+    print_summary(report)
+    if flight.csv is not None:
+        print(f"log: {flight.csv_path}\ntlog: {flight.tlog_path}")
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"report: {args.report}")
+    if args.plot and flight.rows:
+        from companion import plots
+        from companion.flightlog import read_flight_log
+
+        for p in plots.write_figures(read_flight_log(flight.csv_path), args.plot):
+            print(f"figure: {p}")
+    if report.get("refused"):
+        return 3
+    return 0 if report.get("status") in ("completed",) else 1
 
 
 def cmd_plot(args) -> int:
@@ -170,9 +229,26 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log", metavar="FILE.csv", help="write the controller log")
     s.set_defaults(func=cmd_simulate)
 
-    c = sub.add_parser("check", help="validate a mission file")
+    c = sub.add_parser("check", help="validate a mission file (and, with --connect, against the vehicle)")
     c.add_argument("mission")
+    c.add_argument("--connect", metavar="URL", help="also check against the vehicle: home, position, fence, parameters")
+    c.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    c.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
     c.set_defaults(func=cmd_check)
+
+    f = sub.add_parser("fly", help="fly a mission over MAVLink")
+    f.add_argument("mission", help="mission YAML file")
+    f.add_argument("--connect", required=True, metavar="URL",
+                   help="autopilot connection: udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyAMA0,921600")
+    f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    f.add_argument("--arm", action="store_true", help="arm the vehicle (only with --takeoff; default: the pilot arms)")
+    f.add_argument("--takeoff", action="store_true", help="select GUIDED and take off to the mission altitude")
+    f.add_argument("--log-dir", default="logs", metavar="DIR", help="tlog, CSV log and progress (default logs/)")
+    f.add_argument("--report", metavar="FILE.json", help="write the JSON report (as simulate's)")
+    f.add_argument("--plot", metavar="DIR", help="write the figures of the flight into DIR")
+    f.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
+    f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
+    f.set_defaults(func=cmd_fly)
 
     p = sub.add_parser("plot", help="draw the figures of a flight log")
     p.add_argument("log", help="a flowpilot CSV log")

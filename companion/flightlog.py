@@ -181,6 +181,11 @@ class FlightLogWriter:
             self._file.flush()
             self._last_flush = now
 
+    def flush(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+            self._last_flush = time.monotonic()
+
     def close(self) -> None:
         if not self._file.closed:
             self._file.flush()

@@ -39,6 +39,7 @@ class Status(str, enum.Enum):
     STOOD_DOWN = "stood_down"  # the pilot took control
     INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
     INCOMPLETE = "incomplete"  # ended (duration) before the end condition
+    REFUSED = "refused"  # preflight refused to fly (no vehicle, or the vehicle does not fit)
 
 
 SPEED_SETTLED_M_S = 0.01

@@ -1,0 +1,188 @@
+"""Backends: how ``companion fly`` talks to the autopilot.  Both give the app the same face.
+
+:class:`PymavlinkBackend`  the sans-I/O :class:`~companion.mavlink_session.MavlinkSession` over a
+                           :mod:`~companion.link` transport: every packet is the companion's own.
+:class:`MavsdkBackend`     MAVSDK's native (v4) asyncio binding (:mod:`companion.mavsdk_backend`).
+
+The face (what :mod:`companion.app` uses):
+
+``await open(url)``                 open the link (no waiting for the vehicle)
+``await next_event()``              the next vehicle event (Heartbeat, Sample, ...), or None when the link closed
+``await request_streams(rate_hz)``  ask for the telemetry the loop needs at the control rate
+``await read_params(names)``        {name: value or None}
+``await set_mode(name)`` / ``arm()`` / ``takeoff(alt_m)``  True when the autopilot accepted it
+``send_attitude(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust)``  one setpoint, now
+``send_hold(time_boot_ms)``         one zero-velocity setpoint (the stream PX4 needs before OFFBOARD)
+``await stop_setpoints()``          make sure nothing keeps sending setpoints on our behalf
+``heartbeat()``                     the companion's own heartbeat
+``status``, ``counters``, ``on_packet`` (callback(bytes) for the tlog), ``await close()``
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.link import Transport, open_transport
+from companion.mavlink_session import CommandAck, MavlinkSession, ParamValue, VehicleStatus
+
+log = logging.getLogger(__name__)
+
+# The messages the control loop and the checks need, and the rates relative to the control rate.
+STREAMS = (
+    (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 1.0),
+    (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, 1.0),
+    (mavlink.MAVLINK_MSG_ID_HEARTBEAT, 0.2),  # mode changes seen within 0.1 s at 50 Hz
+    (mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 0.04),
+    (mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 0.04),
+    (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0.02),
+)
+
+
+class PymavlinkBackend:
+    name = "pymavlink"
+
+    def __init__(self, command_timeout_s: float = 1.0, retries: int = 3) -> None:
+        self.session = MavlinkSession()
+        self.status = VehicleStatus()
+        self.transport: Transport | None = None
+        self.command_timeout_s = command_timeout_s
+        self.retries = retries
+        self.on_packet = None  # callback(bytes) for every packet sent or received
+        self._events: asyncio.Queue = asyncio.Queue()
+        self._acks: dict[int, asyncio.Future] = {}
+        self._params: dict[str, asyncio.Future] = {}
+        self._reader: asyncio.Task | None = None
+
+    @property
+    def counters(self):
+        return self.session.counters
+
+    async def open(self, url: str) -> None:
+        self.transport = await open_transport(url)
+        self._reader = asyncio.create_task(self._read(), name="mavlink-reader")
+
+    async def _read(self) -> None:
+        assert self.transport is not None
+        while True:
+            data = await self.transport.recv()
+            if not data:
+                self._events.put_nowait(None)
+                return
+            events = self.session.receive(data)
+            if self.on_packet is not None:
+                for raw in self.session.take_raw():
+                    self.on_packet(raw)
+            else:
+                self.session.take_raw()
+            for event in events:
+                self.status.apply(event)
+                if isinstance(event, CommandAck):
+                    waiter = self._acks.get(event.command)
+                    if waiter is not None and not waiter.done():
+                        waiter.set_result(event)
+                elif isinstance(event, ParamValue):
+                    waiter = self._params.get(event.name)
+                    if waiter is not None and not waiter.done():
+                        waiter.set_result(event.value)
+                self._events.put_nowait(event)
+
+    async def next_event(self):
+        return await self._events.get()
+
+    def _send(self, packet: bytes) -> None:
+        if self.transport is not None and self.transport.send(packet) and self.on_packet is not None:
+            self.on_packet(packet)
+
+    def heartbeat(self) -> None:
+        self._send(self.session.encode_heartbeat())
+
+    async def _command(self, encode, command: int) -> bool:
+        """Send a command, resending up to `retries` times until a COMMAND_ACK arrives."""
+        loop = asyncio.get_running_loop()
+        for _ in range(self.retries):
+            waiter = loop.create_future()
+            self._acks[command] = waiter
+            self._send(encode())
+            try:
+                ack = await asyncio.wait_for(waiter, self.command_timeout_s)
+            except asyncio.TimeoutError:
+                continue
+            finally:
+                self._acks.pop(command, None)
+            return ack.accepted
+        return False
+
+    async def request_streams(self, rate_hz: float) -> bool:
+        ok = True
+        for message_id, share in STREAMS:
+            rate = max(rate_hz * share, 1.0)
+            accepted = await self._command(
+                lambda m=message_id, r=rate: self.session.encode_message_interval(m, r), mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+            )
+            ok = ok and accepted
+        return ok
+
+    async def request_home(self) -> bool:
+        return await self._command(
+            lambda: self.session.encode_request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION), mavlink.MAV_CMD_REQUEST_MESSAGE
+        )
+
+    async def read_params(self, names) -> dict:
+        loop = asyncio.get_running_loop()
+        out = {}
+        for name in names:
+            value = None
+            for _ in range(self.retries):
+                waiter = loop.create_future()
+                self._params[name] = waiter
+                self._send(self.session.encode_param_read(name))
+                try:
+                    value = await asyncio.wait_for(waiter, self.command_timeout_s)
+                    break
+                except asyncio.TimeoutError:
+                    continue
+                finally:
+                    self._params.pop(name, None)
+            out[name] = value
+        return out
+
+    async def set_mode(self, name: str) -> bool:
+        return await self._command(lambda: self.session.encode_set_mode(name), mavlink.MAV_CMD_DO_SET_MODE)
+
+    async def arm(self) -> bool:
+        return await self._command(lambda: self.session.encode_arm(True), mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+
+    async def takeoff(self, altitude_m: float) -> bool:
+        return await self._command(lambda: self.session.encode_takeoff(altitude_m), mavlink.MAV_CMD_NAV_TAKEOFF)
+
+    def send_attitude(self, time_boot_ms: int, quat_ned_frd, rate_frd_rad_s, thrust: float) -> None:
+        self._send(self.session.encode_attitude_target(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust))
+
+    def send_hold(self, time_boot_ms: int) -> None:
+        self._send(self.session.encode_position_hold_velocity(time_boot_ms))
+
+    async def stop_setpoints(self) -> None:
+        """Nothing to stop: this backend sends a setpoint only when the app asks for one."""
+
+    async def close(self) -> None:
+        if self._reader is not None:
+            self._reader.cancel()
+            try:
+                await self._reader
+            except (asyncio.CancelledError, Exception):
+                pass
+        if self.transport is not None:
+            self.transport.close()
+
+
+def make_backend(name: str):
+    if name == "pymavlink":
+        return PymavlinkBackend()
+    if name == "mavsdk":
+        from companion.mavsdk_backend import MavsdkBackend
+
+        return MavsdkBackend()
+    raise ValueError(f"unknown backend {name!r}: pymavlink or mavsdk")

@@ -1,0 +1,238 @@
+"""MAVLink connection URLs and thin asyncio transports: bytes in, bytes out, nothing else.
+
+URLs as pymavlink and MAVProxy users write them:
+
+``udpin:HOST:PORT``    listen on a UDP port; replies go to the last sender (``udp:`` is the same)
+``udpout:HOST:PORT``   send to HOST:PORT from an ephemeral port, read the replies
+``tcp:HOST:PORT``      connect to a TCP server (SITL's ``tcp:127.0.0.1:5760``)
+``tcpin:HOST:PORT``    accept one TCP client at a time
+``/dev/ttyAMA0,921600`` or ``serial:/dev/ttyUSB0:57600``  a serial port at a baud rate (57600
+                       when not given)
+
+A transport keeps no protocol state: :meth:`Transport.send` writes one datagram or a chunk of the
+stream, :meth:`Transport.recv` returns the next chunk received (``b""`` once closed).  Parsing
+belongs to :mod:`companion.mavlink_session`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+from dataclasses import dataclass
+
+log = logging.getLogger(__name__)
+
+_KINDS = ("udpin", "udpout", "tcp", "tcpin", "serial")
+
+
+class LinkError(ValueError):
+    """A connection URL that cannot be used, with what is allowed."""
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    kind: str
+    host: str = ""
+    port: int = 0
+    device: str = ""
+    baud: int = 57600
+
+    def __str__(self) -> str:
+        if self.kind == "serial":
+            return f"{self.device},{self.baud}"
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> Endpoint:
+    """An :class:`Endpoint` from a pymavlink/MAVProxy connection string."""
+    text = url.strip()
+    if text.startswith("/dev/") or text.startswith("serial:") or text.upper().startswith("COM"):
+        body = text[len("serial:"):] if text.startswith("serial:") else text
+        for sep in (",", ":"):
+            if sep in body and body.rsplit(sep, 1)[1].isdigit():
+                device, baud = body.rsplit(sep, 1)
+                return Endpoint("serial", device=device, baud=int(baud))
+        return Endpoint("serial", device=body)
+    kind, sep, rest = text.partition(":")
+    kind = {"udp": "udpin"}.get(kind, kind)
+    if not sep or kind not in _KINDS:
+        raise LinkError(
+            f"cannot use connection {url!r}: write udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+            "tcpin:HOST:PORT or a serial device like /dev/ttyAMA0,921600"
+        )
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise LinkError(f"cannot use connection {url!r}: {kind} needs HOST:PORT with a port 1..65535")
+    return Endpoint(kind, host=host or "0.0.0.0", port=int(port))
+
+
+class Transport:
+    """The common face of every transport."""
+
+    def __init__(self) -> None:
+        self._queue: asyncio.Queue[bytes] = asyncio.Queue()
+        self.bytes_in = 0
+        self.bytes_out = 0
+        self.closed = False
+
+    def _received(self, data: bytes) -> None:
+        self.bytes_in += len(data)
+        self._queue.put_nowait(data)
+
+    def _lost(self) -> None:
+        self.closed = True
+        self._queue.put_nowait(b"")
+
+    async def recv(self) -> bytes:
+        """The next chunk received; b"" when the transport is closed."""
+        if self.closed and self._queue.empty():
+            return b""
+        return await self._queue.get()
+
+    def send(self, data: bytes) -> bool:
+        """Send now; False when there is nowhere to send yet (no peer) or the link is closed."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: "UdpTransport") -> None:
+        self.owner = owner
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.owner.peer = addr
+        self.owner._received(data)
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("udp error: %s", exc)
+
+    def connection_lost(self, exc) -> None:
+        self.owner._lost()
+
+
+class UdpTransport(Transport):
+    def __init__(self) -> None:
+        super().__init__()
+        self.peer = None
+        self._t: asyncio.DatagramTransport | None = None
+
+    def send(self, data: bytes) -> bool:
+        if self._t is None or self.closed or self.peer is None:
+            return False
+        self._t.sendto(data, self.peer)
+        self.bytes_out += len(data)
+        return True
+
+    def close(self) -> None:
+        if self._t is not None:
+            self._t.close()
+        self.closed = True
+
+
+class _StreamProtocol(asyncio.Protocol):
+    def __init__(self, owner: "StreamTransport") -> None:
+        self.owner = owner
+
+    def connection_made(self, transport) -> None:
+        self.owner._t = transport
+
+    def data_received(self, data: bytes) -> None:
+        self.owner._received(data)
+
+    def connection_lost(self, exc) -> None:
+        self.owner._t = None
+        if not self.owner.server_side:
+            self.owner._lost()
+
+
+class StreamTransport(Transport):
+    """TCP client or server side (one client at a time on the server)."""
+
+    def __init__(self, server_side: bool = False) -> None:
+        super().__init__()
+        self.server_side = server_side
+        self._t: asyncio.Transport | None = None
+        self._server: asyncio.AbstractServer | None = None
+
+    def send(self, data: bytes) -> bool:
+        if self._t is None or self.closed:
+            return False
+        self._t.write(data)
+        self.bytes_out += len(data)
+        return True
+
+    def close(self) -> None:
+        if self._t is not None:
+            self._t.close()
+        if self._server is not None:
+            self._server.close()
+        self.closed = True
+
+
+class SerialTransport(Transport):
+    def __init__(self, port) -> None:
+        super().__init__()
+        self._port = port
+        self._fd = port.fileno()
+
+    def _readable(self) -> None:
+        try:
+            data = os.read(self._fd, 4096)
+        except OSError:
+            data = b""
+        if data:
+            self._received(data)
+        else:
+            asyncio.get_running_loop().remove_reader(self._fd)
+            self._lost()
+
+    def send(self, data: bytes) -> bool:
+        if self.closed:
+            return False
+        self._port.write(data)
+        self.bytes_out += len(data)
+        return True
+
+    def close(self) -> None:
+        if not self.closed:
+            try:
+                asyncio.get_running_loop().remove_reader(self._fd)
+            except RuntimeError:
+                pass
+            self._port.close()
+        self.closed = True
+
+
+async def open_transport(endpoint: Endpoint | str) -> Transport:
+    """Open a transport; raises OSError (address in use, refused, no device) with the URL named."""
+    ep = parse_url(endpoint) if isinstance(endpoint, str) else endpoint
+    loop = asyncio.get_running_loop()
+    try:
+        if ep.kind in ("udpin", "udpout"):
+            t = UdpTransport()
+            if ep.kind == "udpin":
+                dt, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(t), local_addr=(ep.host, ep.port))
+            else:
+                dt, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(t), local_addr=("0.0.0.0", 0))
+                t.peer = (ep.host, ep.port)
+            t._t = dt
+            return t
+        if ep.kind == "tcp":
+            s = StreamTransport()
+            await loop.create_connection(lambda: _StreamProtocol(s), ep.host, ep.port)
+            return s
+        if ep.kind == "tcpin":
+            s = StreamTransport(server_side=True)
+            s._server = await loop.create_server(lambda: _StreamProtocol(s), ep.host, ep.port)
+            return s
+        import serial  # pyserial, installed with pymavlink's tools
+
+        port = serial.Serial(ep.device, ep.baud, timeout=0)
+        t2 = SerialTransport(port)
+        loop.add_reader(t2._fd, t2._readable)
+        return t2
+    except OSError as exc:
+        raise OSError(exc.errno, f"cannot open {ep}: {exc.strerror or exc}") from exc
