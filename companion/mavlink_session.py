@@ -14,7 +14,9 @@ The control loop runs once per :class:`Sample`: the autopilot's LOCAL_POSITION_N
 velocity, NED metres from the EKF origin) paired with its ATTITUDE_QUATERNION (attitude FRD->NED
 and FRD body rates) of the same instant.  A sample is emitted when the second of the two arrives
 with a ``time_boot_ms`` within 25 ms of the first (the same scheduler slot), so each instant gives
-exactly one sample; an older message arriving late never re-emits an instant.
+exactly one sample; an older message arriving late never re-emits an instant.  A sample is made
+only of messages newer than the last sample's instant, and within 8 ms of each other (ArduPilot
+schedules the two streams in the same or the next 400 Hz loop; a 100 Hz stream is 10 ms apart).
 
 Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm``; PX4:
 ``mavutil.px4_map`` / ``interpret_px4_mode``).
@@ -30,7 +32,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-_PAIR_WINDOW_MS = 25
+_PAIR_WINDOW_MS = 8
 _NOT_AUTOPILOTS = {
     mavlink.MAV_TYPE_GCS,
     mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -245,7 +247,7 @@ class MavlinkSession:
         t_pos, pos = p.pos
         t_att, att = p.att
         instant = max(t_pos, t_att)
-        if abs(t_pos - t_att) > _PAIR_WINDOW_MS or instant <= p.last_emitted_ms:
+        if abs(t_pos - t_att) > _PAIR_WINDOW_MS or min(t_pos, t_att) <= p.last_emitted_ms:
             return None
         p.last_emitted_ms = instant
         self.counters.samples += 1
