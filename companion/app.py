@@ -265,6 +265,8 @@ class Flight:
         return "timeout"
 
     def _note(self, event) -> None:
+        if event is not None:
+            self.backend.status.apply(event)
         now = time.monotonic()
         if isinstance(event, Heartbeat):
             self._last_heartbeat_wall = now
@@ -346,7 +348,9 @@ class Flight:
         log.info("parameters: %s", ", ".join(f"{k}={_fmt(v, 3) if v is not None else 'missing'}" for k, v in params.items()))
         await self.backend.request_home()
         st = self.backend.status
-        got = await self._wait_for(lambda: st.last_sample is not None and st.home is not None, 10.0, "waiting for position and home")
+        await self._wait_for(
+            lambda: st.last_sample is not None and st.home is not None and (st.gps_fix is None or st.gps_fix >= 3),
+            15.0, "waiting for a position estimate, home and a GPS fix")
         if self.phase is not Phase.PREFLIGHT:
             raise PreflightError("interrupted")
         problems = []
@@ -355,7 +359,7 @@ class Flight:
                             "(no GPS fix or EKF origin yet?)")
         if st.home is None:
             problems.append("home is not known (no HOME_POSITION): wait for the GPS fix, or set home")
-        if st.gps_fix and st.gps_fix < 3:
+        if st.gps_fix is not None and st.gps_fix < 3:
             problems.append(f"GPS has no 3D fix (fix type {st.gps_fix})")
         lim = self.mission.limits
         if fw == "ardupilot":
@@ -418,8 +422,9 @@ class Flight:
             raise PreflightError("; ".join(problems))
         config = self.mission.controller_config(output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm)
         self.config = config
-        log.info("preflight ok: %s, thrust as %s, hover thrust %.3f", fw,
-                 "normalised thrust" if self.pre.thrust_mode == "thrust" else "climb rate", self.pre.hover_thrust_norm)
+        log.info("preflight ok: %s, thrust as %s", fw,
+                 f"normalised thrust (hover {self.pre.hover_thrust_norm:.3f})" if self.pre.thrust_mode == "thrust"
+                 else "a climb rate")
         self._move(Ev.PREFLIGHT_OK)
 
     def _open_logs(self) -> None:
@@ -641,8 +646,10 @@ class Flight:
         alt = self.mission.altitude_m
         if fw == "ardupilot":
             log.info("selecting GUIDED")
-            if not await self.backend.set_mode("GUIDED"):
-                self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
+            if not await self.backend.set_mode("GUIDED") or not await self._wait_for(
+                    lambda: st.mode == "GUIDED", 5.0, "selecting GUIDED"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
                 return False
         self._takeoff_mode_set = True
         log.info("arming")

@@ -15,7 +15,9 @@ The face (what :mod:`companion.app` uses):
 ``send_hold(time_boot_ms)``         one zero-velocity setpoint (the stream PX4 needs before OFFBOARD)
 ``await stop_setpoints()``          make sure nothing keeps sending setpoints on our behalf
 ``heartbeat()``                     the companion's own heartbeat
-``status``, ``counters``, ``on_packet`` (callback(bytes) for the tlog), ``await close()``
+``status``                          a VehicleStatus the *app* updates as it consumes events (so
+                                    it never runs ahead of the events not yet handled)
+``counters``, ``on_packet`` (callback(bytes) for the tlog), ``await close()``
 """
 
 from __future__ import annotations
@@ -78,7 +80,6 @@ class PymavlinkBackend:
             else:
                 self.session.take_raw()
             for event in events:
-                self.status.apply(event)
                 if isinstance(event, CommandAck):
                     waiter = self._acks.get(event.command)
                     if waiter is not None and not waiter.done():

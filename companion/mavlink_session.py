@@ -367,7 +367,7 @@ class VehicleStatus:
     mode: str = ""
     armed: bool = False
     in_air: bool | None = None
-    gps_fix: int = 0
+    gps_fix: int | None = None  # GPS_RAW_INT's fix type; None before one arrives
     home: HomePosition | None = None
     params: dict = field(default_factory=dict)
     texts: list = field(default_factory=list)

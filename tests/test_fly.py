@@ -1,0 +1,237 @@
+"""``companion fly`` end to end: the simulator and the companion as subprocesses on loopback UDP.
+
+The companion is the pymavlink backend; the vehicle is the built-in simulator's ArduCopter with
+GUID_OPTIONS = 8 (thrust read as normalised thrust, the paper's altitude law), faster than real
+time.  What is asserted is what a user would check: the report, the modes the vehicle went
+through, and what the tlog says was sent.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.flightlog import read_flight_log
+from companion.mission import load_mission
+from companion.simulate import SimulationSetup, simulate
+from tests.harness import ROOT, companion, fly, free_port, short_mission, simulator, stop, wait_for
+
+MISSIONS = ROOT / "missions"
+SPEED = "6"
+GUIDED, LOITER = 4, 5
+pytestmark = pytest.mark.slow
+
+
+def read_tlog(path: Path) -> list:
+    """(wall time, direction, message) for every packet of a tlog; direction "out" for the
+    companion's own (source component 191)."""
+    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    while True:
+        msg = conn.recv_match()
+        if msg is None:
+            break
+        if msg.get_type() == "BAD_DATA":
+            continue
+        direction = "out" if msg.get_srcComponent() == mavlink.MAV_COMP_ID_ONBOARD_COMPUTER else "in"
+        out.append((msg._timestamp, direction, msg))
+    return out
+
+
+def only_tlog(tmp: Path) -> Path:
+    logs = sorted((tmp / "logs").glob("*.tlog"))
+    assert logs, "no tlog written"
+    return logs[-1]
+
+
+def gcs(port: int):
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    conn.wait_heartbeat(timeout=20)
+    return conn
+
+
+def gcs_set_mode(conn, custom_mode: int) -> None:
+    conn.mav.command_long_send(conn.target_system, conn.target_component, mavlink.MAV_CMD_DO_SET_MODE, 0,
+                               mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode, 0, 0, 0, 0, 0)
+
+
+def output_has(path: Path, text: str) -> bool:
+    return path.exists() and text in path.read_text()
+
+
+# --- the paper's missions ------------------------------------------------------------------------
+
+# fly against the MAVLink simulator vs offline autopilot fidelity: the flight starts after a real
+# take-off (a few cm below the altitude, climbing slowly) and runs on the wire's float32 values
+TOLERANCE = {
+    "t_velocity_converged_s": 1.5,
+    "t_path_within_0_5m_s": 1.5,
+    "final_speed_m_s": 0.02,
+    "min_clearance_m": 0.3,
+}
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+def test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity(tmp_path, name):
+    port = free_port()
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--param", "GUID_OPTIONS=8",
+                   log_path=tmp_path / "sim.out"):
+        rc, report, out = fly(MISSIONS / f"{name}.yaml", f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
+    assert report.get("status") == "completed", out[-3000:]
+    assert rc == 0
+    offline = simulate(load_mission(MISSIONS / f"{name}.yaml"), SimulationSetup(fidelity="autopilot")).report
+    for key, tol in TOLERANCE.items():
+        if offline[key] is None:
+            assert report[key] is None, key
+        else:
+            assert report[key] == pytest.approx(offline[key], abs=tol), (key, report[key], offline[key])
+    assert report["collided"] is False
+    assert report["max_tilt_deg"] < 30.0
+    # the log holds the flight and opens for the plots
+    log = read_flight_log(report["log"])
+    assert len(log) == report["ticks"]
+    # the tlog holds every packet: the companion's setpoints and the vehicle's telemetry
+    packets = read_tlog(Path(report["tlog"]))
+    sent = [m for _, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET"]
+    samples = [m for _, d, m in packets if d == "in" and m.get_type() == "LOCAL_POSITION_NED"]
+    assert len(sent) == report["ticks"]
+    assert len(samples) >= len(sent)
+    assert all(abs(m.thrust - 0.52) < 0.2 for m in sent)  # normalised thrust around the hover thrust
+
+
+# --- the pilot takes over ---------------------------------------------------------------------------
+
+
+def test_pilot_takeover_stands_down_within_one_period_and_never_reengages_by_itself(tmp_path):
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 40\n  action: hold")
+    p_companion, p_gcs = free_port(), free_port()
+    out = tmp_path / "companion.out"
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+                   "--speed", "3", "--param", "GUID_OPTIONS=8"):
+        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
+                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
+        try:
+            ground = gcs(p_gcs)
+            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
+            time.sleep(2.0)
+            gcs_set_mode(ground, LOITER)
+            assert wait_for(lambda: output_has(out, "the pilot took control (mode LOITER)"), 5), out.read_text()
+            time.sleep(2.0)  # stood down: the companion must not select GUIDED again by itself
+            gcs_set_mode(ground, GUIDED)
+            assert wait_for(lambda: output_has(out, "stood_down -> follow"), 5), out.read_text()
+            proc.wait(60)
+        finally:
+            stop(proc)
+    packets = read_tlog(only_tlog(tmp_path))
+    t_loiter = next(t for t, d, m in packets if d == "in" and m.get_type() == "HEARTBEAT" and m.custom_mode == LOITER)
+    t_guided = next(t for t, d, m in packets if d == "in" and m.get_type() == "HEARTBEAT" and t > t_loiter and m.custom_mode == GUIDED)
+    between = [(t, m) for t, d, m in packets if d == "out" and t_loiter <= t < t_guided]
+    setpoints = [t for t, m in between if m.get_type() == "SET_ATTITUDE_TARGET"]
+    # at most the setpoint of a sample that arrived with the heartbeat, none after one period
+    period_wall_s = 0.02 / 3
+    assert len(setpoints) <= 1 and all(t - t_loiter <= period_wall_s + 0.01 for t in setpoints), setpoints
+    commands = [m for _, m in between if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE]
+    assert commands == [], "the companion changed the mode while stood down"
+    resumed = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET" and t > t_guided]
+    assert len(resumed) > 100  # engaged again once the pilot handed back
+
+
+# --- failsafes and interruptions --------------------------------------------------------------------
+
+
+def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_path):
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
+    p_companion, p_gcs = free_port(), free_port()
+    out = tmp_path / "companion.out"
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+                   "--speed", "3", "--param", "GUID_OPTIONS=8") as sim:
+        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
+                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
+        try:
+            ground = gcs(p_gcs)
+            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
+            time.sleep(1.0)
+            sim.send_signal(signal.SIGSTOP)  # the vehicle falls silent
+            assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 3), out.read_text()
+            time.sleep(1.0)
+            sim.send_signal(signal.SIGCONT)
+            mode = wait_for(lambda: (lambda hb: hb is not None and hb.custom_mode == LOITER)(
+                ground.recv_match(type="HEARTBEAT", blocking=True, timeout=1)), 10)
+            assert mode, "the vehicle did not reach LOITER"
+            proc.send_signal(signal.SIGINT)
+            proc.wait(20)
+        finally:
+            stop(proc)
+    text = out.read_text()
+    assert "handing the vehicle to LOITER" in text
+    import json
+
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["status"] == "failsafe" and "telemetry stale" in report["failsafe"]
+    packets = read_tlog(only_tlog(tmp_path))
+    t_fail = next(t for t, d, m in packets if d == "out" and m.get_type() == "COMMAND_LONG"
+                  and m.command == mavlink.MAV_CMD_DO_SET_MODE and m.param2 == LOITER)
+    late = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET" and t > t_fail]
+    assert late == [], "setpoints sent after the failsafe"
+
+
+def test_sigterm_in_flight_hands_back_to_loiter_and_exits(tmp_path):
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
+    p_companion, p_gcs = free_port(), free_port()
+    out = tmp_path / "companion.out"
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+                   "--speed", "3", "--param", "GUID_OPTIONS=8"):
+        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
+                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
+        try:
+            ground = gcs(p_gcs)
+            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
+            time.sleep(1.0)
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(10)
+            hb = wait_for(lambda: (lambda m: m if m is not None and m.custom_mode == LOITER else None)(
+                ground.recv_match(type="HEARTBEAT", blocking=True, timeout=1)), 5)
+        finally:
+            stop(proc)
+    assert hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # holding, still flying
+    assert "SIGTERM received" in out.read_text() and "handing the vehicle to LOITER" in out.read_text()
+
+
+def test_kill_9_loses_at_most_a_second_of_logs_and_a_restart_resumes_the_mission(tmp_path):
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 30\n  action: hold")
+    port = free_port()
+    speed = 3.0
+    out1 = tmp_path / "first.out"
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", str(speed), "--param", "GUID_OPTIONS=8"):
+        first = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{port}", "--arm", "--takeoff",
+                          "--log-dir", str(tmp_path / "logs"), "-q", log_path=out1)
+        try:
+            assert wait_for(lambda: output_has(out1, "-> follow"), 60), out1.read_text()
+            time.sleep(3.0)
+            first.send_signal(signal.SIGKILL)
+            first.wait(5)
+            killed_at = time.time()
+        finally:
+            stop(first)
+        csv_path = sorted((tmp_path / "logs").glob("*.csv"))[-1]
+        tlog_path = sorted((tmp_path / "logs").glob("*.tlog"))[-1]
+        # both logs read back to within a second of the kill
+        packets = read_tlog(tlog_path)
+        assert packets and killed_at - packets[-1][0] < 1.0 + 0.2
+        log = read_flight_log(csv_path)
+        last_sample_ms = max(m.time_boot_ms for _, d, m in packets if d == "in" and m.get_type() == "LOCAL_POSITION_NED")
+        assert last_sample_ms / 1000.0 - log.columns["t_s"][-1] < speed * 1.0 + 0.1
+        flown_before = float(log.columns["t_s"][-1] - log.columns["t_s"][0])
+        # a restart (no --arm --takeoff: the vehicle is already flying in GUIDED) resumes
+        time.sleep(1.0)
+        rc, report, out2 = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path)
+    assert "already flying in GUIDED" in out2 and "resuming paper_circle" in out2, out2[-2000:]
+    assert report["status"] == "completed"
+    flown_after = report["duration_s"]
+    assert flown_before + flown_after == pytest.approx(30.0, abs=2.5)
+    assert report["t_path_within_0_5m_s"] is not None or report["final_path_error_m"] < 5.0
