@@ -1,0 +1,442 @@
+"""The velocity field (companion.field): derivatives along the motion against finite differences,
+the wall condition, the one-sided jet at the path's kink, and finite values at every singular place.
+
+Derivative check
+----------------
+At a state (p, v, a, j) the vehicle's position is the cubic ``p(t) = p + v t + a t^2/2 + j t^3/6``;
+``VelocityField.evaluate(p, v, a, j)`` must give the derivatives at t = 0 of ``unit_at(p(t))``.
+The reference is an 8th-order central difference (9 points) of ``unit_at`` along p(t).  Its step
+is chosen for double precision the usual way: a ladder of halving steps starting at a tenth of the
+local time scale (distance to the nearest singularity of the formulas, the obstacle centres and the
+circle's centre, over the speed), taking for each derivative the step where two successive
+estimates agree best; that agreement is the reference's own error estimate.  Steps whose stencil
+would cross a place where the field is not smooth by construction (the path's kink s = 0, an
+obstacle's wall where the inside formula takes over, a change in the furthest-to-closest order)
+are not used.  Errors are relative to ``max(|derivative|, 0.01 s^-k)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from companion import field as field_mod
+from companion import jets
+from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from conftest import shipped_mission
+
+G = 9.80665
+OPTIONS = {"published": FieldOptions.published(), "default": FieldOptions.default()}
+REL_TOL = 1e-6
+SCALE = 1e-2  # 1/s^k: below it a derivative's error is measured absolutely
+FD_CONCLUSIVE = 1e-7  # reference error estimate under which the reference decides at REL_TOL
+FD_CONCLUSIVE_ONE_SIDED = 1e-6  # one-sided stencils round off more (third derivative: ~7e-7)
+
+CENTRAL = np.arange(-4, 5)
+FORWARD = np.arange(0, 9)  # one-sided: the side the motion heads to
+BACKWARD = -FORWARD  # the side it comes from
+
+
+def fd_weights(offsets: np.ndarray, order: int) -> np.ndarray:
+    offsets = np.asarray(offsets, dtype=float)
+    a = np.vander(offsets, len(offsets), increasing=True).T
+    b = np.zeros(len(offsets))
+    b[order] = math.factorial(order)
+    return np.linalg.solve(a, b)
+
+
+WEIGHTS = {id(st): {k: fd_weights(st, k) for k in (1, 2, 3)} for st in (CENTRAL, FORWARD, BACKWARD)}
+
+
+def positions(state, times: np.ndarray) -> np.ndarray:
+    p, v, a, j = state
+    t = times[:, None]
+    return p + v * t + a * t**2 / 2 + j * t**3 / 6
+
+
+def unit_many(f: VelocityField, pts: np.ndarray) -> np.ndarray:
+    """unit_at at many points in one compiled call (the grid kernel on a point list; the same
+    compiled formula as unit_at, checked by test_grid_is_unit_at_pointwise)."""
+    return field_mod._field_grid(*f.kernel_args(), np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]))
+
+
+def signed_distance_m(path, pts: np.ndarray) -> np.ndarray:
+    """Signed distance to the path of many points (what path.signed_distance_m gives one by one)."""
+    if isinstance(path, CirclePath):
+        return np.hypot(pts[:, 0] - path.centre_enu_m[0], pts[:, 1] - path.centre_enu_m[1]) - path.radius_m
+    d = np.array([math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)])
+    return (pts[:, 0] - path.point_enu_m[0]) * d[1] - (pts[:, 1] - path.point_enu_m[1]) * d[0]
+
+
+def regime(f: VelocityField, pts: np.ndarray) -> np.ndarray:
+    """Per point, what selects the formula: side of the path, inside each obstacle, and the
+    furthest-to-closest order.  The field is smooth where this stays the same."""
+    cols = [np.sign(signed_distance_m(f.path, pts))]
+    if f.obstacles:
+        c = np.array([o.centre_enu_m for o in f.obstacles])
+        r = np.array([o.radius_m for o in f.obstacles]) + f.options.margin_m
+        clearance = np.hypot(pts[:, None, 0] - c[None, :, 0], pts[:, None, 1] - c[None, :, 1]) - r[None, :]
+        cols += list((clearance < 0).T) + list(np.argsort(-clearance, axis=1, kind="mergesort").T)
+    return np.array(cols).T
+
+
+def time_scale_s(f: VelocityField, p: np.ndarray, v: np.ndarray) -> float:
+    length = 1.0 / f.gamma_per_m
+    if isinstance(f.path, CirclePath):
+        length = min(length, math.dist(p, f.path.centre_enu_m))
+    for o in f.obstacles:
+        length = min(length, math.dist(p, o.centre_enu_m))
+    return length / max(float(np.hypot(*v)), 0.1)
+
+
+def fd_reference(f: VelocityField, state, stencil=CENTRAL, rungs: int = 14):
+    """(derivatives 1..3 (3, 2), their error estimates (3,)) or None when fewer than three steps
+    keep the stencil where the field is smooth."""
+    h0 = 0.1 * time_scale_s(f, state[0], state[1])
+    steps = h0 * 2.0 ** -np.arange(rungs)
+    times = (steps[:, None] * stencil[None, :]).ravel()
+    pts = positions(state, times)
+    values = unit_many(f, pts).reshape(rungs, len(stencil), 2)
+    reg = regime(f, pts).reshape(rungs, len(stencil), -1)
+    if stencil[0] == 0:  # one-sided: the present point may sit on the boundary (s = 0)
+        reg, reg0 = reg[:, 1:], reg[-1, 1]
+    else:
+        reg0 = regime(f, state[0][None, :])[0]
+    usable = [i for i in range(rungs) if np.all(reg[i] == reg0)]
+    if len(usable) < 3:
+        return None
+    w = WEIGHTS[id(stencil)]
+    est = np.array([[w[k] @ values[i] / steps[i] ** k for k in (1, 2, 3)] for i in usable])  # (n, 3, 2)
+    ref, err = np.empty((3, 2)), np.empty(3)
+    for k in range(3):
+        diffs = np.abs(np.diff(est[:, k, :], axis=0)).max(axis=1)
+        i = int(np.argmin(diffs))
+        ref[k], err[k] = est[i + 1, k], diffs[i]
+    return ref, err
+
+
+def compare(f: VelocityField, state, stencil=CENTRAL):
+    """(relative error of the jet, relative error estimate of the reference), per derivative."""
+    jet = f.evaluate(*state).unit_derivs[1:]
+    res = fd_reference(f, state, stencil)
+    if res is None:
+        return None
+    ref, err = res
+    scale = np.maximum(np.linalg.norm(jet, axis=1), SCALE)
+    return np.abs(jet - ref).max(axis=1) / scale, err / scale
+
+
+# --- states along simulated flights ---------------------------------------------------------------
+
+TEN_OBSTACLES = tuple(
+    Obstacle(c, 1.5, f"o{i}")
+    for i, c in enumerate([(6, 2), (10, 10), (3, 9), (17, 8), (14, 16), (24, 14), (22, 22), (30, 18), (40, 30), (40, 45)])
+)
+
+
+def mission_with(count: int):
+    if count == 0:
+        return "paper_circle"
+    if count == 1:
+        return "paper_experiment"
+    if count == 3:
+        return "paper_obstacles"
+    base = shipped_mission("paper_circle")
+    return dataclasses.replace(base, name="ten_obstacles", obstacles=TEN_OBSTACLES)
+
+
+def flight_states(result, every: int = 25):
+    """(p, v, a, j) every `every` ticks of a flight: measured position and velocity, a = g t (the
+    law's tilt), j its time derivative along the log."""
+    c = result.columns
+    t = c["t_s"]
+    acc = G * np.stack([c["tilt_east"], c["tilt_north"]], axis=1)
+    jerk = np.gradient(acc, t, axis=0)
+    return [
+        (np.array([c["east_m"][i], c["north_m"][i]]), np.array([c["vel_east_m_s"][i], c["vel_north_m_s"][i]]), acc[i], jerk[i])
+        for i in range(0, len(t), every)
+    ]
+
+
+def near_obstacle_states(obstacles, margin_m: float, seed: int):
+    """States around each obstacle, inside and at 1.05 to 3 field radii, moving at 2 m/s in random
+    directions with random acceleration and jerk."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for o in obstacles:
+        radius = o.radius_m + margin_m
+        for q in (0.5, 1.05, 1.3, 2.0, 3.0):
+            for ang in np.linspace(0.0, 2 * np.pi, 8, endpoint=False) + rng.uniform(0, 0.5):
+                p = np.array(o.centre_enu_m) + q * radius * np.array([math.cos(ang), math.sin(ang)])
+                th = rng.uniform(0, 2 * np.pi)
+                out.append((p, 2.0 * np.array([math.cos(th), math.sin(th)]), rng.normal(size=2) * 1.5, rng.normal(size=2) * 1.5))
+    return out
+
+
+@pytest.mark.parametrize("variant", ["published", "default"])
+@pytest.mark.parametrize("count", [0, 1, 3, 10])
+def test_derivatives_match_finite_differences_along_a_flight(flights, count, variant):
+    mission = mission_with(count)
+    result = flights(mission, duration_s=40.0)
+    m = shipped_mission(mission) if isinstance(mission, str) else mission
+    f = m.velocity_field(OPTIONS[variant])
+    assert len(f.obstacles) == count
+    states = flight_states(result) + near_obstacle_states(f.obstacles, f.options.margin_m, seed=count)
+    checked = near = 0
+    worst = 0.0
+    for state in states:
+        res = compare(f, state)
+        if res is None:
+            continue
+        err, ref_err = res
+        # every sample: the jet agrees with the reference to within the reference's own accuracy
+        assert np.all(err <= 3 * ref_err + REL_TOL), (state, err, ref_err)
+        if np.all(ref_err < FD_CONCLUSIVE):
+            assert np.all(err < REL_TOL), (state, err)
+            worst = max(worst, float(err.max()))
+            checked += 1
+            if f.obstacles and min(o.clearance_m(state[0]) for o in f.obstacles) < 3 * max(o.radius_m for o in f.obstacles):
+                near += 1
+    # the check is not vacuous: most states decide at 1e-6, many of them near obstacles
+    assert checked >= 0.85 * len(states), (checked, len(states))
+    if count:
+        assert near >= 20 * count
+    assert worst < REL_TOL
+
+
+def test_derivatives_with_the_smooth_blend_option_are_smooth_across_the_path():
+    """smooth_blend removes the kink: a central stencil straddling s = 0 agrees with the jet."""
+    f = VelocityField(CirclePath((0.0, 0.0), 5.0), options=FieldOptions(smooth_blend=True))
+    state = (np.array([3.0, 4.0]), np.array([0.9, -1.4]), np.array([0.3, 0.2]), np.array([-0.5, 0.4]))
+    jet = f.evaluate(*state).unit_derivs[1:]
+    h = 0.02
+    vals = unit_many(f, positions(state, CENTRAL * h))
+    ref = np.array([fd_weights(CENTRAL, k) @ vals / h**k for k in (1, 2, 3)])
+    np.testing.assert_allclose(jet, ref, rtol=0, atol=1e-6)
+
+
+# --- the kink of the published F2 at s = 0 -----------------------------------------------------
+
+
+KINK_STATES = {
+    # on the circle of radius 5 about the origin, exactly (3-4-5): s = 0.0 exactly
+    "outward": (np.array([3.0, 4.0]), np.array([1.2, 1.0]), np.array([0.5, -0.3]), np.array([0.2, 0.1])),
+    "inward": (np.array([3.0, 4.0]), np.array([-1.2, -0.4]), np.array([0.5, -0.3]), np.array([0.2, 0.1])),
+    # tangent to the circle: s' = 0, s'' = |v|^2 / r > 0, so the motion heads outside
+    "tangent": (np.array([3.0, 4.0]), np.array([-1.6, 1.2]), np.array([0.0, 0.0]), np.array([0.0, 0.0])),
+}
+
+
+@pytest.mark.parametrize("case", list(KINK_STATES))
+def test_on_the_kink_the_jet_is_the_one_sided_value_the_motion_heads_to(case):
+    f = VelocityField(CirclePath((0.0, 0.0), 5.0), options=FieldOptions.published())
+    state = KINK_STATES[case]
+    assert f.path.signed_distance_m(state[0]) == 0.0
+    res = compare(f, state, stencil=FORWARD)
+    assert res is not None
+    err, ref_err = res
+    assert np.all(ref_err < FD_CONCLUSIVE_ONE_SIDED) and np.all(err < REL_TOL), (err, ref_err)
+
+
+@pytest.mark.parametrize("case", ["outward", "inward"])
+def test_the_kink_is_real_the_side_it_comes_from_differs(case):
+    """Crossing the path, V' is continuous (normalisation removes F2's corner to first order) but
+    V'' jumps: the derivatives from the side the motion comes from differ, so the previous test
+    would catch a jet taken on the wrong side."""
+    f = VelocityField(CirclePath((0.0, 0.0), 5.0), options=FieldOptions.published())
+    state = KINK_STATES[case]
+    err, ref_err = compare(f, state, stencil=BACKWARD)
+    assert np.all(ref_err[:2] < FD_CONCLUSIVE_ONE_SIDED)
+    assert err[0] < REL_TOL  # V' is continuous
+    assert err[1] > 1e-2  # V'' is not
+
+
+def test_kink_on_a_line_path_exactly():
+    f = VelocityField(LinePath((0.0, 0.0), 0.0), options=FieldOptions.published())
+    state = (np.array([2.0, 0.0]), np.array([1.5, 0.7]), np.array([0.1, -0.2]), np.array([0.0, 0.3]))
+    assert f.path.signed_distance_m(state[0]) == 0.0
+    err, ref_err = compare(f, state, stencil=FORWARD)
+    assert np.all(ref_err < FD_CONCLUSIVE_ONE_SIDED) and np.all(err < REL_TOL)
+
+
+# --- order independence, grid -----------------------------------------------------------------------
+
+
+def test_unit_jet_truncation_and_evaluate_agree():
+    f = shipped_mission("paper_obstacles").velocity_field()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        p = np.array([rng.uniform(-5, 55), rng.uniform(-5, 45)])
+        jet6 = np.concatenate([p[:, None], rng.normal(size=(2, 5))], axis=1)
+        full = f.unit_jet(jet6)
+        np.testing.assert_allclose(f.unit_jet(jet6[:, :1].copy())[:, 0], f.unit_at(p), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(f.unit_jet(jet6[:, :4].copy()), full[:, :4], rtol=1e-13, atol=1e-13)
+        d = jets.derivatives(jet6[:, :4])
+        np.testing.assert_allclose(f.evaluate(p, d[:, 1], d[:, 2], d[:, 3]).unit_derivs, jets.derivatives(full[:, :4]).T,
+                                   rtol=1e-13, atol=1e-12)
+        assert np.hypot(*f.unit_at(p)) == pytest.approx(1.0, abs=1e-14)
+
+
+def test_vectorised_signed_distance_is_the_paths():
+    pts = np.random.default_rng(2).uniform(-20, 60, size=(50, 2))
+    for path in (CirclePath((40.0, 30.0), 10.0), LinePath((3.0, -2.0), 0.7)):
+        np.testing.assert_allclose(signed_distance_m(path, pts), [path.signed_distance_m(q) for q in pts], atol=1e-12)
+
+
+def test_grid_is_unit_at_pointwise():
+    f = shipped_mission("paper_obstacles").velocity_field()
+    xs, ys = np.linspace(-5, 55, 13), np.linspace(-5, 45, 11)
+    g = f.grid(xs, ys)
+    assert g.shape == (11, 13, 2)
+    for i in range(0, 11, 3):
+        for k in range(0, 13, 4):
+            np.testing.assert_array_equal(g[i, k], f.unit_at((xs[k], ys[i])))
+    pts = np.array([[3.3, 4.4], [40.0, 30.0], [16.0, 8.0]])
+    np.testing.assert_array_equal(unit_many(f, pts), np.array([f.unit_at(q) for q in pts]))
+
+
+def test_field_far_away_points_at_the_path_and_on_it_along_it():
+    """Eq. (35) sanity: far outside, V points to the circle's centre; on the circle it is the
+    tangent in the path's direction (counter-clockwise, and clockwise when asked)."""
+    for clockwise in (False, True):
+        path = CirclePath((40.0, 30.0), 10.0, clockwise=clockwise)
+        f = VelocityField(path, options=FieldOptions.published())
+        far = f.unit_at((40.0 - 200.0, 30.0))
+        np.testing.assert_allclose(far, [1.0, 0.0], atol=1e-12)
+        on = f.unit_at((50.0, 30.0))
+        np.testing.assert_allclose(on, [0.0, -1.0 if clockwise else 1.0], atol=1e-12)
+
+
+# --- the wall condition ------------------------------------------------------------------------
+
+
+def wall_points(o: Obstacle, margin_m: float, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r = o.radius_m + margin_m
+    n = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return np.array(o.centre_enu_m) + r * n, n
+
+
+@pytest.mark.parametrize("variant", ["published", "default"])
+@pytest.mark.parametrize("mission", ["paper_obstacles", "paper_experiment"])
+def test_wall_condition_at_every_obstacle_of_the_shipped_missions(mission, variant):
+    """On rho = r (+ margin) the field has no normal component: the cylinder's wall is a
+    streamline, for the published field and with the vortex (tangential) term."""
+    m = shipped_mission(mission)
+    f = m.velocity_field(OPTIONS[variant])
+    assert f.obstacles
+    for o in f.obstacles:
+        pts, n = wall_points(o, f.options.margin_m, np.linspace(0, 2 * np.pi, 360, endpoint=False))
+        v = unit_many(f, pts)
+        assert np.abs(np.sum(v * n, axis=1)).max() < 1e-9
+        np.testing.assert_allclose(np.hypot(v[:, 0], v[:, 1]), 1.0, atol=1e-12)
+
+
+def test_wall_condition_for_random_obstacles_and_incoming_directions():
+    rng = np.random.default_rng(42)
+    for _ in range(200):
+        if rng.uniform() < 0.5:  # uniform incoming flow from a far line, random heading
+            heading = rng.uniform(-np.pi, np.pi)
+            far = 500.0 * np.array([math.cos(heading + 0.5 * np.pi), math.sin(heading + 0.5 * np.pi)])
+            path = LinePath(tuple(far), heading)
+        else:  # curved incoming flow: a circle somewhere near
+            path = CirclePath(tuple(rng.uniform(-15, 15, size=2)), rng.uniform(15, 30), clockwise=bool(rng.uniform() < 0.5))
+        radius = rng.uniform(0.3, 5.0)
+        obstacle = Obstacle(tuple(rng.uniform(-3, 3, size=2)), radius, sense=int(rng.choice([-1, 0, 1])))
+        options = FieldOptions(vortex=rng.uniform(0.0, 1.99), margin_m=rng.uniform(0.0, 1.0))
+        f = VelocityField(path, (obstacle,), gamma_per_m=rng.uniform(0.1, 1.0), options=options)
+        pts, n = wall_points(obstacle, options.margin_m, rng.uniform(0, 2 * np.pi, size=16))
+        v = unit_many(f, pts)
+        assert np.abs(np.sum(v * n, axis=1)).max() < 1e-9
+
+
+def test_vortex_adds_circulation_of_its_strength_at_the_wall():
+    """On the wall the published evasive field is 2 V_t (twice the incoming tangential part); the
+    vortex adds vortex * sense along the tangent and nothing normal, so the direction there is
+    the sign of 2 V_in.tau + vortex * sense along tau = perp(n)."""
+    path = LinePath((0.0, 1000.0), 0.0)  # incoming flow exactly north near the origin
+    rng = np.random.default_rng(9)
+    for sense in (-1, 1):
+        o = Obstacle((0.0, 0.0), 2.0, sense=sense)
+        vortex = 1.5
+        f = VelocityField(path, (o,), options=FieldOptions(vortex=vortex, margin_m=0.0))
+        pts, n = wall_points(o, 0.0, rng.uniform(0, 2 * np.pi, size=50))
+        tau = np.stack([-n[:, 1], n[:, 0]], axis=1)
+        v = unit_many(f, pts)
+        expected_sign = np.sign(2 * tau[:, 1] + vortex * sense)  # V_in = (0, 1)
+        np.testing.assert_allclose(v, tau * expected_sign[:, None], atol=1e-9)
+
+
+def test_field_is_continuous_across_the_wall_and_pushes_out_inside():
+    m = shipped_mission("paper_obstacles")
+    for variant in OPTIONS:
+        f = m.velocity_field(OPTIONS[variant])
+        for o in f.obstacles:
+            r = o.radius_m + f.options.margin_m
+            angles = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+            n = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+            c = np.array(o.centre_enu_m)
+            outside = unit_many(f, c + r * (1 + 1e-9) * n)
+            inside = unit_many(f, c + r * (1 - 1e-9) * n)
+            # away from the stagnation points (where the direction turns on the wall)
+            ok = np.hypot(*(outside - inside).T) < 1e-5
+            assert ok.mean() > 0.9
+            deep = unit_many(f, c + r * 0.6 * n)
+            assert np.all(np.sum(deep * n, axis=1) > 0.0)
+
+
+# --- singular places ---------------------------------------------------------------------------
+
+
+def all_finite(f: VelocityField, p, v=(1.3, -0.7), a=(0.4, 0.9), j=(-2.0, 1.0)) -> np.ndarray:
+    d = f.evaluate(np.asarray(p, float), np.asarray(v, float), np.asarray(a, float), np.asarray(j, float)).unit_derivs
+    assert np.all(np.isfinite(d)), d
+    assert np.hypot(*d[0]) == pytest.approx(1.0, abs=1e-12)
+    return d
+
+
+@pytest.mark.parametrize("variant", ["published", "default"])
+def test_singular_places_give_finite_values(variant):
+    m = shipped_mission("paper_obstacles")
+    f = m.velocity_field(OPTIONS[variant])
+    all_finite(f, f.path.centre_enu_m)  # the circle's exact centre
+    all_finite(f, f.path.centre_enu_m, v=(0.0, 0.0), a=(0.0, 0.0), j=(0.0, 0.0))
+    all_finite(f, np.array(f.path.centre_enu_m) + 1e-12)
+    for o in f.obstacles:
+        all_finite(f, o.centre_enu_m)  # an obstacle's exact centre
+        all_finite(f, np.array(o.centre_enu_m) + [1e-10, 0.0])
+        rng = np.random.default_rng(1)
+        for _ in range(50):  # inside
+            r = o.radius_m * math.sqrt(rng.uniform())
+            ang = rng.uniform(0, 2 * np.pi)
+            all_finite(f, np.array(o.centre_enu_m) + r * np.array([math.cos(ang), math.sin(ang)]), v=rng.normal(size=2))
+    assert np.all(np.isfinite(f.grid(np.linspace(-10, 60, 71), np.linspace(-10, 50, 61))))
+
+
+def test_exactly_at_the_published_stagnation_points():
+    """Head-on uniform flow (a line 1000 m north: V = (0, 1) exactly) on a cylinder at the origin:
+    the published evasive vector vanishes exactly at (0, -r) and (0, r).  The field takes the wall
+    tangent there (sense: the path's, +1), derivatives finite and zero as documented."""
+    o = Obstacle((0.0, 0.0), 2.0)
+    f = VelocityField(LinePath((0.0, 1000.0), 0.0), (o,), options=FieldOptions.published())
+    np.testing.assert_array_equal(VelocityField(f.path).unit_at((0.0, -2.0)), [0.0, 1.0])
+    for y, tangent in ((-2.0, [1.0, 0.0]), (2.0, [-1.0, 0.0])):
+        d = all_finite(f, (0.0, y), v=(0.0, 2.0), a=(0.0, 0.0), j=(0.0, 0.0))
+        np.testing.assert_allclose(d[0], tangent, atol=1e-15)
+        np.testing.assert_array_equal(d[1:], 0.0)
+        # just beside it: finite too, and turning hard
+        near = all_finite(f, (1e-7, y), v=(0.0, 2.0))
+        assert np.abs(near[1]).max() > 1.0
+
+
+def test_overlap_free_composition_order_is_furthest_first():
+    """Remark 1: with two obstacles the closer one is applied last, so its wall condition holds
+    even though the other one bent the field first."""
+    path = CirclePath((0.0, 30.0), 10.0)
+    a, b = Obstacle((0.0, 0.0), 2.0, "a"), Obstacle((5.0, 1.0), 1.5, "b")
+    f = VelocityField(path, (a, b), options=FieldOptions.published())
+    for o in (a, b):
+        pts, n = wall_points(o, 0.0, np.linspace(0, 2 * np.pi, 60, endpoint=False))
+        assert np.abs(np.sum(unit_many(f, pts) * n, axis=1)).max() < 1e-9
