@@ -128,6 +128,7 @@ class Flight:
         self._samples_window: list[float] = []
         self._last_row = None
         self._takeoff_mode_set = False
+        self.latencies_s: list[float] = []  # sample received -> its setpoint sent
         stamp = time.strftime("%Y%m%d-%H%M%S")
         base = Path(options.log_dir) / f"{mission.name}-{stamp}"
         self.tlog_path = base.with_suffix(".tlog")
@@ -578,6 +579,8 @@ class Flight:
             return
         self.law = law
         self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, self._thrust(out))
+        if s.received_s:
+            self.latencies_s.append(time.perf_counter() - s.received_s)
         row = record_row(s.time_boot_ms / 1000.0, "follow", state, out, self.config.field)
         self._last_row = row
         self.rows.append(row)
@@ -695,6 +698,14 @@ class Flight:
 
     # --- the report ---------------------------------------------------------------------------
 
+    def latency_ms(self) -> dict | None:
+        """Median and 99th percentile of sample received -> setpoint sent, milliseconds."""
+        if not self.latencies_s:
+            return None
+        ms = np.array(self.latencies_s) * 1e3
+        return {"median": round(float(np.median(ms)), 4), "p99": round(float(np.percentile(ms, 99)), 4),
+                "samples": len(ms)}
+
     def report(self) -> dict:
         if self.end_status is not None:
             status = self.end_status
@@ -713,6 +724,7 @@ class Flight:
             "failsafe": self.failsafe.reason if self.failsafe else None,
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
+            "latency_ms": self.latency_ms(),
             "log": str(self.csv_path) if self.csv is not None else None,
             "tlog": str(self.tlog_path) if self.tlog is not None else None,
         }

@@ -67,10 +67,11 @@ OUTPUTS = ("torque", "attitude")
 class SaturationGains:
     """Nested-saturation gains and bounds; defaults are the paper's Table 1.  ``k*`` in 1/s, bounds
     ``b*`` in rad/s^2 (each bounds a term of the tilt acceleration).  ``k1``/``b1`` are used only
-    with four saturators (the paper gives no values; these keep b1 < b2/2 as Teel's construction
-    asks and put the fourth pole at -k1)."""
+    with four saturators; the paper gives no values: k1 = 2 puts the fourth pole with the other
+    three at -2 (k1 = 0.5 left the integral to overshoot: speed settled at 10.6 s against 6.9 s),
+    and b1 < b2/2 as Teel's construction asks."""
 
-    k1_per_s: float = 0.5
+    k1_per_s: float = 2.0
     k2_per_s: float = 2.0
     k3_per_s: float = 2.0
     k4_per_s: float = 2.0
@@ -322,16 +323,19 @@ def nested_saturation(c: np.ndarray, e_x, e_v, e_t, e_r, t_ddot_des):
 
 @_jit
 def limit_tilt_accel(t: np.ndarray, t_dot: np.ndarray, u: np.ndarray, t_max: float) -> np.ndarray:
-    """Limit the radial part of the tilt acceleration so |t| approaches t_max critically damped and
-    does not pass it; the tangential part is kept."""
+    """Limit the radial part of the tilt acceleration so that r = |t| obeys at most
+    ``r'' = k^2 (t_max - r) - 2 k r'`` (critically damped toward t_max, so it never passes it);
+    ``r'' = (t . t'')/r + (|t'|^2 - r'^2)/r``, the second term being the centripetal part of a tilt
+    turning round.  The tangential part of u is kept."""
     r = math.hypot(t[0], t[1])
     if r < 1e-9:
         return u
     n = t / r
     u_r = u[0] * n[0] + u[1] * n[1]
     rate_r = t_dot[0] * n[0] + t_dot[1] * n[1]
+    centripetal = (t_dot[0] ** 2 + t_dot[1] ** 2 - rate_r**2) / r
     k = _TILT_BRAKE_PER_S
-    cap = k * (k * (t_max - r) - rate_r)
+    cap = k * k * (t_max - r) - 2.0 * k * rate_r - centripetal
     return u if u_r <= cap else u + (cap - u_r) * n
 
 
@@ -485,7 +489,7 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
     new[L_OBSV : L_OBSV + 3] = obs_vel
     new[L_DIST : L_DIST + 3] = dist
     new[L_DRATE : L_DRATE + 3] = dist_rate
-    new[L_AZ] = az
+    new[L_AZ] = az - dist[2]  # what the thrust was sized to give in calm air: the observer's model
     new[L_TCMD : L_TCMD + 2] = t_cmd
 
     # yaw (7)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numba
 import numpy as np
 import pymap3d
@@ -161,10 +163,19 @@ def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.nda
 
 
 def euler_from_quat(quat_wxyz: np.ndarray) -> tuple[float, float, float]:
-    """MAVLink Euler angles (roll, pitch, yaw) in radians of a quaternion FRD->NED."""
+    """MAVLink Euler angles (roll, pitch, yaw) in radians of a quaternion FRD->NED.
+
+    At gimbal lock (pitch within 1e-9 of +-90 deg) roll and yaw are one rotation: roll is taken as 0
+    and yaw carries all of it."""
     w, x, y, z = np.asarray(quat_wxyz, dtype=float) / np.linalg.norm(quat_wxyz)
+    sin_pitch = 2.0 * (w * y - z * x)
+    if abs(sin_pitch) >= 1.0 - 1e-12:
+        pitch = math.copysign(0.5 * math.pi, sin_pitch)
+        # with roll = 0, q = (cos(y/2) cos(p/2), -sin(y/2) sin(p/2), cos(y/2) sin(p/2), sin(y/2) cos(p/2))
+        yaw = 2.0 * math.atan2(z - math.copysign(1.0, sin_pitch) * x, w + math.copysign(1.0, sin_pitch) * y)
+        return 0.0, pitch, wrap_pi(yaw)
     roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(sin_pitch)
     yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return float(roll), float(pitch), float(yaw)
 

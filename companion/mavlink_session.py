@@ -25,6 +25,7 @@ Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm`
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -67,6 +68,7 @@ class Sample:
     vel_ned_m_s: np.ndarray
     quat_ned_frd: np.ndarray
     rate_frd_rad_s: np.ndarray
+    received_s: float = 0.0  # time.perf_counter() when its last byte was read (for the latency)
 
 
 @dataclass(frozen=True)
@@ -169,6 +171,7 @@ class MavlinkSession:
         self.firmware: str = "other"
         self.counters = LinkCounters()
         self._pending = _Pending()
+        self._received_s = 0.0
         self.raw_in: list[bytes] = []  # the packets accepted or ignored since take_raw(): for the tlog
 
     # --- input --------------------------------------------------------------------------------
@@ -176,6 +179,7 @@ class MavlinkSession:
     def receive(self, data: bytes) -> list[Event]:
         """Parse bytes from the link; return the events they carry (possibly none)."""
         events: list[Event] = []
+        self._received_s = time.perf_counter()
         try:
             messages = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
@@ -257,6 +261,7 @@ class MavlinkSession:
             vel_ned_m_s=np.array(pos[3:]),
             quat_ned_frd=np.array(att[:4]),
             rate_frd_rad_s=np.array(att[4:]),
+            received_s=self._received_s,
         )
 
     def _on_COMMAND_ACK(self, msg) -> Event:

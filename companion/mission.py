@@ -48,7 +48,7 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
     #                               # optional: counter-clockwise | clockwise, default: the path's
     control:                        # defaults: SaturationGains (Table 1), HoldGains, ReferenceLimits
       saturators: 3                 # 3 | 4
-      k1_per_s: 0.5                 # k1..k4 > 0 (1/s); k1, b1 used with 4 saturators only
+      k1_per_s: 2                   # k1..k4 > 0 (1/s); k1, b1 used with 4 saturators only
       k2_per_s: 2
       k3_per_s: 2
       k4_per_s: 2

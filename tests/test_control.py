@@ -218,10 +218,6 @@ def integrate_limited(u_cmd: np.ndarray, t0=(0.0, 0.0), t_dot0=(0.0, 0.0), secon
     return worst / t_max
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "limit_tilt_accel: cap = k (k (t_max - r) - rate_r) makes r'' + k r' + k^2 r = k^2 t_max, "
-    "damping ratio 0.5, not critical: from rest at zero tilt an absurd outward command "
-    "overshoots the lean limit by 16 % (|t| = 1.163 t_max, 33.9 deg for ANGLE_MAX 30 deg)"))
 def test_limited_tilt_acceleration_never_carries_the_tilt_past_the_lean_limit():
     worst = max(
         integrate_limited(np.array([1e3, 0.0]), t0=(1e-3, 0.0)),
@@ -476,11 +472,6 @@ def test_without_the_observer_a_wrong_mass_leaves_the_pd_laws_steady_altitude_er
     assert err_plain == pytest.approx(-G_M_S2 * (1.65 / 1.5 - 1) / 4.0, rel=0.02)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "control._tick_kernel: the observer's vertical model is law[L_AZ] = az, the PD command, but the "
-    "thrust is sized for az - d; so in steady state d converges to half the true disturbance "
-    "(-0.490 instead of -0.981 m/s^2) and half the altitude error stays (-0.1226 m of -0.245 m). "
-    "The model should be the acceleration the thrust was sized for, az - d"))
 def test_disturbance_observer_removes_the_steady_altitude_error_of_a_wrong_mass():
     err_obs, dist = hold_with_wrong_mass(3.0)
     # what the observer should estimate: the acceleration the law's thrust model misses, -0.1 g

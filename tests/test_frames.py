@@ -115,11 +115,6 @@ def test_euler_near_gimbal_lock_still_describes_the_same_attitude(pitch):
         np.testing.assert_allclose(frames.rotation_from_quat(frames.quat_from_euler(*back)), frames.rotation_from_quat(q), atol=1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "frames.euler_from_quat: at pitch exactly +-90 deg both atan2 calls get rounding noise "
-    "(~1e-16 / ~1e-16), so roll and yaw are arbitrary and (roll, pitch, yaw) is another attitude "
-    "(rotation matrices differ by up to 1.3); at gimbal lock one angle must be fixed (roll = 0) and "
-    "the other computed from the remaining rotation, e.g. yaw = 2 atan2(z, w) -/+ ..."))
 @pytest.mark.parametrize("pitch", [math.pi / 2, -math.pi / 2])
 def test_euler_exactly_at_gimbal_lock_still_describes_the_same_attitude(pitch):
     rng = np.random.default_rng(18)

@@ -41,10 +41,7 @@ ANGLE_MAX_DEG = 30.0
 
 @pytest.mark.parametrize("saturators", [
     3,
-    pytest.param(4, marks=pytest.mark.xfail(strict=True, reason=(
-        "with four saturators the speed error settles below 0.01 m/s only at 10.56 s (> 7 s): the "
-        "default k1 = 0.5 1/s puts the fourth pole at -0.5 and the integral overshoots (max speed "
-        "2.077 m/s); k1 = 1.0 gives 8.04 s, k1 = 1.5 gives 7.30 s"))),
+    4,
 ])
 def test_paper_circle_reproduces_section_6_1(flights, saturators):
     rep = flights("paper_circle", saturators=saturators).report
@@ -57,7 +54,7 @@ def test_paper_circle_reproduces_section_6_1(flights, saturators):
 def test_paper_circle_four_saturators_reach_the_circle_as_three_do(flights):
     three = flights("paper_circle", saturators=3).report
     four = flights("paper_circle", saturators=4).report
-    assert four["t_velocity_settled_s"] is not None and four["t_velocity_settled_s"] <= 11.0  # 10.56 s
+    assert four["t_velocity_settled_s"] is not None and four["t_velocity_settled_s"] <= 7.0  # 6.92 s with k1 = 2
     assert four["t_path_within_0_5m_s"] <= 26.0 and four["final_speed_m_s"] == pytest.approx(2.0, abs=0.01)
     assert abs(four["t_path_within_0_5m_s"] - three["t_path_within_0_5m_s"]) < 1.0
     assert four["t_path_settled_s"] is not None and three["t_path_settled_s"] is not None  # both within 5 cm
