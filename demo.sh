@@ -1,10 +1,9 @@
 #!/usr/bin/env bash
-# Flies the paper's Sec. 6.2 mission (three obstacles) and shows the result; creates .venv and
-# installs everything on first use.  Outputs go to out/demo/.
-#   ./demo.sh [mission.yaml]
+# Starts the built-in simulator, flies the paper's Sec. 6.2 mission (three obstacles) against it
+# over UDP and shows the result; creates .venv and installs everything on first use.
+# Outputs (report, figures, tlog and CSV logs) go to out/demo/.
+#   ./demo.sh [mission.yaml] [--speed N]
 set -euo pipefail
 cd "$(dirname "$0")"
 . ./scripts/env.sh
-mission="${1:-missions/paper_obstacles.yaml}"
-mkdir -p out/demo
-companion simulate "$mission" --report out/demo/report.json --plot out/demo --log out/demo/log.csv
+exec companion demo "$@"

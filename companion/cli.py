@@ -209,6 +209,37 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    """Start the built-in simulator, fly a mission against it over UDP, show the result."""
+    import socket
+    import subprocess
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sim_cmd = [sys.executable, "-m", "sim", "--listen", f"udpout:127.0.0.1:{port}", "--speed", str(args.speed),
+               "--param", "GUID_OPTIONS=8", "-q"]
+    print(f"starting the simulator: {' '.join(sim_cmd[1:])}")
+    with open(out / "sim.log", "w") as sim_log:
+        sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
+        try:
+            fly_args = build_parser().parse_args([
+                "fly", args.mission, "--connect", f"udpin:127.0.0.1:{port}", "--arm", "--takeoff",
+                "--log-dir", str(out / "logs"), "--report", str(out / "report.json"), "--plot", str(out),
+            ])
+            print(f"flying {args.mission} against it (simulated time runs {args.speed}x real time)")
+            rc = cmd_fly(fly_args)
+        finally:
+            sim.send_signal(signal.SIGINT)
+            try:
+                sim.wait(10)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+    return rc
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="companion", description="flowpilot companion: velocity-field guidance over MAVLink")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -249,6 +280,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
     f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
     f.set_defaults(func=cmd_fly)
+
+    d = sub.add_parser("demo", help="start the simulator and fly a mission against it over UDP")
+    d.add_argument("mission", nargs="?", default="missions/paper_obstacles.yaml")
+    d.add_argument("--speed", type=float, default=4.0, help="simulated time per wall time (default 4)")
+    d.add_argument("--out", default="out/demo", metavar="DIR", help="report, figures, logs (default out/demo)")
+    d.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("plot", help="draw the figures of a flight log")
     p.add_argument("log", help="a flowpilot CSV log")
