@@ -1,0 +1,185 @@
+"""``flowpilot-sim`` / ``python -m sim``: the simulated quadrotor behind real MAVLink links.
+
+    flowpilot-sim [--listen URL ...] [--speed N | --lockstep] [--home LAT,LON,ALT]
+                  [--wind N,E,D[,GUST_STD]] [--seed N] [--params FILE] [--param NAME=VALUE ...]
+                  [--autopilot ardupilot|px4]
+
+Links (``--listen``, repeatable; default ``tcpin:0.0.0.0:5760`` and ``udpout:127.0.0.1:14550``,
+like ArduPilot SITL): ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcpin:HOST:PORT``,
+``tcp:HOST:PORT``, ``pty`` (see :mod:`sim.transports`).  Link n (in the order given, from 0)
+has its own stream rates (parameters SRn_*).  What each link is is printed on stdout at start,
+one ``link N: ...`` line each (a pty's slave path among them); a one-line status goes to stderr
+every second (mode, armed, altitude, position, simulated time, packet counters, speed).
+
+Time:
+
+* default: real time; ``--speed N``: N times real time (physics, telemetry rates, timeouts all
+  in simulated time); ``--speed max``: as fast as the CPU allows.
+* ``--lockstep``: the simulator advances simulated time one frame at a time.  A frame is the
+  fastest requested telemetry period, at least 50 Hz: 20 ms, or 10 ms while any link has a
+  message at more than 50 Hz (telemetry is capped at 100 Hz); physics runs at 400 Hz inside.
+  After sending a frame's telemetry it waits until the *lockstep peer* has sent at least one
+  message received after that frame's telemetry went out, then advances the next frame.  The
+  peer is the link given by ``--lockstep-link N``, else the first link whose system is not a
+  ground station: the first to send SET_ATTITUDE_TARGET or SET_POSITION_TARGET_*, or a
+  HEARTBEAT of type MAV_TYPE_ONBOARD_CONTROLLER.  Until a peer is known the simulator runs in
+  real time; with ``--lockstep-link`` simulated time stays at 0 until that link's first message
+  (heartbeats still go out every second).  If the peer sends nothing for the grace time
+  (``--lockstep-grace``, default 0.5 s of wall time), the simulator stops waiting and runs in
+  real time until the peer sends again, so arming and take-off driven from a ground station
+  never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
+  run is deterministic: same seed, same messages from the peer, same flight.
+
+Exit: Ctrl-C or SIGTERM closes the links, logs each link's counters, and exits with status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+
+from companion.frames import GeodeticPoint
+
+LOCKSTEP_HELP = (
+    "advance simulated time one frame (20 ms, or 10 ms when a link wants > 50 Hz telemetry) at a time: "
+    "after each frame's telemetry wait until the lockstep peer (--lockstep-link, else the first link "
+    "sending SET_ATTITUDE_TARGET/SET_POSITION_TARGET_* or an onboard-controller HEARTBEAT) has sent a "
+    "message; after --lockstep-grace s of silence run in real time until it sends again"
+)
+
+
+def _floats(text: str, n_min: int, n_max: int, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{what}: {text!r} is not comma-separated numbers") from None
+    if not n_min <= len(vals) <= n_max or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"{what}: expected {n_min}..{n_max} finite numbers, got {text!r}")
+    return vals
+
+
+def _home(text: str) -> GeodeticPoint:
+    lat, lon, alt = _floats(text, 3, 3, "--home LAT,LON,ALT")
+    if not (abs(lat) <= 90.0 and abs(lon) <= 180.0):
+        raise argparse.ArgumentTypeError(f"--home: latitude/longitude out of range in {text!r}")
+    return GeodeticPoint(lat, lon, alt)
+
+
+def _speed(text: str) -> float:
+    if text.lower() in ("max", "inf"):
+        return math.inf
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed: {text!r} is not a number or 'max'") from None
+    if not v > 0.0:
+        raise argparse.ArgumentTypeError("--speed must be > 0")
+    return v
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"--param expects NAME=VALUE, got {text!r}")
+    try:
+        return name.strip(), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="flowpilot-sim",
+        description="A simulated IRIS quadrotor (ArduCopter or PX4 face) behind MAVLink 2 links.",
+        epilog="Lockstep: " + LOCKSTEP_HELP + ". Deterministic when the peer answers each frame with one "
+               "datagram: same seed, same flight.",
+    )
+    p.add_argument("--listen", action="append", metavar="URL",
+                   help="link URL: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT or pty "
+                        "(repeatable; default tcpin:0.0.0.0:5760 and udpout:127.0.0.1:14550)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=_speed, default=1.0, metavar="N",
+                      help="N times real time, or 'max' (default 1)")
+    pace.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
+    p.add_argument("--lockstep-link", type=int, metavar="N", help="index (from 0, in --listen order) of the lockstep peer")
+    p.add_argument("--lockstep-grace", type=float, default=0.5, metavar="S",
+                   help="wall seconds to wait for the lockstep peer before running in real time (default 0.5)")
+    p.add_argument("--home", type=_home, default=GeodeticPoint(19.5105, -99.1290, 2240.0), metavar="LAT,LON,ALT",
+                   help="start point, degrees and metres AMSL (default 19.5105,-99.1290,2240)")
+    p.add_argument("--wind", type=lambda t: _floats(t, 3, 4, "--wind N,E,D[,GUST_STD]"), metavar="N,E,D[,GUST_STD]",
+                   help="steady wind NED m/s (toward), optional gust standard deviation m/s")
+    p.add_argument("--sensor-noise", type=lambda t: _floats(t, 4, 4, "--sensor-noise POS,VEL,ATT,RATE"),
+                   metavar="POS,VEL,ATT,RATE", help="telemetry noise std: m, m/s, rad, rad/s (default none)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gusts and the sensor noise (default 0)")
+    p.add_argument("--params", metavar="FILE", help="parameter file (MAVProxy .parm: NAME VALUE a line)")
+    p.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
+                   help="set one parameter after --params (repeatable)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="personality: ArduCopter (default) or PX4")
+    p.add_argument("--gps-delay", type=float, default=3.0, metavar="S",
+                   help="simulated seconds until the GPS fix (default 3)")
+    p.add_argument("--status-interval", type=float, default=1.0, metavar="S", help="status line period (wall s)")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    p.add_argument("-q", "--quiet", action="store_true", help="warnings only")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else (logging.WARNING if args.quiet else logging.INFO),
+                        format="%(asctime)s %(name)s %(levelname)s: %(message)s", stream=sys.stderr)
+    log = logging.getLogger("flowpilot-sim")
+
+    import time
+
+    from sim.environment import SensorNoise, Wind
+    from sim.personality import PERSONALITIES
+    from sim.protocol import MavlinkVehicle, SimConfig
+    from sim.runner import Pacing, run_forever
+    from sim.transports import parse_url
+
+    urls_text = args.listen or ["tcpin:0.0.0.0:5760", "udpout:127.0.0.1:14550"]
+    try:
+        urls = [parse_url(u) for u in urls_text]
+    except ValueError as exc:
+        log.error("%s", exc)
+        return 2
+    if args.lockstep_link is not None and not 0 <= args.lockstep_link < len(urls):
+        log.error("--lockstep-link %d: there are %d links (0..%d)", args.lockstep_link, len(urls), len(urls) - 1)
+        return 2
+    wind = Wind()
+    if args.wind:
+        w = args.wind
+        wind = Wind(steady_ned_m_s=w[:3], gust_std_m_s=w[3] if len(w) > 3 else 0.0, seed=args.seed)
+    noise = SensorNoise(*args.sensor_noise) if args.sensor_noise else SensorNoise()
+    try:
+        config = SimConfig(personality=PERSONALITIES[args.autopilot], home=args.home, params_file=args.params,
+                           param_overrides=tuple(args.param), wind=wind, noise=noise, seed=args.seed,
+                           gps_fix_delay_s=args.gps_delay,
+                           lockstep_link=args.lockstep_link if args.lockstep else None,
+                           unix_epoch_usec=int(time.time() * 1e6))
+        sim = MavlinkVehicle(config)
+        pacing = Pacing(speed=args.speed, lockstep=args.lockstep, grace_s=args.lockstep_grace)
+    except (ValueError, KeyError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+
+    def announce(described: list[str]) -> None:
+        mode = "lockstep" if args.lockstep else ("max speed" if math.isinf(args.speed) else f"speed x{args.speed:g}")
+        print(f"flowpilot-sim: {args.autopilot}, home {args.home.lat_deg:.6f},{args.home.lon_deg:.6f},"
+              f"{args.home.alt_m:.1f}, {mode}", flush=True)
+        for i, d in enumerate(described):
+            print(f"link {i}: {d}", flush=True)
+
+    try:
+        run_forever(sim, urls, pacing, announce, args.status_interval)
+    except OSError as exc:
+        log.error("%s", exc)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,269 @@
+"""The simulator's event loop: transports in, frames of simulated time, pacing, status, shutdown.
+
+:class:`SimRunner` owns the clock.  Each turn it advances the sans-I/O
+:class:`sim.protocol.MavlinkVehicle` by one frame (20 ms, or 10 ms while a link wants telemetry
+faster than 50 Hz), sends what the frame produced on every link, and then paces:
+
+* **real time / speed N** (:class:`Pacing` ``speed``): the frame ends at wall time
+  start + simulated time / N; ``speed = inf`` runs as fast as the CPU allows (yielding to the
+  transports between frames).
+* **lockstep** (``lockstep=True``): after sending a frame's telemetry, wait until the lockstep
+  peer (:attr:`sim.protocol.MavlinkVehicle.lockstep_peer`) has sent at least one message received
+  after that frame's telemetry went out, then advance the next frame.  If the peer sends nothing
+  for ``grace_s`` of wall time, stop waiting and run in real time until it sends again (so arming
+  and take-off driven from a ground station, or a paused client, never deadlock).  Before any
+  peer is known, run in real time; with a named peer (``--lockstep-link``), simulated time stays
+  at 0 until that link's first message (heartbeats still go out every wall second).  With a peer
+  that answers every frame with one datagram (or one write), the flight depends only on the seed
+  and on what the peer sends: same seed, same flight.
+
+The lockstep pacing states are a transition table (:data:`LOCKSTEP_STATES`).
+
+Messages are handled the moment they arrive (between frames), and replies (COMMAND_ACK,
+PARAM_VALUE, ...) are sent at once.  On stop (SIGINT/SIGTERM, or :meth:`SimRunner.stop`) the
+transports are closed and the link counters logged.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from enum import Enum
+from typing import Callable
+
+from sim.protocol import MavlinkVehicle
+from sim.statemachine import TransitionTable
+from sim.transports import LinkUrl, Transport, make_transport
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Pacing:
+    """speed: simulated seconds per wall second (math.inf: as fast as possible); lockstep: pace
+    by the lockstep peer instead (speed ignored); grace_s: wall seconds to wait for the peer."""
+
+    speed: float = 1.0
+    lockstep: bool = False
+    grace_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not self.speed > 0.0:
+            raise ValueError(f"Pacing.speed must be > 0, got {self.speed}")
+        if not self.grace_s > 0.0:
+            raise ValueError(f"Pacing.grace_s must be > 0, got {self.grace_s}")
+
+
+class Lock(Enum):
+    NO_PEER = "no peer yet: real time"
+    AWAIT_NAMED = "named peer not heard yet: time stopped"
+    LOCKSTEP = "lockstep"
+    FREE = "peer silent: real time"
+
+
+class LockEvent(Enum):
+    PEER_KNOWN = "a peer was detected"
+    PEER_MESSAGE = "the peer sent a message"
+    PEER_SILENT = "the peer was silent for the grace time"
+
+
+LOCKSTEP_STATES = TransitionTable("lockstep", {
+    (Lock.NO_PEER, LockEvent.PEER_KNOWN): Lock.LOCKSTEP,
+    (Lock.AWAIT_NAMED, LockEvent.PEER_MESSAGE): Lock.LOCKSTEP,
+    (Lock.LOCKSTEP, LockEvent.PEER_MESSAGE): Lock.LOCKSTEP,
+    (Lock.LOCKSTEP, LockEvent.PEER_SILENT): Lock.FREE,
+    (Lock.FREE, LockEvent.PEER_MESSAGE): Lock.LOCKSTEP,
+})
+
+
+class SimRunner:
+    """Runs a :class:`MavlinkVehicle` on real transports (see the module docstring)."""
+
+    def __init__(self, sim: MavlinkVehicle, urls: list[LinkUrl], pacing: Pacing = Pacing(),
+                 status_every_s: float = 1.0, status_out=None) -> None:
+        self.sim = sim
+        self.urls = urls
+        self.pacing = pacing
+        self.status_every_s = status_every_s
+        self._status_out = status_out
+        self.transports: list[Transport] = []
+        self._links: list[int] = []
+        self._stop = asyncio.Event()
+        self._peer_waiter: asyncio.Future | None = None
+        self._lock = Lock.NO_PEER
+        if pacing.lockstep and sim.lockstep_peer is not None:
+            self._lock = Lock.AWAIT_NAMED
+        self.frames = 0
+        self.wall_start = 0.0
+
+    # --- transports --------------------------------------------------------------------------
+
+    def _on_data_for(self, index: int) -> Callable[[bytes], None]:
+        def on_data(data: bytes) -> None:
+            self.sim.receive(index, data)
+            self._flush()
+            if index == self.sim.lockstep_peer:
+                w = self._peer_waiter
+                if w is not None and not w.done():
+                    w.set_result(True)
+        return on_data
+
+    def _on_reset_for(self, index: int) -> Callable[[], None]:
+        def on_reset() -> None:
+            self.sim.reset_link(index)
+        return on_reset
+
+    def _flush(self) -> None:
+        for index, tr in zip(self._links, self.transports):
+            chunks = self.sim.data_to_send(index)
+            if chunks:
+                tr.send(chunks)
+
+    async def start(self) -> list[str]:
+        """Open every transport; returns their descriptions (what the CLI prints)."""
+        for url in self.urls:
+            index = self.sim.add_link(url.text, datagram=url.datagram)
+            tr = make_transport(url, self._on_data_for(index), self._on_reset_for(index))
+            await tr.start()
+            self._links.append(index)
+            self.transports.append(tr)
+        return [tr.describe() for tr in self.transports]
+
+    def stop(self) -> None:
+        self._stop.set()
+        w = self._peer_waiter
+        if w is not None and not w.done():
+            w.set_result(False)
+
+    def close(self) -> None:
+        for tr in self.transports:
+            tr.close()
+        for link in self.sim.links:
+            log.info("link %d %s: %s", link.index, link.name, link.counters.snapshot())
+
+    # --- the loop ------------------------------------------------------------------------------
+
+    def _lock_event(self, event: LockEvent) -> None:
+        new = LOCKSTEP_STATES.next(self._lock, event)
+        if new is not self._lock:
+            log.info("lockstep: %s -> %s (%s)", self._lock.value, new.value, event.value)
+        self._lock = new
+
+    async def _wait_peer(self, timeout_s: float) -> bool:
+        """True when the peer sent something before the timeout (or stop was asked)."""
+        loop = asyncio.get_running_loop()
+        w = loop.create_future()
+        self._peer_waiter = w
+        timer = loop.call_later(timeout_s, lambda: w.done() or w.set_result(False))
+        try:
+            return await w
+        finally:
+            timer.cancel()
+            self._peer_waiter = None
+
+    async def _pace_real_time(self, speed: float) -> None:
+        loop = asyncio.get_running_loop()
+        target = self._wall0 + (self.sim.vehicle.time_s - self._sim0) / speed
+        delay = target - loop.time()
+        if delay < -0.25:  # far behind (a slow machine, a stopped debugger): do not burst to catch up
+            self._wall0 -= delay
+            delay = 0.0
+        if delay > 0.001:
+            await asyncio.sleep(delay)
+        else:
+            await asyncio.sleep(0)
+
+    def _rebase(self) -> None:
+        self._wall0 = asyncio.get_running_loop().time()
+        self._sim0 = self.sim.vehicle.time_s
+
+    async def run(self) -> None:
+        """Run until :meth:`stop`."""
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, self.stop)
+            except (NotImplementedError, RuntimeError):
+                pass
+        self.wall_start = time.monotonic()
+        self._rebase()
+        next_status = loop.time() + self.status_every_s
+        sim = self.sim
+        lockstep = self.pacing.lockstep
+        try:
+            while not self._stop.is_set():
+                if lockstep and self._lock is Lock.AWAIT_NAMED:
+                    peer = sim.links[sim.lockstep_peer]
+                    if peer.messages_received == 0:
+                        sim.send_heartbeats()
+                        self._flush()
+                        await self._wait_peer(1.0)
+                        if peer.messages_received == 0:
+                            continue
+                    self._lock_event(LockEvent.PEER_MESSAGE)
+                    self._rebase()
+                sim.step_frame()
+                self.frames += 1
+                self._flush()
+                if lockstep:
+                    await self._lockstep_turn()
+                else:
+                    await self._pace_real_time(self.pacing.speed)
+                now = loop.time()
+                if now >= next_status:
+                    next_status = now + self.status_every_s
+                    self._status()
+        finally:
+            self.close()
+
+    async def _lockstep_turn(self) -> None:
+        sim = self.sim
+        if self._lock is Lock.NO_PEER:
+            if sim.lockstep_peer is None:
+                await self._pace_real_time(1.0)
+                return
+            self._lock_event(LockEvent.PEER_KNOWN)
+        if self._lock is Lock.FREE:
+            peer = sim.links[sim.lockstep_peer]
+            if peer.messages_received != self._free_mark:
+                self._lock_event(LockEvent.PEER_MESSAGE)
+            else:
+                await self._pace_real_time(1.0)
+                return
+        if await self._wait_peer(self.pacing.grace_s):
+            return
+        if self._stop.is_set():
+            return
+        self._lock_event(LockEvent.PEER_SILENT)
+        self._free_mark = sim.links[sim.lockstep_peer].messages_received
+        self._rebase()
+
+    _free_mark = 0
+
+    def _status(self) -> None:
+        wall = time.monotonic() - self.wall_start
+        factor = self.sim.vehicle.time_s / wall if wall > 0 else 0.0
+        line = f"{self.sim.status_line()}  x{factor:5.1f}"
+        out = self._status_out
+        if out is not None and getattr(out, "isatty", lambda: False)():
+            out.write("\r" + line[:200] + "\x1b[K")
+            out.flush()
+        else:
+            log.info("%s", line)
+
+
+def run_forever(sim: MavlinkVehicle, urls: list[LinkUrl], pacing: Pacing, announce: Callable[[list[str]], None],
+                status_every_s: float = 1.0) -> None:
+    """Start the runner in a fresh event loop and run until SIGINT/SIGTERM."""
+
+    async def main() -> None:
+        runner = SimRunner(sim, urls, pacing, status_every_s, status_out=sys.stderr)
+        described = await runner.start()
+        announce(described)
+        await runner.run()
+
+    asyncio.run(main())
