@@ -129,6 +129,7 @@ class Flight:
         self._last_row = None
         self._takeoff_mode_set = False
         self.latencies_s: list[float] = []  # sample received -> its setpoint sent
+        self.failsafes: list[str] = []  # every failsafe of the flight, in order
         stamp = time.strftime("%Y%m%d-%H%M%S")
         base = Path(options.log_dir) / f"{mission.name}-{stamp}"
         self.tlog_path = base.with_suffix(".tlog")
@@ -548,6 +549,7 @@ class Flight:
         self._last_time_ms = None
         self._last_sample_wall = time.monotonic()
         self.failsafe = None
+        self.end_status = None
         log.info("engaged at E %.1f N %.1f: following %s", *self._state(s).pos_enu_m[:2], self.mission.name)
 
     def _thrust(self, out) -> float:
@@ -569,6 +571,16 @@ class Flight:
                 dt = period
         self._last_time_ms = s.time_boot_ms
         state = self._state(s)
+        # the failsafes a sample can trip are checked before it is answered: no setpoint is sent
+        # from outside the fence, too close to an obstacle or too fast
+        lim = self.mission.limits
+        speed = float(np.hypot(*state.vel_enu_m_s[:2]))
+        clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m)) for o in self.mission.obstacles]
+        tripped = check_position(state.pos_enu_m, speed, lim.fence.radius_m, lim.fence.alt_max_m, lim.speed_max_m_s,
+                                 clearances, lim.min_clearance_m)
+        if tripped is not None:
+            await self._trip(tripped)
+            return
         try:
             out, law = control_step(self.config, self.law, state, dt)
             finite = np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s)) and math.isfinite(out.thrust_norm)
@@ -587,20 +599,14 @@ class Flight:
         if self.csv is not None:
             self.csv.append(row)
         self.progress = advance(self.progress, self.mission.path, state.pos_enu_m, dt)
-        lim = self.mission.limits
-        speed = float(np.hypot(*state.vel_enu_m_s[:2]))
-        clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m)) for o in self.mission.obstacles]
-        tripped = check_position(state.pos_enu_m, speed, lim.fence.radius_m, lim.fence.alt_max_m, lim.speed_max_m_s,
-                                 clearances, lim.min_clearance_m)
-        if tripped is not None:
-            await self._trip(tripped)
-        elif end_reached(self.mission.end, self.progress):
+        if end_reached(self.mission.end, self.progress):
             await self._end()
 
     async def _trip(self, failsafe: Failsafe, event: Ev = Ev.FAILSAFE) -> None:
         if self.phase not in (Phase.FOLLOWING, Phase.TAKEOFF):
             return
         self.failsafe = failsafe
+        self.failsafes.append(failsafe.reason)
         mode = (LAND_MODE if failsafe.hand_to == "land" else HOLD_MODE)[self.pre.firmware]
         log.error("FAILSAFE: %s: standing down and handing the vehicle to %s", failsafe.reason, mode)
         self._move(event, failsafe.reason)
@@ -722,6 +728,7 @@ class Flight:
             "phase": self.phase.value,
             "laps": round(self.progress.laps, 3),
             "failsafe": self.failsafe.reason if self.failsafe else None,
+            "failsafes": list(self.failsafes),
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
             "latency_ms": self.latency_ms(),
