@@ -668,7 +668,9 @@ class Flight:
             self.status_reason = f"arming refused: {reason}"
             return False
         log.info("taking off to %.1f m", alt)
-        if not await self.backend.takeoff(alt):
+        # ArduCopter reads MAV_CMD_NAV_TAKEOFF's altitude relative to home, PX4 above mean sea level
+        target = alt if fw == "ardupilot" else (st.home.alt_m if st.home is not None else 0.0) + alt
+        if not await self.backend.takeoff(target):
             self._move(Ev.TAKEOFF_FAILED, "take-off refused")
             return False
         reached = await self._wait_for(
@@ -684,8 +686,10 @@ class Flight:
             for _ in range(20):
                 self.backend.send_hold(st.last_sample.time_boot_ms)
                 await asyncio.sleep(0.05)
-            if not await self.backend.set_mode("OFFBOARD"):
-                self._move(Ev.TAKEOFF_FAILED, "OFFBOARD refused")
+            if not await self.backend.set_mode("OFFBOARD") or not await self._wait_for(
+                    lambda: st.mode == "OFFBOARD", 2.0, "selecting OFFBOARD"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "OFFBOARD refused")
                 return False
         self._move(Ev.TAKEOFF_DONE, f"at {self._state(st.last_sample).pos_enu_m[2]:.1f} m")
         self._engage()

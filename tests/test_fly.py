@@ -235,3 +235,18 @@ def test_kill_9_loses_at_most_a_second_of_logs_and_a_restart_resumes_the_mission
     flown_after = report["duration_s"]
     assert flown_before + flown_after == pytest.approx(30.0, abs=2.5)
     assert report["t_path_within_0_5m_s"] is not None or report["final_path_error_m"] < 5.0
+
+
+def test_px4_takeoff_streams_setpoints_before_offboard_then_follows(tmp_path):
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 20\n  action: land")
+    port = free_port()
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--autopilot", "px4"):
+        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
+    assert report.get("status") == "completed", out[-3000:]
+    assert "stood_down" not in out  # no spurious stand-down around the switch to OFFBOARD
+    packets = read_tlog(Path(report["tlog"]))
+    t_offboard = next(t for t, d, m in packets if d == "out" and m.get_type() == "COMMAND_LONG"
+                      and m.command == mavlink.MAV_CMD_DO_SET_MODE and int(m.param2) == 6)
+    stream = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and t < t_offboard]
+    assert len(stream) >= 10 and t_offboard - stream[0] >= 0.5  # >= 2 Hz for a while before the switch
+    assert report["t_velocity_converged_s"] is not None and report["final_speed_m_s"] == pytest.approx(2.0, abs=0.02)
