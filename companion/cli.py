@@ -67,6 +67,17 @@ def print_summary(report: dict, stream=sys.stdout) -> None:
         stream.write(f"  {label:<{width}}  {text} {unit if value is not None else ''}\n".rstrip() + "\n")
 
 
+def _load(path: str):
+    """The mission, or None with its problems printed (file, line and field of each)."""
+    from companion.mission import MissionError, load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as e:
+        print(str(e), file=sys.stderr)
+        return None
+
+
 def _write_outputs(log_obj, report: dict, args) -> None:
     from companion import plots
 
@@ -74,7 +85,7 @@ def _write_outputs(log_obj, report: dict, args) -> None:
         Path(args.report).parent.mkdir(parents=True, exist_ok=True)
         Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
         print(f"report: {args.report}")
-    if args.plot:
+    if args.plot and log_obj is not None and len(log_obj):
         for p in plots.write_figures(log_obj, args.plot):
             print(f"figure: {p}")
 
@@ -82,13 +93,10 @@ def _write_outputs(log_obj, report: dict, args) -> None:
 def cmd_simulate(args) -> int:
     from companion.field import FieldOptions
     from companion.flightlog import FlightLog, FlightLogWriter
-    from companion.mission import MissionError, load_mission
     from companion.simulate import SimulationSetup, simulate
 
-    try:
-        mission = load_mission(args.mission)
-    except MissionError as e:
-        print(str(e), file=sys.stderr)
+    mission = _load(args.mission)
+    if mission is None:
         return 2
     options = {"published": FieldOptions.published(), "default": FieldOptions.default(), None: None}[args.field]
     setup = SimulationSetup(
@@ -122,12 +130,8 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_check(args) -> int:
-    from companion.mission import MissionError, load_mission
-
-    try:
-        mission = load_mission(args.mission)
-    except MissionError as e:
-        print(str(e), file=sys.stderr)
+    mission = _load(args.mission)
+    if mission is None:
         return 2
     n = len(mission.obstacles)
     print(f"{args.mission}: ok ({mission.name}: {type(mission.path).__name__}, {n} obstacle{'s' if n != 1 else ''}, "
@@ -153,13 +157,10 @@ def cmd_fly(args) -> int:
     import asyncio
 
     from companion.app import Flight, FlyOptions
-    from companion.flightlog import FlightLog
-    from companion.mission import MissionError, load_mission
+    from companion.flightlog import read_flight_log
 
-    try:
-        mission = load_mission(args.mission)
-    except MissionError as e:
-        print(str(e), file=sys.stderr)
+    mission = _load(args.mission)
+    if mission is None:
         return 2
     if args.takeoff and not args.arm:
         print("--takeoff needs --arm: the companion takes off only when it also arms (asked explicitly)", file=sys.stderr)
@@ -179,16 +180,7 @@ def cmd_fly(args) -> int:
     print_summary(report)
     if flight.csv is not None:
         print(f"log: {flight.csv_path}\ntlog: {flight.tlog_path}")
-    if args.report:
-        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
-        print(f"report: {args.report}")
-    if args.plot and flight.rows:
-        from companion import plots
-        from companion.flightlog import read_flight_log
-
-        for p in plots.write_figures(read_flight_log(flight.csv_path), args.plot):
-            print(f"figure: {p}")
+    _write_outputs(read_flight_log(flight.csv_path) if flight.rows else None, report, args)
     if report.get("refused"):
         return 3
     return 0 if report.get("status") in ("completed",) else 1

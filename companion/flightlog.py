@@ -17,7 +17,6 @@ import csv
 import io
 import json
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import numpy as np
 from companion import frames
 from companion.control import ControlOutput, VehicleState
 from companion.field import VelocityField
+from companion.tlog import FlushedLog
 
 MAGIC = "# flowpilot-log 1 "
 
@@ -158,44 +158,21 @@ def record_row(t_s: float, phase: str, state: VehicleState, out: ControlOutput, 
     return row
 
 
-class FlightLogWriter:
+class FlightLogWriter(FlushedLog):
     """Append-only CSV writer, flushed at least every `flush_period_s` of wall time."""
 
     def __init__(self, path: str | Path, meta: dict, flush_period_s: float = 1.0) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="", encoding="utf-8")
+        super().__init__(path, "w", flush_period_s)
         self._file.write(MAGIC + json.dumps(meta) + "\n")
         self._csv = csv.writer(self._file)
         self._csv.writerow(COLUMNS)
-        self._file.flush()
-        self._flush_period_s = flush_period_s
-        self._last_flush = time.monotonic()
+        self.flush()
         self.rows = 0
 
     def append(self, row: list) -> None:
         self._csv.writerow(_format(x) for x in row)
         self.rows += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_period_s:
-            self._file.flush()
-            self._last_flush = now
-
-    def flush(self) -> None:
-        if not self._file.closed:
-            self._file.flush()
-            self._last_flush = time.monotonic()
-
-    def close(self) -> None:
-        if not self._file.closed:
-            self._file.flush()
-            self._file.close()
-
-    def __enter__(self) -> "FlightLogWriter":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+        self._wrote()
 
 
 def _format(x) -> str:

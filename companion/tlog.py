@@ -13,23 +13,21 @@ import time
 from pathlib import Path
 
 
-class TlogWriter:
-    def __init__(self, path: str | Path, flush_period_s: float = 1.0) -> None:
+class FlushedLog:
+    """An append-only file flushed to the OS at least every `flush_period_s` of wall time (on a
+    write, and whenever :meth:`flush` is called, e.g. once a second by the app): a crash loses at
+    most that much.  Both the tlog and the CSV log are one."""
+
+    def __init__(self, path: str | Path, mode: str, flush_period_s: float = 1.0) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        self._file = open(self.path, mode, **({} if "b" in mode else {"newline": "", "encoding": "utf-8"}))
         self._flush_period_s = flush_period_s
         self._last_flush = time.monotonic()
-        self.packets = 0
 
-    def write(self, packet: bytes, time_us: int | None = None) -> None:
-        t = int(time.time() * 1e6) if time_us is None else int(time_us)
-        self._file.write(struct.pack(">Q", t) + packet)
-        self.packets += 1
-        now = time.monotonic()
-        if now - self._last_flush >= self._flush_period_s:
-            self._file.flush()
-            self._last_flush = now
+    def _wrote(self) -> None:
+        if time.monotonic() - self._last_flush >= self._flush_period_s:
+            self.flush()
 
     def flush(self) -> None:
         if not self._file.closed:
@@ -40,3 +38,21 @@ class TlogWriter:
         if not self._file.closed:
             self._file.flush()
             self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class TlogWriter(FlushedLog):
+    def __init__(self, path: str | Path, flush_period_s: float = 1.0) -> None:
+        super().__init__(path, "wb", flush_period_s)
+        self.packets = 0
+
+    def write(self, packet: bytes, time_us: int | None = None) -> None:
+        t = int(time.time() * 1e6) if time_us is None else int(time_us)
+        self._file.write(struct.pack(">Q", t) + packet)
+        self.packets += 1
+        self._wrote()

@@ -8,8 +8,10 @@ through, and what the tlog says was sent.
 
 from __future__ import annotations
 
+import json
 import signal
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -64,6 +66,31 @@ def output_has(path: Path, text: str) -> bool:
     return path.exists() and text in path.read_text()
 
 
+@contextmanager
+def following(tmp: Path, mission: Path, speed: str = "3"):
+    """The simulator with a companion link and a ground-station link, the companion flying
+    `mission` (--arm --takeoff) on the first, a pymavlink GCS on the second; yields once the
+    companion follows: (simulator process, companion process, GCS connection, companion output)."""
+    p_companion, p_gcs = free_port(), free_port()
+    out = tmp / "companion.out"
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+                   "--speed", speed, "--param", "GUID_OPTIONS=8") as sim:
+        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
+                         "--log-dir", str(tmp / "logs"), "--report", str(tmp / "r.json"), "-q", log_path=out)
+        try:
+            ground = gcs(p_gcs)
+            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
+            yield sim, proc, ground, out
+        finally:
+            stop(proc)
+
+
+def heartbeat_in(ground, custom_mode: int, timeout_s: float):
+    """The first HEARTBEAT showing `custom_mode` within the time, or None."""
+    return wait_for(lambda: (lambda m: m if m is not None and m.custom_mode == custom_mode else None)(
+        ground.recv_match(type="HEARTBEAT", blocking=True, timeout=1)), timeout_s)
+
+
 # --- the paper's missions ------------------------------------------------------------------------
 
 # fly against the MAVLink simulator vs offline autopilot fidelity: the flight starts after a real
@@ -109,24 +136,14 @@ def test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity(tmp_path,
 
 def test_pilot_takeover_stands_down_within_one_period_and_never_reengages_by_itself(tmp_path):
     mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 40\n  action: hold")
-    p_companion, p_gcs = free_port(), free_port()
-    out = tmp_path / "companion.out"
-    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--speed", "3", "--param", "GUID_OPTIONS=8"):
-        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
-                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
-        try:
-            ground = gcs(p_gcs)
-            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
-            time.sleep(2.0)
-            gcs_set_mode(ground, LOITER)
-            assert wait_for(lambda: output_has(out, "the pilot took control (mode LOITER)"), 5), out.read_text()
-            time.sleep(2.0)  # stood down: the companion must not select GUIDED again by itself
-            gcs_set_mode(ground, GUIDED)
-            assert wait_for(lambda: output_has(out, "stood_down -> follow"), 5), out.read_text()
-            proc.wait(60)
-        finally:
-            stop(proc)
+    with following(tmp_path, mission) as (sim, proc, ground, out):
+        time.sleep(2.0)
+        gcs_set_mode(ground, LOITER)
+        assert wait_for(lambda: output_has(out, "the pilot took control (mode LOITER)"), 5), out.read_text()
+        time.sleep(2.0)  # stood down: the companion must not select GUIDED again by itself
+        gcs_set_mode(ground, GUIDED)
+        assert wait_for(lambda: output_has(out, "stood_down -> follow"), 5), out.read_text()
+        proc.wait(60)
     packets = read_tlog(only_tlog(tmp_path))
     t_loiter = next(t for t, d, m in packets if d == "in" and m.get_type() == "HEARTBEAT" and m.custom_mode == LOITER)
     t_guided = next(t for t, d, m in packets if d == "in" and m.get_type() == "HEARTBEAT" and t > t_loiter and m.custom_mode == GUIDED)
@@ -146,31 +163,17 @@ def test_pilot_takeover_stands_down_within_one_period_and_never_reengages_by_its
 
 def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_path):
     mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
-    p_companion, p_gcs = free_port(), free_port()
-    out = tmp_path / "companion.out"
-    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--speed", "3", "--param", "GUID_OPTIONS=8") as sim:
-        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
-                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
-        try:
-            ground = gcs(p_gcs)
-            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
-            time.sleep(1.0)
-            sim.send_signal(signal.SIGSTOP)  # the vehicle falls silent
-            assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 3), out.read_text()
-            time.sleep(1.0)
-            sim.send_signal(signal.SIGCONT)
-            mode = wait_for(lambda: (lambda hb: hb is not None and hb.custom_mode == LOITER)(
-                ground.recv_match(type="HEARTBEAT", blocking=True, timeout=1)), 10)
-            assert mode, "the vehicle did not reach LOITER"
-            proc.send_signal(signal.SIGINT)
-            proc.wait(20)
-        finally:
-            stop(proc)
+    with following(tmp_path, mission) as (sim, proc, ground, out):
+        time.sleep(1.0)
+        sim.send_signal(signal.SIGSTOP)  # the vehicle falls silent
+        assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 3), out.read_text()
+        time.sleep(1.0)
+        sim.send_signal(signal.SIGCONT)
+        assert heartbeat_in(ground, LOITER, 10), "the vehicle did not reach LOITER"
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
     text = out.read_text()
     assert "handing the vehicle to LOITER" in text
-    import json
-
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "failsafe" and "telemetry stale" in report["failsafe"]
     packets = read_tlog(only_tlog(tmp_path))
@@ -182,22 +185,11 @@ def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_p
 
 def test_sigterm_in_flight_hands_back_to_loiter_and_exits(tmp_path):
     mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
-    p_companion, p_gcs = free_port(), free_port()
-    out = tmp_path / "companion.out"
-    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--speed", "3", "--param", "GUID_OPTIONS=8"):
-        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
-                         "--log-dir", str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", log_path=out)
-        try:
-            ground = gcs(p_gcs)
-            assert wait_for(lambda: output_has(out, "-> follow"), 60), out.read_text()
-            time.sleep(1.0)
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(10)
-            hb = wait_for(lambda: (lambda m: m if m is not None and m.custom_mode == LOITER else None)(
-                ground.recv_match(type="HEARTBEAT", blocking=True, timeout=1)), 5)
-        finally:
-            stop(proc)
+    with following(tmp_path, mission) as (sim, proc, ground, out):
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+        hb = heartbeat_in(ground, LOITER, 5)
     assert hb is not None and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED  # holding, still flying
     assert "SIGTERM received" in out.read_text() and "handing the vehicle to LOITER" in out.read_text()
 
