@@ -73,6 +73,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Callable
@@ -491,7 +492,9 @@ class MavlinkVehicle:
     # --- bytes out ---------------------------------------------------------------------------------
 
     def _send(self, link: Link, msg) -> None:
-        link.outbox.append(msg.pack(link.mav))
+        mav = link.mav
+        link.outbox.append(msg if isinstance(msg, bytes) else msg.pack(mav))
+        mav.seq = (mav.seq + 1) % 256  # pack() does not count, MAVLink.send() would
         link.counters.sent_packets += 1
 
     def _broadcast(self, build: Callable[[Link], object]) -> None:
@@ -643,9 +646,9 @@ class MavlinkVehicle:
                 | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
 
     def _sys_status(self, link: Link, tm: Telemetry):
-        present = self._SENSORS
-        if tm.fence_enabled:
-            present |= M.MAV_SYS_STATUS_GEOFENCE
+        # as ArduPilot: the fence is present always, enabled with FENCE_ENABLE, healthy unless breached
+        present = self._SENSORS | M.MAV_SYS_STATUS_GEOFENCE
+        enabled = present if tm.fence_enabled else present & ~M.MAV_SYS_STATUS_GEOFENCE
         health = present
         if not tm.position_ok:
             health &= ~M.MAV_SYS_STATUS_SENSOR_GPS
@@ -657,7 +660,7 @@ class MavlinkVehicle:
         bad = c.bad_packets
         drop = int(min(10000, 10000 * bad / max(1, bad + c.packets)))
         bat = tm.battery
-        return link.mav.sys_status_encode(present, present, health, 0, int(bat.voltage_v * 1000),
+        return link.mav.sys_status_encode(present, enabled, health, 0, int(bat.voltage_v * 1000),
                                           int(bat.current_a * 100), int(round(bat.remaining_percent)), drop,
                                           min(bad, 65535), min(c.rejected_setpoints, 65535), min(c.junk_bytes, 65535), 0, 0)
 
@@ -675,18 +678,21 @@ class MavlinkVehicle:
     def _attitude(self, link: Link, tm: Telemetry):
         r, p, y = tm.euler_rad
         w = tm.rate_frd_rad_s
-        return link.mav.attitude_encode(tm.time_boot_ms, r, p, y, w[0], w[1], w[2])
+        return pack_v2(link.mav, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLink_attitude_message.crc_extra,
+                       _ATTITUDE.pack(tm.time_boot_ms, r, p, y, w[0], w[1], w[2]))
 
     def _attitude_quaternion(self, link: Link, tm: Telemetry):
         q = tm.quat_ned_frd
         w = tm.rate_frd_rad_s
-        return link.mav.attitude_quaternion_encode(tm.time_boot_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2])
+        return pack_v2(link.mav, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLink_attitude_quaternion_message.crc_extra,
+                       _ATTITUDE_QUATERNION.pack(tm.time_boot_ms, q[0], q[1], q[2], q[3], w[0], w[1], w[2], 0.0, 0.0, 0.0, 0.0))
 
     def _local_position_ned(self, link: Link, tm: Telemetry):
         if not tm.position_ok:
             return None
         p, v = tm.pos_ned_m, tm.vel_ned_m_s
-        return link.mav.local_position_ned_encode(tm.time_boot_ms, p[0], p[1], p[2], v[0], v[1], v[2])
+        return pack_v2(link.mav, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLink_local_position_ned_message.crc_extra,
+                       _LOCAL_POSITION_NED.pack(tm.time_boot_ms, p[0], p[1], p[2], v[0], v[1], v[2]))
 
     def _global_position_int(self, link: Link, tm: Telemetry):
         vn, ve, vd = tm.vel_ned_m_s
@@ -1402,6 +1408,30 @@ MavlinkVehicle._COMMANDS = {
 }
 
 
+# --- fast packing of the high-rate messages -----------------------------------------------------------
+
+_ATTITUDE = struct.Struct("<Iffffff")
+_LOCAL_POSITION_NED = struct.Struct("<Iffffff")
+_ATTITUDE_QUATERNION = struct.Struct("<I" + "f" * 11)  # ..., repr_offset_q[4] (an extension)
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def pack_v2(mav, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """A MAVLink 2 packet (unsigned) as pymavlink's ``MAVLink_message.pack`` builds it, for a
+    payload already in wire order: trailing zero bytes trimmed, header with ``mav``'s sequence
+    number and ids, X.25 CRC with the message's CRC extra.  Byte-identical to pymavlink (tested);
+    used for the messages sent at every frame.  The caller advances ``mav.seq``."""
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    head = _HEADER_V2.pack(0xFD, n, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
+    body = head + payload[:n]
+    crc = mavlink2.x25crc(body[1:])
+    crc.accumulate(bytes((crc_extra,)))
+    return body + _CRC.pack(crc.crc)
+
+
 # --- setpoint parsing (pure) -------------------------------------------------------------------------------
 
 
@@ -1419,14 +1449,12 @@ def parse_attitude_target(msg) -> AttitudeSetpoint | None:
         return None
     quat = None
     if not mask & _ATTITUDE_IGNORE:
-        q = tuple(float(x) for x in msg.q)
-        if not _finite(*q):
-            return None
-        n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
-        if abs(n2 - 1.0) >= 1e-3:
+        w, x, y, z = msg.q
+        n2 = w * w + x * x + y * y + z * z  # NaN and inf fail the test below
+        if not abs(n2 - 1.0) < 1e-3:
             return None
         n = math.sqrt(n2)
-        quat = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        quat = (w / n, x / n, y / n, z / n)
     rates = None
     if rates_ignored == 0:
         rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))

@@ -526,8 +526,43 @@ class Vehicle:
         """Run ``n_ticks`` fast-loop ticks (a multiple of :data:`OUTER_TICKS`)."""
         if n_ticks % OUTER_TICKS:
             raise ValueError(f"advance takes a multiple of {OUTER_TICKS} ticks, got {n_ticks}")
-        for _ in range(n_ticks // OUTER_TICKS):
-            self._outer_step()
+        steps = n_ticks // OUTER_TICKS
+        while steps:
+            k = self._steady_steps(steps) if self.merge_steady_steps else 1
+            self._outer_step(k)
+            steps -= k
+
+    #: Run consecutive outer steps as one compiled call when nothing the outer loop decides can
+    #: change between them (see :meth:`_steady_steps`); the result is bit for bit the same.
+    merge_steady_steps = True
+
+    def _steady_steps(self, most: int) -> int:
+        """How many of the next ``most`` outer steps are steady: an attitude setpoint in flight
+        (GUIDED / GUIDED_NOGPS / OFFBOARD angle control) that does not time out, calm or steady
+        wind, well clear of the ground, no GPS fix arriving and no slow-loop step in between.
+        Their demand, and so the fast loop's input, is then the same for all of them."""
+        if most < 2 or self.phase is not Phase.FLYING or self._wind_const is None or not self.position_ok:
+            return 1
+        b = self.mode.behaviour
+        if self._guided is not GuidedSub.ANGLE or b not in (Behaviour.GUIDED, Behaviour.GUIDED_NOGPS, Behaviour.OFFBOARD):
+            return 1
+        ps = self._ps
+        alt = -float(ps[S_POS + 2])
+        sink = max(float(ps[S_VEL + 2]), 0.0)
+        k = 1
+        t_last = self.time_s
+        while k < most:
+            if (self._outer_count + k) % SLOW_EVERY == 0:
+                break  # the slow loop runs after step k; the next block starts after it
+            t_last += OUTER_S
+            if not self._angle_timed_out and t_last - self._angle_t > self.settings.guided_timeout_s:
+                break
+            if b is Behaviour.OFFBOARD and t_last - self._offboard_last_t > self.settings.offboard_loss_s:
+                break
+            if alt - (sink + 5.0) * (k + 1) * OUTER_S < 1.0:
+                break  # the landing detector may have something to see
+            k += 1
+        return k
 
     # --- the outer loop -----------------------------------------------------------------------
 
@@ -546,7 +581,8 @@ class Vehicle:
         cs = self._cs
         return _yaw_of(cs[0:4]) if cs[28] > 0.5 else self._yaw()
 
-    def _outer_step(self) -> None:
+    def _outer_step(self, k: int = 1) -> None:
+        """One outer step (or ``k`` steady ones, see :meth:`_steady_steps`) and its fast-loop ticks."""
         t = self.time_s
         if not self.position_ok and t >= self.gps_fix_delay_s:
             self._gps_fix()
@@ -566,13 +602,13 @@ class Vehicle:
         wind = self._wind_const if self._wind_const is not None else self._wind.at(t)
         ps, cs, zs = fast_loop_kernel(self._a_packed, self.quad.packed, zc, self._cs, self._ps, self._zs,
                                       att_mode, q, w if w is not None else self._zero3, zm, float(zv), TICK_S,
-                                      OUTER_TICKS, wind)
+                                      OUTER_TICKS * k, wind)
         if zm == Z_OFF:
             cs = AttitudeControllerState().packed  # a fresh controller at the next arming
         self._ps, self._cs, self._zs = ps, cs, zs
         self._last_throttle = float(zs[Z_THR])
-        self.ticks += OUTER_TICKS
-        self._outer_count += 1
+        self.ticks += OUTER_TICKS * k
+        self._outer_count += k
         if self.armed:
             self._landing_detector()
             self._auto_disarm()
@@ -1274,41 +1310,23 @@ class Vehicle:
 
     def telemetry(self) -> Telemetry:
         """The vehicle's report now (sensor noise, if configured, drawn here: one draw a call)."""
-        ps = self._ps
+        vals = self._ps.tolist()
         if self._noise is not None:
-            m = measure(PlantState.from_packed(ps.copy()), self._noise, self._rng)
-            pos, vel, q, w = m.pos_ned_m, m.vel_ned_m_s, m.quat_ned_frd, m.rate_frd_rad_s
+            m = measure(PlantState.from_packed(self._ps.copy()), self._noise, self._rng)
+            pos, vel = tuple(m.pos_ned_m.tolist()), tuple(m.vel_ned_m_s.tolist())
+            q, w = tuple(m.quat_ned_frd.tolist()), tuple(m.rate_frd_rad_s.tolist())
         else:
-            pos, vel, q, w = ps[S_POS : S_POS + 3], ps[S_VEL : S_VEL + 3], ps[S_Q : S_Q + 4], ps[S_W : S_W + 3]
-        att_mode, qd, wd, zm, zv = self._demand
-        cs = self._cs
-        qt = tuple(float(x) for x in cs[0:4]) if cs[28] > 0.5 else tuple(float(x) for x in q)
-        status = SystemStatus.STANDBY if self.land_complete else SystemStatus.ACTIVE
-        if self._battery_failsafe:
-            status = SystemStatus.CRITICAL
+            pos, vel = tuple(vals[S_POS : S_POS + 3]), tuple(vals[S_VEL : S_VEL + 3])
+            q, w = tuple(vals[S_Q : S_Q + 4]), tuple(vals[S_W : S_W + 3])
+        cs = self._cs.tolist()
+        qt = tuple(cs[0:4]) if cs[28] > 0.5 else q
+        land_complete = self.phase is not Phase.FLYING
+        status = SystemStatus.CRITICAL if self._battery_failsafe else (
+            SystemStatus.STANDBY if land_complete else SystemStatus.ACTIVE)
         return Telemetry(
-            time_usec=self.time_usec,
-            pos_ned_m=(float(pos[0]), float(pos[1]), float(pos[2])),
-            vel_ned_m_s=(float(vel[0]), float(vel[1]), float(vel[2])),
-            quat_ned_frd=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-            euler_rad=euler_from_quat(q),
-            rate_frd_rad_s=(float(w[0]), float(w[1]), float(w[2])),
-            rotor_rad_s=tuple(float(x) for x in ps[S_ROT : S_ROT + 4]),
-            throttle=self._last_throttle,
-            armed=self.armed,
-            mode=self.mode,
-            landed_state=self.landed_state,
-            system_status=status,
-            position_ok=self.position_ok,
-            home=self.home,
-            origin=self.origin,
-            battery=self.battery,
-            fence_enabled=self.settings.fence.enabled,
-            fence_breaches=self._breaches,
-            fence_breach_count=self._breach_count,
-            fence_breach_time_ms=self._breach_time_ms,
-            prearm_ok=not self.prearm_failures(),
-            attitude_target_quat=qt,
-            attitude_target_rate_frd_rad_s=tuple(float(x) for x in cs[4:7]),
-            attitude_target_thrust=min(max(self._last_throttle, 0.0), 1.0),
+            self.ticks * 2500, pos, vel, q, euler_from_quat(q), w, tuple(vals[S_ROT : S_ROT + 4]),
+            self._last_throttle, self.phase is not Phase.DISARMED, self.mode, self.landed_state, status,
+            self.position_ok, self.home, self.origin, self.battery, self.settings.fence.enabled, self._breaches,
+            self._breach_count, self._breach_time_ms, not self.prearm_failures(), qt, tuple(cs[4:7]),
+            min(max(self._last_throttle, 0.0), 1.0),
         )

@@ -329,7 +329,7 @@ def test_fence_breach_is_reported_in_fence_status_sys_status_and_text():
     assert fs[0].breach_status == 0 and fs[-1].breach_status == 1 and fs[-1].breach_type == M.FENCE_BREACH_BOUNDARY
     assert any(t.startswith("Fence Breached") for t in c.texts())
     st = c.take("SYS_STATUS")[-1]
-    assert st.onboard_control_sensors_present & M.MAV_SYS_STATUS_GEOFENCE
+    assert st.onboard_control_sensors_enabled & M.MAV_SYS_STATUS_GEOFENCE
     assert not st.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
     assert c.take("HEARTBEAT")[-1].custom_mode == 9  # FENCE_ACTION 2: LAND
 
@@ -365,3 +365,37 @@ def test_timesync_is_answered_in_simulated_nanoseconds():
     c.send(c.mav.timesync_encode(0, 123456789))
     ts = c.take("TIMESYNC")[0]
     assert ts.ts1 == 123456789 and ts.tc1 == sim.vehicle.time_usec * 1000
+
+
+def test_fast_packed_messages_match_pymavlink_and_sequence_numbers_count():
+    from sim.protocol import _ATTITUDE, _ATTITUDE_QUATERNION, _LOCAL_POSITION_NED, pack_v2
+
+    ref = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    mine = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    cases = [
+        (ref.attitude_encode(7, 0.1, -0.2, 3.0, 0.0, 0.0, 0.0), M.MAVLINK_MSG_ID_ATTITUDE,
+         M.MAVLink_attitude_message.crc_extra, _ATTITUDE.pack(7, 0.1, -0.2, 3.0, 0.0, 0.0, 0.0)),
+        (ref.local_position_ned_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+         M.MAVLink_local_position_ned_message.crc_extra, _LOCAL_POSITION_NED.pack(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        (ref.attitude_quaternion_encode(9, 1.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.0), M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+         M.MAVLink_attitude_quaternion_message.crc_extra, _ATTITUDE_QUATERNION.pack(9, 1.0, 0, 0, 0, 0.5, 0, 0, 0, 0, 0, 0)),
+    ]
+    for msg, mid, extra, payload in cases:
+        ref.seq = mine.seq = 42
+        assert msg.pack(ref) == pack_v2(mine, mid, extra, payload)
+    sim = make()
+    c = MemClient(sim)
+    run_frames(sim, 2.0, c)
+    seqs = [m.get_seq() for m in c.inbox]
+    assert len(seqs) > 20 and all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))  # no gaps, no repeats
+
+
+def test_a_mavlink1_client_is_understood():
+    from pymavlink.dialects.v10 import ardupilotmega as mavlink1
+
+    sim = make()
+    c = MemClient(sim)
+    v1 = mavlink1.MAVLink(None, srcSystem=255, srcComponent=190)
+    c.send_raw(v1.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0).pack(v1))
+    assert [a.result for a in c.take("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
+    assert len(c.take("AUTOPILOT_VERSION")) == 1

@@ -248,3 +248,18 @@ def test_px4_offboard_needs_a_stream_and_fails_safe_when_it_stops():
     run(v, 0.3)  # COM_OF_LOSS_T 1 s after the last setpoint
     assert v.mode.name == "POSCTL"  # COM_OBL_RC_ACT 0
     assert "Failsafe activated: no offboard signal" in texts(v)
+
+
+def test_steady_steps_run_as_one_compiled_call_give_the_same_flight_bit_for_bit():
+    flights = []
+    for merge in (True, False):
+        v = make()
+        v.merge_steady_steps = merge
+        hover_guided(v, 6.0)
+        for k in range(200):
+            q = quat_from_euler(math.radians(4.0 * math.sin(0.05 * k)), math.radians(-3.0), 0.0)
+            v.attitude_target(AttitudeSetpoint(tuple(q), (0.01, 0.0, 0.0), 0.55 if k < 100 else 0.45))
+            v.advance(8 if k % 3 else 16)
+        run(v, 4.0)  # past GUID_TIMEOUT: level, zero climb
+        flights.append(v.plant.packed.copy())
+    assert np.array_equal(flights[0], flights[1])
