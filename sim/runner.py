@@ -104,9 +104,18 @@ class SimRunner:
 
     def _on_data_for(self, index: int) -> Callable[[bytes], None]:
         def on_data(data: bytes) -> None:
-            self.sim.receive(index, data)
+            sim = self.sim
+            link = sim.links[index]
+            before = link.messages_received
+            sim.receive(index, data)
             self._flush()
-            if index == self.sim.lockstep_peer:
+            if index != sim.lockstep_peer or link.messages_received == before:
+                return
+            if self._lock is Lock.LOCKSTEP and self._awaiting:
+                # the peer answered the frame: the next one, right here (no task switch per frame)
+                self._awaiting = False
+                self._lockstep_frame()
+            else:
                 w = self._peer_waiter
                 if w is not None and not w.done():
                     w.set_result(True)
@@ -135,9 +144,9 @@ class SimRunner:
 
     def stop(self) -> None:
         self._stop.set()
-        w = self._peer_waiter
-        if w is not None and not w.done():
-            w.set_result(False)
+        for w in (self._peer_waiter, self._lockstep_exit):
+            if w is not None and not w.done():
+                w.set_result(False)
 
     def close(self) -> None:
         for tr in self.transports:
@@ -190,59 +199,100 @@ class SimRunner:
             except (NotImplementedError, RuntimeError):
                 pass
         self.wall_start = time.monotonic()
+        self._next_status = loop.time() + self.status_every_s
         self._rebase()
-        next_status = loop.time() + self.status_every_s
-        sim = self.sim
-        lockstep = self.pacing.lockstep
         try:
-            while not self._stop.is_set():
-                if lockstep and self._lock is Lock.AWAIT_NAMED:
-                    peer = sim.links[sim.lockstep_peer]
-                    if peer.messages_received == 0:
-                        sim.send_heartbeats()
-                        self._flush()
-                        await self._wait_peer(1.0)
-                        if peer.messages_received == 0:
-                            continue
-                    self._lock_event(LockEvent.PEER_MESSAGE)
-                    self._rebase()
-                sim.step_frame()
-                self.frames += 1
-                self._flush()
-                if lockstep:
-                    await self._lockstep_turn()
-                else:
+            if self.pacing.lockstep:
+                await self._run_lockstep()
+            else:
+                while not self._stop.is_set():
+                    self._frame()
                     await self._pace_real_time(self.pacing.speed)
-                now = loop.time()
-                if now >= next_status:
-                    next_status = now + self.status_every_s
-                    self._status()
         finally:
             self.close()
 
-    async def _lockstep_turn(self) -> None:
+    def _frame(self) -> None:
+        self.sim.step_frame()
+        self.frames += 1
+        self._flush()
+        now = asyncio.get_running_loop().time()
+        if now >= self._next_status:
+            self._next_status = now + self.status_every_s
+            self._status()
+
+    # --- lockstep ----------------------------------------------------------------------------------
+
+    async def _run_lockstep(self) -> None:
+        loop = asyncio.get_running_loop()
         sim = self.sim
-        if self._lock is Lock.NO_PEER:
-            if sim.lockstep_peer is None:
-                await self._pace_real_time(1.0)
-                return
-            self._lock_event(LockEvent.PEER_KNOWN)
-        if self._lock is Lock.FREE:
-            peer = sim.links[sim.lockstep_peer]
-            if peer.messages_received != self._free_mark:
+        while not self._stop.is_set():
+            lock = self._lock
+            if lock is Lock.LOCKSTEP:
+                # frames are now stepped by the peer's answers (_on_data_for) until it falls silent
+                self._lockstep_exit = loop.create_future()
+                self._lockstep_frame()
+                watchdog = loop.call_later(self._watch_s, self._watchdog)
+                try:
+                    await self._lockstep_exit
+                finally:
+                    watchdog.cancel()
+                    self._watchdog_handle.cancel() if self._watchdog_handle else None
+                    self._awaiting = False
+                continue
+            if lock is Lock.AWAIT_NAMED:
+                peer = sim.links[sim.lockstep_peer]
+                if peer.messages_received == 0:
+                    sim.send_heartbeats()  # simulated time stays at 0, but clients can find us
+                    self._flush()
+                    await self._wait_peer(1.0)
+                    continue
                 self._lock_event(LockEvent.PEER_MESSAGE)
-            else:
-                await self._pace_real_time(1.0)
-                return
-        if await self._wait_peer(self.pacing.grace_s):
+                continue
+            if lock is Lock.NO_PEER and sim.lockstep_peer is not None:
+                self._lock_event(LockEvent.PEER_KNOWN)
+                continue
+            if lock is Lock.FREE and sim.links[sim.lockstep_peer].messages_received != self._free_mark:
+                self._lock_event(LockEvent.PEER_MESSAGE)
+                continue
+            self._frame()  # no peer yet, or a silent one: real time
+            await self._pace_real_time(1.0)
+
+    def _lockstep_frame(self) -> None:
+        """Advance one frame, send it, and wait (without blocking) for the peer's answer."""
+        self._frame()
+        self._awaiting = True
+        self._awaiting_since = asyncio.get_running_loop().time()
+
+    @property
+    def _watch_s(self) -> float:
+        return min(0.05, self.pacing.grace_s / 4.0)
+
+    def _watchdog(self) -> None:
+        """Every few tens of ms while in lockstep: has the peer been silent for the grace time?"""
+        loop = asyncio.get_running_loop()
+        exit_ = self._lockstep_exit
+        if exit_ is None or exit_.done():
             return
         if self._stop.is_set():
+            exit_.set_result(None)
             return
-        self._lock_event(LockEvent.PEER_SILENT)
-        self._free_mark = sim.links[sim.lockstep_peer].messages_received
-        self._rebase()
+        now = loop.time()
+        if self._awaiting and now - self._awaiting_since >= self.pacing.grace_s:
+            self._lock_event(LockEvent.PEER_SILENT)
+            self._free_mark = self.sim.links[self.sim.lockstep_peer].messages_received
+            self._rebase()
+            exit_.set_result(None)
+            return
+        if now >= self._next_status:
+            self._next_status = now + self.status_every_s
+            self._status()
+        self._watchdog_handle = loop.call_later(self._watch_s, self._watchdog)
 
     _free_mark = 0
+    _awaiting = False
+    _awaiting_since = 0.0
+    _lockstep_exit: asyncio.Future | None = None
+    _watchdog_handle = None
 
     def _status(self) -> None:
         wall = time.monotonic() - self.wall_start

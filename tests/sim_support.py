@@ -134,3 +134,48 @@ def wait_for(conn, mtype: str, cond=lambda m: True, timeout: float = 10.0):
         if m is not None and cond(m):
             return m
     raise AssertionError(f"no {mtype} satisfying the condition within {timeout} s")
+
+
+class LockstepPeer:
+    """A minimal companion on a UDP socket for a ``--lockstep`` simulator: it answers every
+    frame (each datagram that carries an ATTITUDE, which the peer asks at 50 Hz, the frame rate)
+    with exactly one datagram, which keeps the run deterministic."""
+
+    def __init__(self, port: int, sysid: int = 1, compid: int = 191) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(10.0)
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.mav.robust_parsing = True
+        self.sim_addr = None
+        self.received: list = []
+
+    def first_contact(self, *msgs) -> None:
+        """Wait for the simulator's first heartbeat, then send the first message(s)."""
+        while self.sim_addr is None:
+            data, addr = self.sock.recvfrom(65536)
+            self.sim_addr = addr
+        self.answer(*msgs)
+
+    def frame(self) -> list:
+        """The messages up to and including the next frame's telemetry (an ATTITUDE)."""
+        out = []
+        while True:
+            data, addr = self.sock.recvfrom(65536)
+            msgs = self.mav.parse_buffer(data) or []
+            out.extend(msgs)
+            if any(m.get_type() == "ATTITUDE" for m in msgs):
+                self.received.extend(out)
+                return out
+
+    def answer(self, *msgs) -> None:
+        if not msgs:
+            msgs = (self.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, 0),)
+        self.sock.sendto(b"".join(m.pack(self.mav) for m in msgs), self.sim_addr)
+
+    def command(self, command: int, *params: float):
+        p = list(params) + [0.0] * (7 - len(params))
+        return self.mav.command_long_encode(1, 1, command, 0, *p)
+
+    def close(self) -> None:
+        self.sock.close()
