@@ -146,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         log.error("%s", exc)
         return 2
+    if args.lockstep_link is not None and not args.lockstep:
+        log.error("--lockstep-link only makes sense with --lockstep")
+        return 2
     if args.lockstep_link is not None and not 0 <= args.lockstep_link < len(urls):
         log.error("--lockstep-link %d: there are %d links (0..%d)", args.lockstep_link, len(urls), len(urls) - 1)
         return 2

@@ -386,15 +386,43 @@ def test_bad_input_over_udp_is_counted_and_leaves_the_vehicle_alone():
     assert st.errors_comm == 3  # SYS_STATUS shows them too: bad CRC + truncated + unknown
 
 
-def test_pty_link_serves_a_serial_client():
-    with SimProcess("--listen", "pty", "--speed", "2") as sim:
+def test_pty_link_serves_a_serial_client_with_parameters_from_a_file(tmp_path):
+    parm = tmp_path / "iris.parm"
+    parm.write_text("# MAVProxy param file\nGUID_OPTIONS 8\nGUID_TIMEOUT 1.5\n")
+    with SimProcess("--listen", "pty", "--speed", "2", "--params", str(parm), "--param", "ANGLE_MAX=2500") as sim:
         path = next(l for l in sim.stdout_lines if l.startswith("link 0:")).split()[-1]
         assert path.startswith("/dev/")
         conn = mavutil.mavlink_connection(path, baud=57600, source_system=255)
         conn.wait_heartbeat(timeout=10)
         conn.mav.command_long_send(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
         assert ack_of(conn, M.MAV_CMD_REQUEST_MESSAGE).result == 0
+        got = {}
+        for name in ("GUID_OPTIONS", "GUID_TIMEOUT", "ANGLE_MAX"):
+            conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+            got[name] = wait_for(conn, "PARAM_VALUE", lambda m, n=name: m.param_id == n).param_value
+        assert got == {"GUID_OPTIONS": 8.0, "GUID_TIMEOUT": 1.5, "ANGLE_MAX": 2500.0}
         conn.close()
+
+
+def test_speed_n_runs_n_times_faster_and_the_status_line_says_so():
+    port = free_port()
+    with SimProcess("--listen", f"udpout:127.0.0.1:{port}", "--speed", "4", "--status-interval", "0.5") as sim:
+        conn = mavlink_to(f"udpin:127.0.0.1:{port}")
+        conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SYSTEM_TIME, 100000, 0, 0, 0, 0, 0)
+        def latest():
+            m = wait_for(conn, "SYSTEM_TIME")
+            while (n := conn.recv_match(type="SYSTEM_TIME", blocking=False)) is not None:
+                m = n
+            return m, time.monotonic()
+
+        first, t0 = latest()
+        time.sleep(2.0)
+        last, t1 = latest()
+        factor = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / (t1 - t0)
+        rc, err = sim.stop()
+    assert factor == pytest.approx(4.0, rel=0.1)
+    status = [l for l in err.splitlines() if "STABILIZE" in l and " alt " in l]
+    assert status and "rx " in status[-1] and "bad " in status[-1] and "x  4.0" in status[-1]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])

@@ -263,3 +263,42 @@ def test_steady_steps_run_as_one_compiled_call_give_the_same_flight_bit_for_bit(
         run(v, 4.0)  # past GUID_TIMEOUT: level, zero climb
         flights.append(v.plant.packed.copy())
     assert np.array_equal(flights[0], flights[1])
+
+
+def test_loiter_holds_position_and_alt_hold_holds_altitude_in_a_steady_wind():
+    from sim.environment import Wind
+
+    table = ARDUPILOT.default_params()
+    v = Vehicle(ARDUPILOT, ARDUPILOT.settings(table, IRIS), HOME, gps_fix_delay_s=1.0,
+                wind=Wind(steady_ned_m_s=(0.0, 4.0, 0.0)))
+    hover_guided(v, 10.0)
+    assert v.set_mode(ARDUPILOT.mode_by_name("LOITER")).accepted
+    run(v, 5.0)
+    p0 = v.plant.pos_ned_m.copy()
+    run(v, 10.0)
+    assert np.abs(v.plant.pos_ned_m - p0).max() < 0.3  # the wind is fought off
+    roll, _, _ = euler_from_quat(v.plant.quat_ned_frd)
+    # leaning into the wind, which blows toward the east: left wing down, about atan(drag / g)
+    k = IRIS.linear_drag_per_s * 4.0 + IRIS.quadratic_drag_per_m * 16.0
+    assert math.degrees(roll) == pytest.approx(-math.degrees(math.atan(k / IRIS.gravity_m_s2)), abs=1.0)
+    assert v.set_mode(ARDUPILOT.mode_by_name("ALT_HOLD")).accepted
+    run(v, 10.0)
+    s = v.plant
+    assert s.pos_ned_m[1] - p0[1] > 5.0  # level: drifts east with the wind, as a pilot expects
+    assert abs(s.pos_ned_m[2] - p0[2]) < 0.3  # but holds the altitude
+
+
+def test_battery_drains_in_flight_and_a_terminated_vehicle_falls_to_the_ground_not_through_it():
+    v = make()
+    run(v, 1.5)
+    full = v.telemetry().battery
+    hover_guided(v, 10.0)
+    run(v, 60.0)
+    b = v.telemetry().battery
+    assert b.consumed_mah > 150.0 and b.remaining_percent < full.remaining_percent - 3.0
+    assert 14.0 < b.current_a < 20.0 and b.voltage_v < full.voltage_v  # ~16 A at hover
+    assert v.terminate().accepted and not v.armed
+    run(v, 3.0)
+    s = v.plant
+    assert s.on_ground and s.pos_ned_m[2] == 0.0 and np.allclose(s.vel_ned_m_s, 0.0)
+    assert v.landed_state is LandedState.ON_GROUND
