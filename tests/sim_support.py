@@ -179,3 +179,11 @@ class LockstepPeer:
 
     def close(self) -> None:
         self.sock.close()
+
+
+def latest(conn, mtype: str, timeout: float = 5.0):
+    """The newest message of ``mtype`` a pymavlink connection has (what is queued is skipped)."""
+    m = wait_for(conn, mtype, timeout=timeout)
+    while (n := conn.recv_match(type=mtype, blocking=False)) is not None:
+        m = n
+    return m

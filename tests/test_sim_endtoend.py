@@ -18,7 +18,7 @@ from pymavlink import mavutil
 
 from companion.frames import quat_from_euler
 from sim.params import QuadParams
-from sim_support import M, PY, REPO, LockstepPeer, SimProcess, free_port, wait_for
+from sim_support import M, PY, REPO, LockstepPeer, SimProcess, free_port, latest, wait_for
 
 pytestmark = pytest.mark.slow
 IRIS = QuadParams()
@@ -349,7 +349,7 @@ def test_a_ground_station_changes_the_mode_while_the_companion_streams_and_both_
             assert time.monotonic() - sent < 1.0 / 4  # less than one (simulated) heartbeat period
             assert hb_gcs.base_mode & hb_comp.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
             time.sleep(1.5)  # LOITER brakes and holds although the setpoints keep coming
-            v = wait_for(gcs, "LOCAL_POSITION_NED")
+            v = latest(gcs, "LOCAL_POSITION_NED")
             assert math.hypot(v.vx, v.vy) < 0.5
         finally:
             stop.set()
@@ -409,15 +409,9 @@ def test_speed_n_runs_n_times_faster_and_the_status_line_says_so():
     with SimProcess("--listen", f"udpout:127.0.0.1:{port}", "--speed", "4", "--status-interval", "0.5") as sim:
         conn = mavlink_to(f"udpin:127.0.0.1:{port}")
         conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SYSTEM_TIME, 100000, 0, 0, 0, 0, 0)
-        def latest():
-            m = wait_for(conn, "SYSTEM_TIME")
-            while (n := conn.recv_match(type="SYSTEM_TIME", blocking=False)) is not None:
-                m = n
-            return m, time.monotonic()
-
-        first, t0 = latest()
+        first, t0 = latest(conn, "SYSTEM_TIME"), time.monotonic()
         time.sleep(2.0)
-        last, t1 = latest()
+        last, t1 = latest(conn, "SYSTEM_TIME"), time.monotonic()
         factor = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / (t1 - t0)
         rc, err = sim.stop()
     assert factor == pytest.approx(4.0, rel=0.1)
