@@ -14,7 +14,8 @@ every second (mode, armed, altitude, position, simulated time, packet counters, 
 Time:
 
 * default: real time; ``--speed N``: N times real time (physics, telemetry rates, timeouts all
-  in simulated time); ``--speed max``: as fast as the CPU allows.
+  in simulated time); ``--speed max``: as fast as the CPU allows (the links are read every
+  millisecond of wall time).
 * ``--lockstep``: the simulator advances simulated time one frame at a time.  A frame is the
   fastest requested telemetry period, at least 50 Hz: 20 ms, or 10 ms while any link has a
   message at more than 50 Hz (telemetry is capped at 100 Hz); physics runs at 400 Hz inside.

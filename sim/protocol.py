@@ -20,7 +20,9 @@ Contracts
 * **Frames**: a frame is 20 ms of simulated time, or 10 ms while any link asks for a message
   faster than 50 Hz (MAV_CMD_SET_MESSAGE_INTERVAL); telemetry is sent at the end of the frame
   in which it falls due, so rates up to 100 Hz are exact in simulated time (faster requests get
-  100 Hz).  Physics runs at 400 Hz inside.
+  100 Hz).  Physics runs at 400 Hz inside.  :meth:`MavlinkVehicle.data_to_send` returns a frame's
+  output as one chunk (split at 1400 bytes), so on UDP a frame is one datagram.  Sequence
+  numbers count per link.
 * **Positions**: LOCAL_POSITION_NED is relative to home (where the vehicle starts, ground level,
   the EKF origin) and is sent only once the GPS has its fix (as ArduPilot, which needs an EKF
   origin).  GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN come from
@@ -999,7 +1001,7 @@ class MavlinkVehicle:
             if math.isfinite(rel) and rel < 1.0:
                 rel = math.nan  # PX4 falls back to MIS_TAKEOFF_ALT
             if not math.isfinite(rel):
-                rel = -self.vehicle._pos()[2] + (self.vehicle.settings.takeoff_default_alt_m or 2.5)
+                rel = -self.vehicle.position_ned_m()[2] + (self.vehicle.settings.takeoff_default_alt_m or 2.5)
             return self.vehicle.takeoff(rel)
         if not math.isfinite(alt):
             return Outcome(Result.FAILED)
@@ -1488,7 +1490,7 @@ def parse_position_target_local(msg, vehicle: Vehicle) -> PvaSetpoint | None:
         return None
     body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
     offset = frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-    yaw = vehicle._yaw()
+    yaw = vehicle.yaw_rad()
     c, s = math.cos(yaw), math.sin(yaw)
 
     def rot(x: float, y: float) -> tuple[float, float]:
@@ -1501,7 +1503,7 @@ def parse_position_target_local(msg, vehicle: Vehicle) -> PvaSetpoint | None:
             return None
         x, y = rot(x, y)
         if offset:
-            pn, pe, pd = vehicle._pos()
+            pn, pe, pd = vehicle.position_ned_m()
             x, y, z = x + pn, y + pe, z + pd
         pos = (x, y, z)
     if not vel_i:

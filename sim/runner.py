@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import signal
 import sys
 import time
@@ -176,6 +177,12 @@ class SimRunner:
 
     async def _pace_real_time(self, speed: float) -> None:
         loop = asyncio.get_running_loop()
+        if speed == math.inf:  # as fast as possible: look at the transports every millisecond
+            now = loop.time()
+            if now - self._last_yield >= 0.001:
+                self._last_yield = now
+                await asyncio.sleep(0)
+            return
         target = self._wall0 + (self.sim.vehicle.time_s - self._sim0) / speed
         delay = target - loop.time()
         if delay < -0.25:  # far behind (a slow machine, a stopped debugger): do not burst to catch up
@@ -289,6 +296,7 @@ class SimRunner:
         self._watchdog_handle = loop.call_later(self._watch_s, self._watchdog)
 
     _free_mark = 0
+    _last_yield = 0.0
     _awaiting = False
     _awaiting_since = 0.0
     _lockstep_exit: asyncio.Future | None = None

@@ -435,6 +435,7 @@ class Vehicle:
         self._guided = GuidedSub.PVA
         self._angle = (None, None, Z_CLIMB, 0.0)  # (quat, rates, z mode, z value)
         self._angle_t = 0.0
+        self._angle_timed_out = False
         self._pva: PvaSetpoint | None = None
         self._pva_t = 0.0
         self._takeoff_alt: float | None = None
@@ -447,6 +448,8 @@ class Vehicle:
         self._offboard_pva: PvaSetpoint | None = None
         self._offboard_last_t = -math.inf
         self._offboard_prev_t = -math.inf
+        self._offboard_att_t = -math.inf
+        self._offboard_pva_t = -math.inf
         self._speed_override: float | None = None
         self._sticks = PilotSticks()
         self._sticks_t = -math.inf
@@ -565,6 +568,14 @@ class Vehicle:
         return k
 
     # --- the outer loop -----------------------------------------------------------------------
+
+    def position_ned_m(self) -> tuple[float, float, float]:
+        """True position now, NED m from home."""
+        return self._pos()
+
+    def yaw_rad(self) -> float:
+        """True heading now (MAVLink yaw, rad)."""
+        return self._yaw()
 
     def _pos(self) -> tuple[float, float, float]:
         ps = self._ps
@@ -836,8 +847,6 @@ class Vehicle:
             return M_RATE, self._q_level, rates, zm, zv, climb
         return M_QUAT, quat, rates, zm, zv, climb
 
-    _angle_timed_out = False
-
     def _pva_step(self, t, sp: PvaSetpoint | None, sp_t: float, timeout: float, may_take_off: bool):
         pn, pe, pd = self._pos()
         alt = -pd
@@ -1069,7 +1078,7 @@ class Vehicle:
         if not self.armed:
             return ACCEPTED
         if self.phase is Phase.FLYING and not force:
-            return self._refuse("Disarm refused: flying" if self.personality.name == "px4" else "Arm: not landed")
+            return self._refuse("Disarm refused: flying (param2 21196 forces it)")
         self._disarm_now("forced" if force else "commanded")
         return ACCEPTED
 
@@ -1224,9 +1233,6 @@ class Vehicle:
         self._angle = (quat, rates, zm, zv)
         self._angle_t = self.time_s
         self._angle_timed_out = False
-
-    _offboard_att_t = -math.inf
-    _offboard_pva_t = -math.inf
 
     def pva_target(self, sp: PvaSetpoint) -> bool:
         """A SET_POSITION_TARGET_* (validated, local NED).  ArduCopter: GUIDED only; PX4: kept

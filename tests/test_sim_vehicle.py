@@ -302,3 +302,27 @@ def test_battery_drains_in_flight_and_a_terminated_vehicle_falls_to_the_ground_n
     s = v.plant
     assert s.on_ground and s.pos_ned_m[2] == 0.0 and np.allclose(s.vel_ned_m_s, 0.0)
     assert v.landed_state is LandedState.ON_GROUND
+
+
+def test_user_takeoff_in_loiter_and_rc_override_sticks_fly_it():
+    from sim.vehicle import PilotSticks
+
+    v = make()
+    run(v, 1.5)
+    assert v.set_mode(ARDUPILOT.mode_by_name("LOITER")).accepted and v.arm().accepted
+    run(v, 2.0)
+    assert v.plant.on_ground  # the virtual pilot keeps the throttle low: nothing happens
+    assert v.takeoff(6.0).accepted  # MAV_CMD_NAV_TAKEOFF works in LOITER too (PILOT_SPEED_UP)
+    run(v, 8.0)
+    assert -v.plant.pos_ned_m[2] == pytest.approx(6.0, abs=0.15) and v.mode.name == "LOITER"
+    p0 = v.plant.pos_ned_m.copy()
+    for _ in range(30):  # pitch stick forward (PWM < 1500 on channel 2 reads as nose down)
+        v.pilot_sticks(PilotSticks(pitch=-0.3))
+        run(v, 0.1)
+    assert v.plant.pos_ned_m[0] - p0[0] > 3.0 and abs(v.plant.pos_ned_m[1] - p0[1]) < 0.3
+    run(v, 6.0)  # sticks released (the override times out after 3 s): brakes and holds
+    assert np.hypot(*v.plant.vel_ned_m_s[:2]) < 0.1
+    for _ in range(35):  # throttle stick up: climbs at up to PILOT_SPEED_UP
+        v.pilot_sticks(PilotSticks(throttle=1.0))
+        run(v, 0.1)
+    assert -v.plant.vel_ned_m_s[2] == pytest.approx(2.5, abs=0.3)
