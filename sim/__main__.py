@@ -94,8 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="flowpilot-sim",
         description="A simulated IRIS quadrotor (ArduCopter or PX4 face) behind MAVLink 2 links.",
-        epilog="Lockstep: " + LOCKSTEP_HELP + ". Deterministic when the peer answers each frame with one "
-               "datagram: same seed, same flight.",
+        epilog="Lockstep: " + LOCKSTEP_HELP + ". Until a peer is known it runs in real time; with "
+               "--lockstep-link, simulated time stays at 0 until that link's first message. Deterministic "
+               "when the peer answers each frame with one datagram: same seed, same flight.",
     )
     p.add_argument("--listen", action="append", metavar="URL",
                    help="link URL: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT or pty "
