@@ -56,16 +56,19 @@ def _start(*args: str) -> subprocess.Popen:
     return proc
 
 
-def _pin_together(proc: subprocess.Popen) -> None:
-    """Run this process and the simulator on one CPU.  In lockstep they take turns anyway; on
-    separate CPUs every turn costs a cross-CPU wake-up, which on a virtual machine (this one:
-    Firecracker, vCPUs that halt at once when idle) costs about as much as a frame's work."""
+def _pin_together(proc: subprocess.Popen) -> set[int] | None:
+    """Run this process and the simulator on one CPU; returns this process's previous CPU set
+    (to restore).  In lockstep they take turns anyway; on separate CPUs every turn costs a
+    cross-CPU wake-up, which on a virtual machine (this one: Firecracker, vCPUs that halt at once
+    when idle) costs about as much as a frame's work."""
     try:
-        cpu = min(os.sched_getaffinity(0))
+        before = os.sched_getaffinity(0)
+        cpu = min(before)
         os.sched_setaffinity(0, {cpu})
         os.sched_setaffinity(proc.pid, {cpu})
+        return before
     except (AttributeError, OSError):
-        pass
+        return None
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -136,13 +139,15 @@ def _fly_and_hover(peer: _Peer, hover_frames: int, answer: bool) -> tuple[float,
 def lockstep_factor(hover_frames: int = 3000) -> float:
     port = _free_udp_port()
     proc = _start("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--lockstep-link", "0", "--gps-delay", "1")
-    _pin_together(proc)
+    before = _pin_together(proc)
     peer = _Peer(port)
     try:
         sim_s, wall_s = _fly_and_hover(peer, hover_frames, answer=True)
     finally:
         peer.close()
         _stop(proc)
+        if before:
+            os.sched_setaffinity(0, before)
     return sim_s / wall_s
 
 
@@ -212,12 +217,12 @@ def telemetry_rate_error_pct(seconds: float = 4.0) -> tuple[float, dict]:
     return worst, achieved
 
 
-def run() -> dict:
+def run(quick: bool = False) -> dict:
     """{"sim_realtime_factor": {"lockstep": X, "max_speed": Y}, "telemetry_rate_error_pct": Z}
-    (plus the achieved rates, for the record)."""
-    lock = lockstep_factor()
-    free = max_speed_factor()
-    err, rates = telemetry_rate_error_pct()
+    (plus the achieved rates, for the record); ``quick``: shorter runs (a smoke test)."""
+    lock = lockstep_factor(1000 if quick else 3000)
+    free = max_speed_factor(20.0 if quick else 60.0)
+    err, rates = telemetry_rate_error_pct(2.0 if quick else 4.0)
     return {
         "sim_realtime_factor": {"lockstep": round(lock, 1), "max_speed": round(free, 1)},
         "telemetry_rate_error_pct": round(err, 3),
