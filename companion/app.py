@@ -95,6 +95,7 @@ class Preflight:
 
     firmware: str = "other"
     thrust_mode: str = "thrust"  # "thrust" (normalised) or "climb" (ArduCopter climb-rate demand)
+    autopilot_boosts: bool = False  # ArduCopter's angle boost divides the thrust by cos(tilt)
     hover_thrust_norm: float = 0.5
     climb_up_m_s: float = 2.5
     climb_down_m_s: float = 1.5
@@ -128,6 +129,7 @@ class Flight:
         self._samples_window: list[float] = []
         self._last_row = None
         self._takeoff_mode_set = False
+        self._engaged_at = 0.0
         self.latencies_s: list[float] = []  # sample received -> its setpoint sent
         self.failsafes: list[str] = []  # every failsafe of the flight, in order
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -166,7 +168,13 @@ class Flight:
             self.tlog = TlogWriter(self.tlog_path)
             self.backend.on_packet = self.tlog.write
         try:
-            await self.backend.open(self.options.connect)
+            try:
+                await self.backend.open(self.options.connect)
+            except (OSError, ValueError) as e:
+                log.error("cannot open %s: %s", self.options.connect, e)
+                self.status_reason = f"cannot open {self.options.connect}: {e}"
+                self._move(Ev.LINK_LOST, "no link")
+                return self.report()
             async with asyncio.TaskGroup() as tg:
                 main = tg.create_task(self._flight(), name="flight")
                 aux = [
@@ -341,7 +349,7 @@ class Flight:
         if not await self.backend.request_streams(rate):
             log.warning("the autopilot did not accept every SET_MESSAGE_INTERVAL; carrying on with what arrives")
         names = (
-            ["GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+            ["GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "ATC_ANGLE_BOOST", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
              "FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX"]
             if fw == "ardupilot" else ["MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T"]
         )
@@ -422,7 +430,12 @@ class Flight:
                                     f"the field margin {margin:g} m: move it out before engaging")
         if problems:
             raise PreflightError("; ".join(problems))
-        config = self.mission.controller_config(output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm)
+        # ArduCopter divides SET_ATTITUDE_TARGET's thrust by the tilt's cosine itself unless
+        # ATC_ANGLE_BOOST is 0 (its default is 1); PX4 does not
+        self.pre.autopilot_boosts = fw == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
+        config = self.mission.controller_config(
+            output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
+            tilt_compensated_thrust=not self.pre.autopilot_boosts)
         self.config = config
         log.info("preflight ok: %s, thrust as %s", fw,
                  f"normalised thrust (hover {self.pre.hover_thrust_norm:.3f})" if self.pre.thrust_mode == "thrust"
@@ -547,6 +560,7 @@ class Flight:
         s = st.last_sample
         self.law = LawState.engage(self._state(s))
         self._last_time_ms = None
+        self._engaged_at = time.perf_counter()  # samples read before this are stale: not answered
         self._last_sample_wall = time.monotonic()
         self.failsafe = None
         self.end_status = None
@@ -559,6 +573,8 @@ class Flight:
         return 0.5 + 0.5 * (climb / self.pre.climb_up_m_s if climb >= 0 else climb / self.pre.climb_down_m_s)
 
     async def _control(self, s: Sample) -> None:
+        if s.received_s and s.received_s < self._engaged_at:
+            return  # queued while the companion was busy engaging (take-off, mode change): too old
         period = 1.0 / self.mission.control_rate_hz
         if self._last_time_ms is None:
             dt = period
@@ -668,9 +684,7 @@ class Flight:
             self.status_reason = f"arming refused: {reason}"
             return False
         log.info("taking off to %.1f m", alt)
-        # ArduCopter reads MAV_CMD_NAV_TAKEOFF's altitude relative to home, PX4 above mean sea level
-        target = alt if fw == "ardupilot" else (st.home.alt_m if st.home is not None else 0.0) + alt
-        if not await self.backend.takeoff(target):
+        if not await self.backend.takeoff(alt):
             self._move(Ev.TAKEOFF_FAILED, "take-off refused")
             return False
         reached = await self._wait_for(

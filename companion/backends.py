@@ -11,13 +11,16 @@ The face (what :mod:`companion.app` uses):
 ``await request_streams(rate_hz)``  ask for the telemetry the loop needs at the control rate
 ``await read_params(names)``        {name: value or None}
 ``await set_mode(name)`` / ``arm()`` / ``takeoff(alt_m)``  True when the autopilot accepted it
+                                    (``alt_m`` above home; each backend converts to what the
+                                    firmware reads: PX4's NAV_TAKEOFF altitude is above sea level)
 ``send_attitude(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust)``  one setpoint, now
 ``send_hold(time_boot_ms)``         one zero-velocity setpoint (the stream PX4 needs before OFFBOARD)
 ``await stop_setpoints()``          make sure nothing keeps sending setpoints on our behalf
 ``heartbeat()``                     the companion's own heartbeat
 ``status``                          a VehicleStatus the *app* updates as it consumes events (so
                                     it never runs ahead of the events not yet handled)
-``counters``, ``on_packet`` (callback(bytes) for the tlog), ``await close()``
+``counters`` (a LinkCounters; a backend may add fields), ``on_packet`` (callback(bytes) for the
+tlog), ``await close()``
 """
 
 from __future__ import annotations
@@ -157,7 +160,12 @@ class PymavlinkBackend:
         return await self._command(lambda: self.session.encode_arm(True), mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
 
     async def takeoff(self, altitude_m: float) -> bool:
-        return await self._command(lambda: self.session.encode_takeoff(altitude_m), mavlink.MAV_CMD_NAV_TAKEOFF)
+        """Take off to `altitude_m` above home: ArduCopter reads NAV_TAKEOFF's altitude relative to
+        home, PX4 above mean sea level (home's altitude from HOME_POSITION added)."""
+        target = altitude_m
+        if self.session.firmware == "px4":
+            target += self.status.home.alt_m if self.status.home is not None else 0.0
+        return await self._command(lambda: self.session.encode_takeoff(target), mavlink.MAV_CMD_NAV_TAKEOFF)
 
     def send_attitude(self, time_boot_ms: int, quat_ned_frd, rate_frd_rad_s, thrust: float) -> None:
         self._send(self.session.encode_attitude_target(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust))

@@ -141,6 +141,10 @@ class ControllerConfig:
     output: str = "torque"  # "torque" or "attitude"
     vehicle: VehicleModel = field(default_factory=VehicleModel)
     observer_bandwidth_rad_s: float = 0.0
+    # eq. (8) divides the thrust by cos(theta) cos(phi) = b_z.  ArduCopter with ATC_ANGLE_BOOST = 1
+    # does that division itself on the thrust of SET_ATTITUDE_TARGET; then the attitude output's
+    # thrust_norm must not: False here.
+    tilt_compensated_thrust: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_packed", pack_config(self))
@@ -241,7 +245,7 @@ class ControlOutput:
 # packed configuration
 (C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
  C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
- C_HEADING, C_KV, C_AMAX, C_SIZE) = (*range(29), 29, 32)
+ C_HEADING, C_KV, C_AMAX, C_BOOST, C_SIZE) = (*range(29), 29, 32, 33)
 # packed law state
 L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_SIZE = 0, 2, 4, 6, 9, 12, 15, 16, 18
 
@@ -516,7 +520,8 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
         r_sp, w_sp = attitude_from_tilt_kernel(t_cmd, t_dot_ref - (dist_rate[:2] + _drag(c, vel[:2], g * t_ref)[1]) / g, c[C_HEADING])
     quat = frames.quat_from_rotation_kernel(frames.swap_attitude_frames_kernel(r_sp))
     rate_frd = np.array([w_sp[0], -w_sp[1], -w_sp[2]])
-    thrust_norm = min(max(c[C_HOVER] * thrust_per_weight, 0.0), 1.0)
+    # the autopilot may divide by b_z itself (ArduCopter's angle boost): then send the thrust level
+    thrust_norm = min(max(c[C_HOVER] * thrust_per_weight * (1.0 if c[C_BOOST] > 0.5 else b_z), 0.0), 1.0)
     scalars = np.array([thrust_n, thrust_norm, climb_rate])
     return new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist
 
@@ -540,6 +545,7 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
     c[C_JX], c[C_JY], c[C_JZ] = v.inertia_kg_m2
     c[C_DRAG], c[C_DRAG2] = v.drag_per_s, v.drag_quadratic_per_m
     c[C_AMAX : C_AMAX + 3] = v.angular_accel_max_rad_s2
+    c[C_BOOST] = 1.0 if config.tilt_compensated_thrust else 0.0
     c[C_OBS] = config.observer_bandwidth_rad_s
     c[C_ALT] = config.altitude_m
     c[C_HEADING] = config.heading_enu_rad

@@ -8,6 +8,9 @@ URLs as pymavlink and MAVProxy users write them:
 ``tcpin:HOST:PORT``    accept one TCP client at a time
 ``/dev/ttyAMA0,921600`` or ``serial:/dev/ttyUSB0:57600``  a serial port at a baud rate (57600
                        when not given)
+``pty``                (the simulator's side only) a pseudo-terminal pair for serial clients
+
+The one parser, :func:`parse_url`, serves both the companion and the simulator (:mod:`sim.transports`).
 
 A transport keeps no protocol state: :meth:`Transport.send` writes one datagram or a chunk of the
 stream, :meth:`Transport.recv` returns the next chunk received (``b""`` once closed).  Parsing
@@ -19,11 +22,11 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
 
-_KINDS = ("udpin", "udpout", "tcp", "tcpin", "serial")
+_KINDS = ("udpin", "udpout", "tcp", "tcpin", "serial", "pty")
 
 
 class LinkError(ValueError):
@@ -32,28 +35,41 @@ class LinkError(ValueError):
 
 @dataclass(frozen=True)
 class Endpoint:
+    """A parsed connection URL; ``text`` is the URL as written."""
+
     kind: str
     host: str = ""
     port: int = 0
     device: str = ""
     baud: int = 57600
+    text: str = field(default="", compare=False)
+
+    @property
+    def datagram(self) -> bool:
+        return self.kind in ("udpin", "udpout")
 
     def __str__(self) -> str:
+        if self.text:
+            return self.text
         if self.kind == "serial":
             return f"{self.device},{self.baud}"
         return f"{self.kind}:{self.host}:{self.port}"
 
 
 def parse_url(url: str) -> Endpoint:
-    """An :class:`Endpoint` from a pymavlink/MAVProxy connection string."""
+    """An :class:`Endpoint` from a pymavlink/MAVProxy connection string; :class:`LinkError` (a
+    ValueError) naming the problem and what is allowed otherwise.  Port 0 (any free port) is
+    allowed where the address is ours to bind: udpin and tcpin."""
     text = url.strip()
+    if text == "pty":
+        return Endpoint("pty", text=text)
     if text.startswith("/dev/") or text.startswith("serial:") or text.upper().startswith("COM"):
         body = text[len("serial:"):] if text.startswith("serial:") else text
         for sep in (",", ":"):
             if sep in body and body.rsplit(sep, 1)[1].isdigit():
                 device, baud = body.rsplit(sep, 1)
-                return Endpoint("serial", device=device, baud=int(baud))
-        return Endpoint("serial", device=body)
+                return Endpoint("serial", device=device, baud=int(baud), text=text)
+        return Endpoint("serial", device=body, text=text)
     kind, sep, rest = text.partition(":")
     kind = {"udp": "udpin"}.get(kind, kind)
     if not sep or kind not in _KINDS:
@@ -62,9 +78,10 @@ def parse_url(url: str) -> Endpoint:
             "tcpin:HOST:PORT or a serial device like /dev/ttyAMA0,921600"
         )
     host, sep, port = rest.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise LinkError(f"cannot use connection {url!r}: {kind} needs HOST:PORT with a port 1..65535")
-    return Endpoint(kind, host=host or "0.0.0.0", port=int(port))
+    lowest = 0 if kind in ("udpin", "tcpin") else 1
+    if not sep or not port.isdigit() or not lowest <= int(port) < 65536:
+        raise LinkError(f"cannot use connection {url!r}: {kind} needs HOST:PORT with a port {lowest}..65535")
+    return Endpoint(kind, host=host or "0.0.0.0", port=int(port), text=text)
 
 
 class Transport:

@@ -663,8 +663,9 @@ class MavsdkBackend:
         return await self._run_action(lambda cb: self._action.arm_async(cb), "arm")
 
     async def takeoff(self, altitude_m: float) -> bool:
-        """MAV_CMD_NAV_TAKEOFF to ``altitude_m`` as that firmware reads the command's altitude (what
-        :mod:`companion.app` passes): above home on ArduPilot, above mean sea level on PX4.
+        """Take off to ``altitude_m`` above home (the face's unit): MAV_CMD_NAV_TAKEOFF carries it
+        as each firmware reads it, above home on ArduPilot, above mean sea level on PX4 (home's
+        altitude from HOME_POSITION added).
 
         ArduPilot: ``Action.set_takeoff_altitude`` (MAVSDK only keeps it) and ``Action.takeoff``
         (NAV_TAKEOFF with param7 = that altitude; MAVSDK selects GUIDED first if it is not).  PX4:
@@ -674,7 +675,8 @@ class MavsdkBackend:
         without an altitude."""
         if self._firmware == "px4":
             nan = math.nan
-            return await self._command_long(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, float(altitude_m))
+            amsl = float(altitude_m) + (self.status.home.alt_m if self.status.home is not None else 0.0)
+            return await self._command_long(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, amsl)
         if not await self._run_action(lambda cb: self._action.set_takeoff_altitude_async(float(altitude_m), cb),
                                       "set_takeoff_altitude"):
             return False

@@ -234,6 +234,7 @@ class Mission:
         vehicle: VehicleModel | None = None,
         saturators: int | None = None,
         field_options: FieldOptions | None = None,
+        tilt_compensated_thrust: bool = True,
     ) -> ControllerConfig:
         gains = self.gains
         if saturators is not None and saturators != gains.saturators:
@@ -250,6 +251,7 @@ class Mission:
             output=output,
             vehicle=vehicle if vehicle is not None else self.vehicle,
             observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
+            tilt_compensated_thrust=tilt_compensated_thrust,
         )
 
 

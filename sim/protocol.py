@@ -91,7 +91,7 @@ from sim.fence import (
 from sim.mavparams import DEFAULT_STREAM_HZ, N_STREAM_PARAM_LINKS, STREAM_GROUPS, ParamTable, decode_value, encode_value, load_param_file
 from sim.params import QuadParams
 from sim.personality import ARDUPILOT, Behaviour, Personality, px4_mode
-from sim.statemachine import IllegalTransition, TransitionTable
+from companion.statemachine import IllegalTransition, TransitionTable
 from sim.vehicle import (
     FORCE_MAGIC, AttitudeSetpoint, ArmingChanged, HomeChanged, ModeChanged, Outcome, PilotSticks,
     PvaSetpoint, Result, Severity, StatusText, Telemetry, Vehicle,

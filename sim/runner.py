@@ -37,7 +37,7 @@ from enum import Enum
 from typing import Callable
 
 from sim.protocol import MavlinkVehicle
-from sim.statemachine import TransitionTable
+from companion.statemachine import TransitionTable
 from sim.transports import LinkUrl, Transport, make_transport
 
 log = logging.getLogger(__name__)

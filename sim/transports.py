@@ -24,8 +24,10 @@ import os
 import socket
 import termios
 import tty
-from dataclasses import dataclass
 from typing import Callable
+
+from companion.link import Endpoint
+from companion.link import parse_url as _parse_url
 
 log = logging.getLogger(__name__)
 
@@ -33,39 +35,17 @@ OnData = Callable[[bytes], None]
 OnReset = Callable[[], None]
 
 
-@dataclass(frozen=True)
-class LinkUrl:
-    """A parsed connection URL: kind (udpout, udpin, tcpin, tcp, pty), host, port."""
-
-    kind: str
-    host: str = ""
-    port: int = 0
-    text: str = ""
-
-    @property
-    def datagram(self) -> bool:
-        return self.kind in ("udpout", "udpin")
+# The URLs are parsed by the companion's parser: one syntax, one function (serial devices are the
+# companion's only; the simulator offers a pty instead).
+LinkUrl = Endpoint
 
 
-def parse_url(text: str) -> LinkUrl:
-    """A :class:`LinkUrl` from MAVProxy-style text; ValueError naming the problem otherwise."""
-    t = text.strip()
-    if t == "pty":
-        return LinkUrl("pty", text=t)
-    kind, _, rest = t.partition(":")
-    kind = {"udp": "udpin"}.get(kind, kind)
-    if kind not in ("udpout", "udpin", "tcpin", "tcp"):
-        raise ValueError(f"link URL {text!r}: kind must be udpout, udpin (udp), tcpin, tcp or pty")
-    host, sep, port_text = rest.rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"link URL {text!r}: expected {kind}:HOST:PORT")
-    try:
-        port = int(port_text)
-    except ValueError:
-        raise ValueError(f"link URL {text!r}: port {port_text!r} is not a number") from None
-    if not 0 <= port <= 65535 or (port == 0 and kind in ("udpout", "tcp")):
-        raise ValueError(f"link URL {text!r}: port out of range")
-    return LinkUrl(kind, host, port, t)
+def parse_url(text: str) -> Endpoint:
+    """A link URL for the simulator (see :func:`companion.link.parse_url`); ValueError otherwise."""
+    url = _parse_url(text)
+    if url.kind == "serial":
+        raise ValueError(f"link URL {text!r}: the simulator offers a serial link as 'pty', not a device")
+    return url
 
 
 class Transport:

@@ -10,7 +10,7 @@ deterministic: the same calls at the same simulated times give the same flight.
 
 It is the one mutable object of the simulator's core (like h11's ``Connection``); everything it
 exchanges is immutable.  Its phase (disarmed / landed / flying) and the stages of RTL are
-transition tables (:mod:`sim.statemachine`).
+transition tables (:mod:`companion.statemachine`).
 
 Time and rates
 --------------
@@ -94,7 +94,7 @@ from sim.poscontrol import (
     HorizontalGains, VerticalGains, XYState, fast_loop_kernel, initial_z_state, lean_quat,
     stopping_point, xy_step,
 )
-from sim.statemachine import TransitionTable
+from companion.statemachine import TransitionTable
 
 TICK_S = 0.0025  #: fast-loop period, s (400 Hz)
 OUTER_TICKS = 4  #: outer loop every 4 ticks (100 Hz)

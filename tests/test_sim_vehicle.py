@@ -12,7 +12,7 @@ from companion.frames import GeodeticPoint, euler_from_quat, quat_from_euler
 from sim.fence import FenceCircle, FenceZones
 from sim.params import QuadParams
 from sim.personality import ARDUPILOT, PX4, Behaviour
-from sim.statemachine import IllegalTransition
+from companion.statemachine import IllegalTransition
 from sim.vehicle import (
     PHASES, AttitudeSetpoint, LandedState, Phase, PhaseEvent, PvaSetpoint, Result, StatusText, Vehicle,
 )
