@@ -66,7 +66,7 @@ CONVERGENCE = [
     ("final_speed_m_s", "final speed (m/s)"),
     ("max_tilt_deg", "max tilt (deg)"),
 ]
-OBSTACLES = [("min_clearance_m", "clearance (m)"), ("collided", "collided")]
+OBSTACLES = [("min_clearance_m", "clearance (m)"), ("collided", "collided"), ("status", "status")]
 
 
 def main(argv=None) -> int:
