@@ -1108,38 +1108,27 @@ class MavlinkVehicle:
             self.lockstep_peer = link.index
             log.info("lockstep peer: link %d (%s), an onboard controller", link.index, link.name)
 
-    def _h_set_attitude_target(self, link: Link, msg) -> None:
+    def _setpoint(self, link: Link, msg, parse, apply) -> None:
+        """Any setpoint message: for us, parsed by ArduCopter's rules (rejected: counted), then
+        given to the vehicle (unused by the mode: counted)."""
         if not self._for_us(link, msg):
             return
         self._note_setpoint_link(link)
-        sp = parse_attitude_target(msg)
+        sp = parse(msg)
         if sp is None:
             link.counters.rejected_setpoints += 1
             return
-        if not self.vehicle.attitude_target(sp):
+        if not apply(sp):
             link.counters.ignored_setpoints += 1
+
+    def _h_set_attitude_target(self, link: Link, msg) -> None:
+        self._setpoint(link, msg, parse_attitude_target, self.vehicle.attitude_target)
 
     def _h_set_position_target_local_ned(self, link: Link, msg) -> None:
-        if not self._for_us(link, msg):
-            return
-        self._note_setpoint_link(link)
-        sp = parse_position_target_local(msg, self.vehicle)
-        if sp is None:
-            link.counters.rejected_setpoints += 1
-            return
-        if not self.vehicle.pva_target(sp):
-            link.counters.ignored_setpoints += 1
+        self._setpoint(link, msg, lambda m: parse_position_target_local(m, self.vehicle), self.vehicle.pva_target)
 
     def _h_set_position_target_global_int(self, link: Link, msg) -> None:
-        if not self._for_us(link, msg):
-            return
-        self._note_setpoint_link(link)
-        sp = parse_position_target_global(msg, self.vehicle)
-        if sp is None:
-            link.counters.rejected_setpoints += 1
-            return
-        if not self.vehicle.pva_target(sp):
-            link.counters.ignored_setpoints += 1
+        self._setpoint(link, msg, lambda m: parse_position_target_global(m, self.vehicle), self.vehicle.pva_target)
 
     def _h_rc_channels_override(self, link: Link, msg) -> None:
         if not self._for_us(link, msg):

@@ -26,6 +26,7 @@ import pytest
 from companion import field as field_mod
 from companion import jets
 from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from tests.numerics import fd_weights
 from conftest import shipped_mission
 
 G = 9.80665
@@ -40,12 +41,6 @@ FORWARD = np.arange(0, 9)  # one-sided: the side the motion heads to
 BACKWARD = -FORWARD  # the side it comes from
 
 
-def fd_weights(offsets: np.ndarray, order: int) -> np.ndarray:
-    offsets = np.asarray(offsets, dtype=float)
-    a = np.vander(offsets, len(offsets), increasing=True).T
-    b = np.zeros(len(offsets))
-    b[order] = math.factorial(order)
-    return np.linalg.solve(a, b)
 
 
 WEIGHTS = {id(st): {k: fd_weights(st, k) for k in (1, 2, 3)} for st in (CENTRAL, FORWARD, BACKWARD)}

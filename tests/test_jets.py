@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from companion import jets
+from tests.numerics import fd_weights
 
 ORDER = 7  # jet length used below (value + 6 derivatives)
 RNG_SEED = 20200233
@@ -30,13 +31,6 @@ def poly_jet(coeffs, n: int = ORDER) -> np.ndarray:
     return out
 
 
-def fd_weights(offsets: np.ndarray, order: int) -> np.ndarray:
-    """Finite-difference weights of the `order`-th derivative on integer `offsets` (step 1)."""
-    offsets = np.asarray(offsets, dtype=float)
-    a = np.vander(offsets, len(offsets), increasing=True).T
-    b = np.zeros(len(offsets))
-    b[order] = math.factorial(order)
-    return np.linalg.solve(a, b)
 
 
 STENCIL = np.arange(-5, 6)  # 11 points: 10th-order first derivative, 8th-order third
