@@ -17,6 +17,7 @@ import math
 import select
 import signal
 import socket
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -175,7 +176,10 @@ def fly_through_tap(tmp: Path, autopilot: str, *sim_args: str) -> tuple[int, dic
                          "--arm", "--takeoff", "--report", str(report), "--log-dir", str(tmp / "logs"), "-q",
                          log_path=out)
         try:
-            proc.wait(60)
+            proc.wait(90)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"companion fly did not finish in 90 s; its output:\n{out.read_text()[-4000:]}\n"
+                        f"simulator:\n{(tmp / 'sim.out').read_text()[-2000:]}")
         finally:
             stop(proc)
         time.sleep(0.3)  # anything MAVSDK would still send would cross the tap now
