@@ -130,6 +130,7 @@ class Flight:
         self._last_row = None
         self._takeoff_mode_set = False
         self._engaged_at = 0.0
+        self._end_deadline = math.inf  # when the end action stops being waited for
         self.latencies_s: list[float] = []  # sample received -> its setpoint sent
         self.failsafes: list[str] = []  # every failsafe of the flight, in order
         stamp = time.strftime("%Y%m%d-%H%M%S")
@@ -651,7 +652,7 @@ class Flight:
                 self._move(Ev.END_DONE, "holding")
             elif action != "hold" and not st.armed:
                 self._move(Ev.END_DONE, "landed and disarmed")
-            elif time.monotonic() > getattr(self, "_end_deadline", float("inf")):
+            elif time.monotonic() > self._end_deadline:
                 self._move(Ev.END_DONE, "end action still running; the autopilot carries on")
             if self.phase is Phase.DONE:
                 self._save_progress(done=True)
