@@ -197,6 +197,8 @@ def cmd_plot(args) -> int:
         print(f"figure: {p}")
     if len(log_obj):
         report = flight_report(log_obj.columns, Status(log_obj.meta.get("status", "incomplete")))
+        if "status" not in log_obj.meta:  # a log does not know how its flight ended
+            report.pop("status")
         print_summary(report)
     return 0
 
