@@ -1153,15 +1153,23 @@ class MavlinkVehicle:
     def _mission_ack(self, link: Link, msg, kind: int, mission_type: int) -> None:
         self._send(link, link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), kind, mission_type))
 
+    def _supported_mission_type(self, link: Link, msg) -> int | None:
+        """The mission type of a transfer message for us, or None: not for us, or a type this
+        vehicle does not hold (answered MAV_MISSION_UNSUPPORTED)."""
+        if not self._for_us(link, msg):
+            return None
+        mt = getattr(msg, "mission_type", 0)
+        if mt not in self.missions:
+            self._mission_ack(link, msg, M.MAV_MISSION_UNSUPPORTED, mt)
+            return None
+        return mt
+
     def _mission_move(self, link: Link, event: TransferEvent) -> None:
         link.mission.state = MISSION_TRANSFERS.next(link.mission.state, event)
 
     def _h_mission_count(self, link: Link, msg) -> None:
-        if not self._for_us(link, msg):
-            return
-        mt = getattr(msg, "mission_type", 0)
-        if mt not in self.missions:
-            self._mission_ack(link, msg, M.MAV_MISSION_UNSUPPORTED, mt)
+        mt = self._supported_mission_type(link, msg)
+        if mt is None:
             return
         if msg.count > 1000:
             self._mission_ack(link, msg, M.MAV_MISSION_NO_SPACE, mt)
@@ -1236,11 +1244,8 @@ class MavlinkVehicle:
         return items
 
     def _h_mission_request_list(self, link: Link, msg) -> None:
-        if not self._for_us(link, msg):
-            return
-        mt = getattr(msg, "mission_type", 0)
-        if mt not in self.missions:
-            self._mission_ack(link, msg, M.MAV_MISSION_UNSUPPORTED, mt)
+        mt = self._supported_mission_type(link, msg)
+        if mt is None:
             return
         self._mission_move(link, TransferEvent.REQUEST_LIST)
         link.mission.mission_type = mt
@@ -1250,11 +1255,8 @@ class MavlinkVehicle:
             self._mission_move(link, TransferEvent.ACK)
 
     def _h_mission_request_int(self, link: Link, msg, as_int: bool = True) -> None:
-        if not self._for_us(link, msg):
-            return
-        mt = getattr(msg, "mission_type", 0)
-        if mt not in self.missions:
-            self._mission_ack(link, msg, M.MAV_MISSION_UNSUPPORTED, mt)
+        mt = self._supported_mission_type(link, msg)
+        if mt is None:
             return
         self._mission_move(link, TransferEvent.REQUEST)
         items = self._mission_items_for_download(mt)
