@@ -6,7 +6,7 @@
 
 Links (``--listen``, repeatable; default ``tcpin:0.0.0.0:5760`` and ``udpout:127.0.0.1:14550``,
 like ArduPilot SITL): ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcpin:HOST:PORT``,
-``tcp:HOST:PORT``, ``pty`` (see :mod:`sim.transports`).  Link n (in the order given, from 0)
+``tcp:HOST:PORT``, ``pty`` (see :mod:`sim.mavlink.transports`).  Link n (in the order given, from 0)
 has its own stream rates (parameters SRn_*).  What each link is is printed on stdout at start,
 one ``link N: ...`` line each (a pty's slave path among them); a one-line status goes to stderr
 every second (mode, armed, altitude, position, simulated time, packet counters, speed).
@@ -138,9 +138,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from sim.environment import SensorNoise, Wind
     from sim.personality import PERSONALITIES
-    from sim.protocol import MavlinkVehicle, SimConfig
+    from sim.mavlink import MavlinkVehicle, SimConfig
     from sim.runner import Pacing, run_forever
-    from sim.transports import parse_url
+    from sim.mavlink.transports import parse_url
 
     urls_text = args.listen or ["tcpin:0.0.0.0:5760", "udpout:127.0.0.1:14550"]
     try:

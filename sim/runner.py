@@ -1,14 +1,14 @@
 """The simulator's event loop: transports in, frames of simulated time, pacing, status, shutdown.
 
 :class:`SimRunner` owns the clock.  Each turn it advances the sans-I/O
-:class:`sim.protocol.MavlinkVehicle` by one frame (20 ms, or 10 ms while a link wants telemetry
+:class:`sim.mavlink.MavlinkVehicle` by one frame (20 ms, or 10 ms while a link wants telemetry
 faster than 50 Hz), sends what the frame produced on every link, and then paces:
 
 * **real time / speed N** (:class:`Pacing` ``speed``): the frame ends at wall time
   start + simulated time / N; ``speed = inf`` runs as fast as the CPU allows (yielding to the
   transports between frames).
 * **lockstep** (``lockstep=True``): after sending a frame's telemetry, wait until the lockstep
-  peer (:attr:`sim.protocol.MavlinkVehicle.lockstep_peer`) has sent at least one message received
+  peer (:attr:`sim.mavlink.MavlinkVehicle.lockstep_peer`) has sent at least one message received
   after that frame's telemetry went out, then advance the next frame.  If the peer sends nothing
   for ``grace_s`` of wall time, stop waiting and run in real time until it sends again (so arming
   and take-off driven from a ground station, or a paused client, never deadlock).  Before any
@@ -36,9 +36,9 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Callable
 
-from sim.protocol import MavlinkVehicle
+from sim.mavlink import MavlinkVehicle
 from companion.statemachine import TransitionTable
-from sim.transports import LinkUrl, Transport, make_transport
+from sim.mavlink.transports import LinkUrl, Transport, make_transport
 
 log = logging.getLogger(__name__)
 

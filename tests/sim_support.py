@@ -1,5 +1,5 @@
 """Helpers for the simulator tests: an in-memory MAVLink client wired to a sans-I/O
-:class:`sim.protocol.MavlinkVehicle` (as h11's tests pair two endpoints), and a subprocess
+:class:`sim.mavlink.MavlinkVehicle` (as h11's tests pair two endpoints), and a subprocess
 runner for ``python -m sim`` on real sockets."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sim.protocol import MavlinkVehicle
+from sim.mavlink import MavlinkVehicle
 
 M = mavlink2
 REPO = Path(__file__).resolve().parents[1]

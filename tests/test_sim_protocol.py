@@ -12,7 +12,7 @@ import pytest
 from companion.frames import GeodeticPoint, geodetic_from_ned, quat_from_euler
 from sim.mavparams import ParamType, decode_value, encode_value, parse_param_file
 from sim.personality import PX4, px4_mode
-from sim.protocol import MavlinkVehicle, SimConfig
+from sim.mavlink import MavlinkVehicle, SimConfig
 from sim_support import M, MemClient, run_frames
 
 HOME = GeodeticPoint(19.5105, -99.1290, 2240.0)
@@ -368,7 +368,7 @@ def test_timesync_is_answered_in_simulated_nanoseconds():
 
 
 def test_fast_packed_messages_match_pymavlink_and_sequence_numbers_count():
-    from sim.protocol import _ATTITUDE, _ATTITUDE_QUATERNION, _LOCAL_POSITION_NED, pack_v2
+    from sim.mavlink.packing import _ATTITUDE, _ATTITUDE_QUATERNION, _LOCAL_POSITION_NED, pack_v2
 
     ref = M.MAVLink(None, srcSystem=1, srcComponent=1)
     mine = M.MAVLink(None, srcSystem=1, srcComponent=1)
