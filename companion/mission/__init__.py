@@ -1,0 +1,147 @@
+"""Missions: what to fly, as frozen data built once from YAML and validated then.
+
+:func:`load_mission` reads a mission file, :func:`load_obstacles` an obstacle file.  Every problem
+found in a file is collected and raised together as one :class:`MissionError`, each problem naming
+the file, the line (1-based) and the field (``path.circle.radius_m``, ``obstacles[2].centre``);
+``str(err)`` lists them one per line as ``FILE:LINE: FIELD: message``.  Bad input never escapes as
+a bare ``KeyError``/``TypeError`` or a YAML traceback.
+
+Frames and units
+----------------
+Positions are local ENU metres relative to the home point (x east, y north), or geodetic WGS-84
+latitude/longitude converted to local ENU through the home point (:mod:`companion.frames`).
+Altitudes are metres above home.  Headings and yaw are MAVLink's: degrees clockwise from north.
+
+Mission file
+------------
+Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are the defaults, except
+``name``, ``description``, ``home`` and ``obstacles``, which are examples.
+::
+
+    name: paper_circle              # default: the file name without .yaml
+    description: "..."              # free text
+    home: {lat_deg: 19.5105, lon_deg: -99.1290, alt_m: 2240}
+                                    # WGS-84; alt_m optional (0).  Required when any position in
+                                    # the mission or its obstacle file is geodetic.
+    start: {east_m: 0, north_m: 0}  # POSITION where the vehicle starts following
+    altitude_m: 10                  # above home, > 0, below limits.fence.alt_max_m
+    yaw_deg: 90                     # heading held while following, MAVLink (0 north, 90 east);
+                                    # 90 is the paper's x axis
+    path:                           # exactly one of circle / line
+      circle: {centre: POSITION, radius_m: 10, direction: counter-clockwise}
+                                    # radius_m > 0; direction counter-clockwise (default, the
+                                    # paper's) or clockwise, seen from above
+      # line: {point: POSITION, heading_deg: 45}
+                                    # travelled along heading_deg, MAVLink (clockwise from north)
+    field:
+      gamma_per_m: 0.4              # eq. (36) gamma, > 0
+      speed_m_s: 2.0                # Kv of eq. (37), > 0, <= limits.speed_max_m_s
+      variant: default              # default (FieldOptions.default()) | published
+                                    # (FieldOptions.published(), the field exactly as in the paper)
+      vortex: 1.5                   # overrides of the variant's options (values shown: those of
+      margin_m: 0.5                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
+      smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false
+    obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
+    # obstacles:
+    #   - {name: A, centre: POSITION, radius_m: 2, sense: counter-clockwise}
+    #                               # name optional (unique when given); radius_m > 0; sense
+    #                               # optional: counter-clockwise | clockwise, default: the path's
+    control:                        # defaults: SaturationGains (Table 1), HoldGains, ReferenceLimits
+      saturators: 3                 # 3 | 4
+      k1_per_s: 2                   # k1..k4 > 0 (1/s); k1, b1 used with 4 saturators only
+      k2_per_s: 2
+      k3_per_s: 2
+      k4_per_s: 2
+      b1_rad_s2: 0.08               # b1..b4 > 0 (rad/s^2)
+      b2_rad_s2: 0.2
+      b3_rad_s2: 0.4
+      b4_rad_s2: 0.8
+      kp_z_per_s2: 4                # altitude and yaw PD gains, eqs. (7)-(8), > 0
+      kv_z_per_s: 4
+      kp_yaw_per_s2: 4
+      kv_yaw_per_s: 4
+      climb_rate_max_m_s: 2.5       # > 0
+      tilt_rate_max_rad_s: 10       # feed-forward guards (ReferenceLimits), > 0
+      tilt_accel_max_rad_s2: 100
+      observer_bandwidth_rad_s: 3   # disturbance observer, >= 0; 0 = the law exactly as published
+      rate_hz: 50                   # control rate, 5..400
+    vehicle:                        # what the law knows of the vehicle (VehicleModel)
+      mass_kg: 1.5                  # > 0; with inertia_kg_m2, used by the torque output only
+      inertia_kg_m2: [0.029125, 0.029125, 0.055225]
+      drag_per_s: 0.0               # linear horizontal drag D >= 0: D = g tan(tilt) / speed in a
+      drag_quadratic_per_m: 0.0     #   steady flight; quadratic body drag C >= 0
+    limits:
+      angle_max_deg: 30             # lean limit (ArduCopter ANGLE_MAX), 5..80
+      speed_max_m_s: 5              # > 0
+      min_clearance_m: 0.0          # failsafe distance to an obstacle's real wall, >= 0
+      telemetry_timeout_s: 0.5      # > 0
+      fence: {radius_m: 150, alt_max_m: 60}   # inclusion cylinder around home, both > 0
+    end:                            # default when absent: {time_s: 60, action: hold}
+      laps: 2                       # laps of the circle, > 0 (circle paths only), and/or
+      time_s: 60                    # seconds of following, > 0; at least one of the two, and
+                                    # with both the first reached ends the mission
+      action: hold                  # hold (default) | land | return
+
+``POSITION`` is ``{east_m: .., north_m: ..}`` (local ENU metres relative to home) or
+``{lat_deg: .., lon_deg: ..}`` (WGS-84 degrees, lat in [-90, 90], lon in [-180, 180]; needs
+``home``), never a mix.  Plain YAML is accepted, including anchors, aliases and ``<<`` merges;
+numbers must not be quoted.
+
+Obstacle file
+-------------
+::
+
+    description: "..."              # optional
+    home: {lat_deg: .., lon_deg: ..}   # optional; the frame of its local positions and the home
+                                    # of its geodetic ones when loaded alone
+    obstacles:
+      - {name: A, centre: POSITION, radius_m: 2}
+
+Loaded from a mission, geodetic obstacle positions are converted through the mission's home; local
+ones are relative to the obstacle file's home when it has one (re-expressed through WGS-84 when the
+two homes differ, which needs the mission to have a home too), else to the mission's.
+
+Checks made when loading
+------------------------
+Syntax, types, ranges and enumerations of every field, unknown keys (with the closest known key
+suggested) and duplicate keys; then, on the whole mission, with ``keep-out = radius_m +
+max(field.margin_m, limits.min_clearance_m)``:
+
+* the start lies outside every obstacle's keep-out and not at the circle's centre;
+* the path passes no closer than the keep-out to any obstacle centre;
+* no two obstacles' field discs (``radius_m + field.margin_m``) intersect;
+* ``field.speed_m_s <= limits.speed_max_m_s``;
+* the lean limit leaves room to turn: ``Kv^2 / R <= 0.5 g tan(angle_max)`` for R the circle's
+  radius and each obstacle's ``radius_m + margin_m`` (half the lateral acceleration the lean limit
+  allows, the other half left for correcting tracking errors);
+* the start, the circle (or the stretch of line flown in ``end.time_s``) and every obstacle lie
+  inside the fence, and the altitude below its ceiling;
+* ``end`` gives ``laps`` or ``time_s``, and ``laps`` only with a circle.
+
+Each problem is reported where a user would edit: a cross-check at the item to change (the start,
+the obstacle, ``field.speed_m_s``), naming the other item's file and line in the message.
+
+Modules
+-------
+The package exports :func:`load_mission`, :func:`load_obstacles`, :class:`Mission`,
+:class:`EndCondition`, :class:`MissionError` and :class:`MissionProblem`; names with a leading
+underscore are shared between its modules only.
+
+=============== ===================================================================================
+``model``       the frozen dataclasses: Mission (with its velocity field and controller
+                configuration), Limits, Fence, EndCondition
+``errors``      MissionProblem (file, line, field, message) and MissionError
+``yaml_nodes``  reading YAML nodes with their lines: a file's root node, mappings against their
+                keys, numbers against their ranges, problems reported rather than raised
+``schema``      the keys each mapping may hold, the allowed values of enumerations, shared ranges
+``placement``   positions, frames and home, obstacles inline or from an obstacle file
+``build``       load_mission and load_obstacles: the reader of each section, assembling a Mission
+``checks``      the whole-mission checks listed above
+=============== ===================================================================================
+"""
+
+from companion.mission.build import load_mission, load_obstacles
+from companion.mission.errors import MissionError, MissionProblem
+from companion.mission.model import EndCondition, Mission
+
+__all__ = ["EndCondition", "Mission", "MissionError", "MissionProblem", "load_mission", "load_obstacles"]

@@ -1,0 +1,305 @@
+"""Loading: :func:`load_mission` and :func:`load_obstacles`, the two entry points of the package.
+
+Each section of a mission file has its reader (path, field, control, vehicle, limits, end,
+obstacles), which returns the dataclass it describes or None with its problems reported;
+:func:`_build_mission` assembles the :class:`~companion.mission.model.Mission` when no problem was
+found and runs the whole-mission checks (:mod:`.checks`) on it.  The loaders raise one
+:class:`~companion.mission.errors.MissionError` with every problem (:func:`load_mission` sorts
+them by file, in the order the files were first reported, then by line).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+from yaml.nodes import ScalarNode
+
+from companion.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
+from companion.field import CirclePath, FieldOptions, LinePath, Obstacle
+from companion.frames import GeodeticPoint, heading_enu_from_yaw_ned
+from companion.mission.checks import _Read, _check_mission, _check_overlaps
+from companion.mission.errors import MissionError, MissionProblem
+from companion.mission.model import DEFAULT_OBSERVER_BANDWIDTH_RAD_S, EndCondition, Fence, Limits, Mission
+from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _position_at
+from companion.mission.schema import (
+    _ACTIONS,
+    _ANGLE_MAX_DEG,
+    _ANGLE_MIN_DEG,
+    _CIRCLE_KEYS,
+    _CONTROL_KEYS,
+    _DIRECTIONS,
+    _END_KEYS,
+    _FENCE_KEYS,
+    _FIELD_KEYS,
+    _HOLD_KEYS,
+    _LIMITS_KEYS,
+    _LINE_KEYS,
+    _PATH_KEYS,
+    _REFERENCE_KEYS,
+    _SATURATION_KEYS,
+    _SATURATORS,
+    _TOP_KEYS,
+    _VARIANTS,
+    _VEHICLE_KEYS,
+    _VORTEX_MAX,
+)
+from companion.mission.yaml_nodes import _TAG, _File, _Map, _line, _mapping, _read_file
+
+
+def _display(path: str | os.PathLike) -> str:
+    return os.fspath(path)
+
+
+def load_obstacles(path: str | os.PathLike) -> tuple[Obstacle, ...]:
+    """The obstacles of an obstacle file (a mapping ``{obstacles: [...]}``, optionally with its own
+    ``home:`` for geodetic positions).  Positions are ENU metres relative to that home.  Checks each
+    obstacle and that no two of them intersect.  Raises :class:`MissionError`."""
+    problems: list[MissionProblem] = []
+    placed = _obstacle_file(Path(path), _display(path), problems, None, from_mission=False)
+    if not problems:
+        _check_overlaps(placed, 0.0)
+    if problems:
+        raise MissionError(problems)
+    return tuple(p.obstacle for p in placed)
+
+
+def load_mission(path: str | os.PathLike) -> Mission:
+    """The mission of a YAML file (schema in :mod:`companion.mission`), validated.  Raises
+    :class:`MissionError` listing every problem found, each with file, line and field."""
+    problems: list[MissionProblem] = []
+    mission = _build_mission(Path(path), _display(path), problems)
+    if problems or mission is None:
+        order = {problems[0].file: 0} if problems else {}
+        for p in problems:
+            order.setdefault(p.file, len(order))
+        raise MissionError(sorted(problems, key=lambda p: (order[p.file], p.line)))
+    return mission
+
+
+def _read_path(top: _Map, frame: _Frame, read: _Read) -> CirclePath | LinePath | None:
+    p = top.mapping("path", _PATH_KEYS, required="circle: {centre, radius_m, direction} or line: {point, heading_deg}")
+    if p is None:
+        return None
+    given = [k for k in _PATH_KEYS if p.has(k)]
+    if len(given) != 1:
+        what = "both circle and line" if given else "neither circle nor line"
+        top.file.report(
+            p.line,
+            "path",
+            f"has {what}: give exactly one, circle: {{centre, radius_m, direction}} or line: {{point, heading_deg}}",
+        )
+        return None
+    if given == ["circle"]:
+        read.circle = c = p.mapping("circle", _CIRCLE_KEYS, required="")
+        if c is None:
+            return None
+        centre_pos = _position_at(c, "centre", "the circle's centre, a position")
+        centre = frame.enu(centre_pos) if centre_pos is not None else None
+        radius = c.number("radius_m", unit="m", lo=0.0, lo_open=True)
+        direction = c.choice("direction", tuple(_DIRECTIONS), "counter-clockwise")
+        if centre is None or radius is None or direction is None:
+            return None
+        return CirclePath(centre, radius, clockwise=_DIRECTIONS[direction])
+    read.line = ln = p.mapping("line", _LINE_KEYS, required="")
+    if ln is None:
+        return None
+    point_pos = _position_at(ln, "point", "a point of the line, a position")
+    point = frame.enu(point_pos) if point_pos is not None else None
+    heading = ln.number("heading_deg", unit="deg, clockwise from north")
+    if point is None or heading is None:
+        return None
+    return LinePath(point, heading_enu_from_yaw_ned(math.radians(heading)))
+
+
+def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | None]:
+    gamma = fm.number("gamma_per_m", 0.4, unit="1/m", lo=0.0, lo_open=True)
+    speed = fm.number("speed_m_s", 2.0, unit="m/s", lo=0.0, lo_open=True)
+    variant = fm.choice("variant", tuple(_VARIANTS), "default")
+    base = _VARIANTS[variant]() if variant is not None else FieldOptions.default()
+    vortex = fm.number(
+        "vortex",
+        base.vortex,
+        lo=0.0,
+        hi=_VORTEX_MAX,
+        hi_open=True,
+        unit="at 2 or more the stagnation points leave the wall into the open flow",
+    )
+    margin = fm.number("margin_m", base.margin_m, unit="m", lo=0.0)
+    smooth = fm.boolean("smooth_blend", base.smooth_blend)
+    if None in (variant, vortex, margin, smooth):
+        return gamma, speed, None
+    return gamma, speed, FieldOptions(vortex=vortex, margin_m=margin, smooth_blend=smooth)
+
+
+def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | None]:
+    return {k: m.number(k, getattr(defaults, k), unit=_unit_of(k), lo=0.0, lo_open=True) for k in keys}
+
+
+def _read_control(
+    cm: _Map,
+) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None]:
+    saturation = _positive(cm, _SATURATION_KEYS, SaturationGains())
+    saturation["saturators"] = cm.choice("saturators", _SATURATORS, SaturationGains().saturators)
+    hold = _positive(cm, _HOLD_KEYS, HoldGains())
+    reference = _positive(cm, _REFERENCE_KEYS, ReferenceLimits())
+    observer = cm.number(
+        "observer_bandwidth_rad_s", DEFAULT_OBSERVER_BANDWIDTH_RAD_S, unit="rad/s (0 = off)", lo=0.0, hi=20.0
+    )
+    rate = cm.number("rate_hz", 50.0, unit="Hz", lo=5.0, hi=400.0)
+    return (
+        None if None in saturation.values() else SaturationGains(**saturation),
+        None if None in hold.values() else HoldGains(**hold),
+        None if None in reference.values() else ReferenceLimits(**reference),
+        observer,
+        rate,
+    )
+
+
+def _read_vehicle(vm: _Map) -> VehicleModel | None:
+    d = VehicleModel()
+    mass = vm.number("mass_kg", d.mass_kg, unit="kg", lo=0.0, lo_open=True)
+    inertia = vm.number_list("inertia_kg_m2", d.inertia_kg_m2, 3, unit="kg m^2 (x, y, z)", lo=0.0, lo_open=True)
+    drag = vm.number("drag_per_s", d.drag_per_s, unit="1/s", lo=0.0)
+    drag2 = vm.number("drag_quadratic_per_m", d.drag_quadratic_per_m, unit="1/m", lo=0.0)
+    parts = (mass, inertia, drag, drag2)
+    return None if None in parts else VehicleModel(mass, tuple(inertia), drag, drag2)
+
+
+def _read_limits(lm: _Map) -> Limits | None:
+    d = Limits()
+    angle = lm.number("angle_max_deg", d.angle_max_deg, unit="deg", lo=_ANGLE_MIN_DEG, hi=_ANGLE_MAX_DEG)
+    speed_max = lm.number("speed_max_m_s", d.speed_max_m_s, unit="m/s", lo=0.0, lo_open=True)
+    clearance = lm.number("min_clearance_m", d.min_clearance_m, unit="m", lo=0.0)
+    timeout = lm.number("telemetry_timeout_s", d.telemetry_timeout_s, unit="s", lo=0.0, lo_open=True)
+    fence = None
+    fm = lm.section("fence", _FENCE_KEYS)
+    if fm is not None:
+        radius = fm.number("radius_m", d.fence.radius_m, unit="m", lo=0.0, lo_open=True)
+        ceiling = fm.number("alt_max_m", d.fence.alt_max_m, unit="m above home", lo=0.0, lo_open=True)
+        fence = None if None in (radius, ceiling) else Fence(radius, ceiling)
+    parts = (angle, speed_max, clearance, timeout, fence)
+    return None if None in parts else Limits(*parts)
+
+
+def _read_end(top: _Map, read: _Read) -> EndCondition | None:
+    if not top.has("end"):
+        return EndCondition()
+    read.end = em = top.mapping("end", _END_KEYS)
+    if em is None:
+        return None
+    laps = em.number("laps", None, unit="laps of the circle", lo=0.0, lo_open=True)
+    time_s = em.number("time_s", None, unit="s", lo=0.0, lo_open=True)
+    action = em.choice("action", _ACTIONS, "hold")
+    if not em.has("laps") and not em.has("time_s"):
+        top.file.report(
+            em.line,
+            "end",
+            "gives neither laps nor time_s: give at least one (with both, the first reached ends the mission)",
+        )
+        return None
+    if action is None or (em.has("laps") and laps is None) or (em.has("time_s") and time_s is None):
+        return None
+    return EndCondition(laps=laps, time_s=time_s, action=action)
+
+
+def _read_obstacles(top: _Map, path: Path, home: GeodeticPoint | None, frame: _Frame) -> list[_Placed]:
+    node = top.node("obstacles")
+    if node is None:
+        return []
+    if not (isinstance(node, ScalarNode) and node.tag == _TAG + "str"):
+        return _obstacle_list(top.file, node, "obstacles", frame)
+    target = Path(node.value).expanduser()
+    target = target if target.is_absolute() else path.parent / target
+
+    def unreadable(reason: str) -> None:
+        top.file.report(
+            _line(node),
+            "obstacles",
+            f"cannot read the obstacle file '{_display(target)}': {reason}; give a path "
+            "relative to this mission file, or an inline list of obstacles",
+        )
+
+    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable)
+
+
+def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mission | None:
+    root = _read_file(path, name, problems)
+    file = _File(name, problems)
+    if root is None:
+        if not problems:
+            file.report(1, "(top level)", f"the file is empty; a mission is a mapping with keys {', '.join(_TOP_KEYS)}")
+        return None
+    top = _mapping(file, root, "", _TOP_KEYS, _line(root), empty_ok=False)
+    if top is None:
+        return None
+    read = _Read(top)
+
+    mission_name = top.text("name", path.stem)
+    if mission_name == "":
+        file.report(top.key_line("name"), "name", "must not be empty (omit it to use the file name)")
+    description = top.text("description", "")
+    home = _home(top)
+    if top.has("home") and home is None:
+        return None  # every position depends on it; its own problems are reported
+    frame = _Frame(home, home, "add home: {lat_deg, lon_deg, alt_m} to the mission")
+    start_pos = _position_at(
+        top, "start", "where the vehicle starts following, {east_m, north_m} or {lat_deg, lon_deg}"
+    )
+    start = frame.enu(start_pos) if start_pos is not None else None
+    altitude = top.number("altitude_m", unit="m above home", lo=0.0, lo_open=True)
+    yaw = top.number("yaw_deg", 90.0, unit="deg, clockwise from north")
+    path_shape = _read_path(top, frame, read)
+
+    fm = read.field_map = top.section("field", _FIELD_KEYS)
+    gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
+    cm = top.section("control", _CONTROL_KEYS)
+    gains, hold, reference, observer, rate = _read_control(cm) if cm is not None else (None,) * 5
+    vm = top.section("vehicle", _VEHICLE_KEYS)
+    vehicle = _read_vehicle(vm) if vm is not None else None
+    lm = top.section("limits", _LIMITS_KEYS)
+    limits = _read_limits(lm) if lm is not None else None
+    end = _read_end(top, read)
+    placed = _read_obstacles(top, path, home, frame)
+    if problems:
+        return None
+
+    mission = Mission(
+        name=mission_name,
+        source=name,
+        path=path_shape,
+        obstacles=tuple(p.obstacle for p in placed),
+        start_enu_m=start,
+        altitude_m=altitude,
+        yaw_deg=yaw,
+        gamma_per_m=gamma,
+        speed_m_s=speed,
+        field_options=options,
+        gains=gains,
+        hold=hold,
+        reference_limits=reference,
+        observer_bandwidth_rad_s=observer,
+        vehicle=vehicle,
+        control_rate_hz=rate,
+        limits=limits,
+        end=end,
+        home=home,
+        description=description,
+    )
+    _check_mission(mission, read, placed, file)
+    return None if problems else mission
+
+
+def _unit_of(key: str) -> str:
+    for suffix, unit in (
+        ("_per_s2", "1/s^2"),
+        ("_per_s", "1/s"),
+        ("_rad_s2", "rad/s^2"),
+        ("_rad_s", "rad/s"),
+        ("_m_s", "m/s"),
+    ):
+        if key.endswith(suffix):
+            return unit
+    return ""

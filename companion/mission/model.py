@@ -1,0 +1,127 @@
+"""The mission as data: frozen dataclasses, validated once when built from YAML (:mod:`.build`).
+
+:class:`Mission` holds what to fly (path, obstacles, start, altitude, heading), how (field, gains,
+vehicle model, control rate), within what (:class:`Limits`, :class:`Fence`) and until when
+(:class:`EndCondition`); its methods build the :class:`~companion.field.VelocityField` and the
+:class:`~companion.control.ControllerConfig` for it.  Positions are local ENU metres relative to
+home, altitudes metres above home, yaw and headings MAVLink's (degrees clockwise from north).
+Nothing here reads files or checks values: a Mission made in code is taken as given.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from companion.control import (
+    ControllerConfig,
+    HoldGains,
+    ReferenceLimits,
+    SaturationGains,
+    VehicleModel,
+)
+from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from companion.frames import GeodeticPoint, heading_enu_from_yaw_ned
+
+
+# The disturbance observer's default bandwidth: simulation against the emulated autopilot shows it
+# stable up to about 5 rad/s, so 3 leaves a margin (the README has the numbers).
+DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
+
+
+@dataclass(frozen=True)
+class Fence:
+    """Inclusion cylinder around home (radius, ceiling) and the circular exclusion zones a
+    vehicle's fence may also hold; the mission must lie inside it."""
+
+    radius_m: float = 150.0
+    alt_max_m: float = 60.0
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Envelope respected by the controller and checked by the failsafes."""
+
+    angle_max_deg: float = 30.0
+    speed_max_m_s: float = 5.0
+    min_clearance_m: float = 0.0
+    telemetry_timeout_s: float = 0.5
+    fence: Fence = field(default_factory=Fence)
+
+
+@dataclass(frozen=True)
+class EndCondition:
+    """When the follow phase ends (laps of the path, or time, whichever is given; both: the first
+    reached) and what the vehicle does then: ``hold``, ``land`` or ``return``."""
+
+    laps: float | None = None
+    time_s: float | None = 60.0
+    action: str = "hold"
+
+
+@dataclass(frozen=True)
+class Mission:
+    """A validated mission (see :mod:`companion.mission` for the YAML it is read from).
+
+    ``source`` is the file it was loaded from; ``start_enu_m`` is (east, north) metres relative to
+    home; ``altitude_m`` is above home; ``yaw_deg`` is MAVLink's (clockwise from north);
+    ``gamma_per_m`` and ``speed_m_s`` are the gamma of eq. (36) and the Kv of eq. (37)."""
+
+    name: str
+    source: str
+    path: CirclePath | LinePath
+    obstacles: tuple[Obstacle, ...]
+    start_enu_m: tuple[float, float]
+    altitude_m: float
+    yaw_deg: float = 90.0
+    gamma_per_m: float = 0.4
+    speed_m_s: float = 2.0
+    field_options: FieldOptions = field(default_factory=FieldOptions.default)
+    gains: SaturationGains = field(default_factory=SaturationGains)
+    hold: HoldGains = field(default_factory=HoldGains)
+    reference_limits: ReferenceLimits = field(default_factory=ReferenceLimits)
+    observer_bandwidth_rad_s: float = DEFAULT_OBSERVER_BANDWIDTH_RAD_S
+    vehicle: VehicleModel = field(default_factory=VehicleModel)
+    control_rate_hz: float = 50.0
+    limits: Limits = field(default_factory=Limits)
+    end: EndCondition = field(default_factory=EndCondition)
+    home: GeodeticPoint | None = None
+    description: str = ""
+
+    def velocity_field(self, options: FieldOptions | None = None) -> VelocityField:
+        return VelocityField(
+            path=self.path,
+            obstacles=self.obstacles,
+            gamma_per_m=self.gamma_per_m,
+            speed_m_s=self.speed_m_s,
+            options=self.field_options if options is None else options,
+        )
+
+    def controller_config(
+        self,
+        output: str,
+        hover_thrust_norm: float = 0.5,
+        vehicle: VehicleModel | None = None,
+        saturators: int | None = None,
+        field_options: FieldOptions | None = None,
+        tilt_compensated_thrust: bool = True,
+    ) -> ControllerConfig:
+        gains = self.gains
+        if saturators is not None and saturators != gains.saturators:
+            gains = SaturationGains(**{**gains.__dict__, "saturators": saturators})
+        return ControllerConfig(
+            field=self.velocity_field(field_options),
+            altitude_m=self.altitude_m,
+            heading_enu_rad=heading_enu_from_yaw_ned(np.radians(self.yaw_deg)),
+            gains=gains,
+            hold=self.hold,
+            angle_max_rad=float(np.radians(self.limits.angle_max_deg)),
+            limits=self.reference_limits,
+            hover_thrust_norm=hover_thrust_norm,
+            output=output,
+            vehicle=vehicle if vehicle is not None else self.vehicle,
+            observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
+            tilt_compensated_thrust=tilt_compensated_thrust,
+        )
