@@ -12,7 +12,9 @@ Keys
 ``baseline_us``          a fixed pure-Python workload timed in the same process (10^4 float
                          multiply-adds), so figures from different machines can be compared as
                          ratios; ``tick_vs_baseline`` gives tick_us / baseline_us.
-Later sections (sim, companion) add their keys to the same object when their modules exist.
+Later sections (sim, companion, load: sample age with and without a CPU-bound process beside
+the companion, and the closed-loop lockstep factor) add their keys to the same object when their
+modules exist.
 
 Compilation (numba) happens before timing starts; every figure is a median over repeats.
 """
@@ -98,7 +100,7 @@ def realtime_factor(duration_s: float = 60.0) -> dict:
 
 
 # Sections contributed by other parts of the tree: bench/<file>.py whose run() returns a dict.
-_EXTRA_SECTIONS = ("sim_bench.py", "companion_bench.py")
+_EXTRA_SECTIONS = ("sim_bench.py", "companion_bench.py", "calibration.py", "load_bench.py")
 
 
 def _extra_section(filename: str, quick: bool) -> dict:

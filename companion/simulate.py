@@ -8,9 +8,11 @@ integrates at ``plant_rate_hz``:
                (:class:`sim.plant.WrenchCommand`), as in the paper's simulations; drag-free
                airframe (:meth:`sim.params.QuadParams.paper`).
 ``autopilot``  the law's attitude setpoint (quaternion, body-rate feed-forward, normalised thrust)
-               goes to the emulated ArduCopter attitude controller (:mod:`sim.attitude`), run at
+               goes to the emulated ArduCopter (or, with ``autopilot``, PX4) attitude controller
+               (:mod:`sim.attitude`, calibrated against the autopilots' SITL), run at
                ``plant_rate_hz`` (400 Hz like ArduCopter's fast loop), which drives the rotors
-               through the mixer and the motor lag; the IRIS airframe with drag.
+               through the mixer and the motor lag; the IRIS airframe with drag (PX4: SIH's
+               airframe; ``quad=QuadParams.arducopter_sitl()`` gives ArduCopter SITL's drag).
 
 The vehicle starts hovering at the mission's start point and altitude, level, at the mission's
 heading; the follow phase is engaged from the first tick.  End actions (hold, land, return) need
@@ -38,15 +40,18 @@ from sim.params import QuadParams
 from sim.plant import PlantState, WrenchCommand, step_many
 
 FIDELITIES = ("paper", "autopilot")
+AUTOPILOTS = ("ardupilot", "px4", "legacy")
 
 
 @dataclass(frozen=True)
 class SimulationSetup:
     """How to fly a mission offline.  ``duration_s`` replaces the mission's end condition;
     ``saturators``, ``field_options`` and ``observer_bandwidth_rad_s`` (0: the law as published)
-    override the mission's."""
+    override the mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start
+    point, as when a pilot takes off by hand and hands over somewhere else."""
 
     fidelity: str = "paper"
+    autopilot: str = "ardupilot"  # autopilot fidelity: the emulated "ardupilot", "px4" or "legacy"
     saturators: int | None = None
     duration_s: float | None = None
     field_options: FieldOptions | None = None
@@ -55,10 +60,13 @@ class SimulationSetup:
     attitude: AttitudeControllerParams | None = None
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     observer_bandwidth_rad_s: float | None = None
+    start_enu_m: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.fidelity not in FIDELITIES:
             raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
 
 
 @dataclass(frozen=True)
@@ -75,12 +83,15 @@ class SimulationResult:
 def _airframe(setup: SimulationSetup) -> QuadParams:
     if setup.quad is not None:
         return setup.quad
-    return QuadParams.paper() if setup.fidelity == "paper" else QuadParams()
+    if setup.fidelity == "paper":
+        return QuadParams.paper()
+    return QuadParams.px4_sih() if setup.autopilot == "px4" else QuadParams()
 
 
-def initial_state(mission: Mission, quad: QuadParams) -> PlantState:
-    """Hovering at the start point, mission altitude and heading, level."""
-    pos_ned = frames.ned_from_enu([mission.start_enu_m[0], mission.start_enu_m[1], mission.altitude_m])
+def initial_state(mission: Mission, quad: QuadParams, start_enu_m: tuple[float, float] | None = None) -> PlantState:
+    """Hovering at the start point (the mission's unless given), mission altitude and heading, level."""
+    east, north = mission.start_enu_m if start_enu_m is None else start_enu_m
+    pos_ned = frames.ned_from_enu([east, north, mission.altitude_m])
     quat = frames.quat_from_euler(0.0, 0.0, math.radians(mission.yaw_deg))
     return PlantState.hovering(quad, pos_ned, quat)
 
@@ -95,6 +106,8 @@ def simulate(
     # The torque output needs the plant's own mass and inertia; the drag model is the mission's,
     # except in paper fidelity, whose drag-free model (the paper's) must be matched by none.
     model = mission.vehicle
+    att_params = setup.attitude or AttitudeControllerParams.for_autopilot(
+        setup.autopilot, angle_max_rad=math.radians(mission.limits.angle_max_deg))
     vehicle = VehicleModel(
         quad.mass_kg,
         tuple(quad.inertia_frd_kg_m2),
@@ -107,6 +120,7 @@ def simulate(
         vehicle=vehicle,
         saturators=setup.saturators,
         field_options=setup.field_options,
+        tilt_compensated_thrust=setup.fidelity == "paper" or not att_params.angle_boost,
     )
     if setup.observer_bandwidth_rad_s is not None:
         config = replace(config, observer_bandwidth_rad_s=setup.observer_bandwidth_rad_s)
@@ -114,13 +128,13 @@ def simulate(
     ctrl_dt = 1.0 / mission.control_rate_hz
     n_sub = max(1, int(round(setup.plant_rate_hz * ctrl_dt)))
     plant_dt = ctrl_dt / n_sub
-    att_params = setup.attitude or AttitudeControllerParams(angle_max_rad=math.radians(mission.limits.angle_max_deg))
     att_state = AttitudeControllerState()
     wind = np.asarray(setup.wind_ned_m_s, dtype=float)
-    total = setup.duration_s or nominal_duration_s(mission.end, mission.path, mission.speed_m_s, mission.start_enu_m)
+    start = mission.start_enu_m if setup.start_enu_m is None else setup.start_enu_m
+    total = setup.duration_s or nominal_duration_s(mission.end, mission.path, mission.speed_m_s, start)
     fence = mission.limits.fence
 
-    plant = initial_state(mission, quad)
+    plant = initial_state(mission, quad, setup.start_enu_m)
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
     law = LawState.engage(state)
     prog = Progress()

@@ -14,6 +14,9 @@ Sources
 [APM]  ArduPilot ``libraries/AP_Motors/AP_MotorsMulticopter.h``: MOT_SPIN_MIN 0.15,
        MOT_THST_HOVER default 0.35, MOT_THST_EXPO 0.65.
 [EST]  An estimate made here; the comment says how.
+[REF]  The reference flights: ArduCopter 4.5.6 and PX4 1.15.4 SITL responses (see sim.calibration).
+[SIH]  PX4-Autopilot v1.15.4 ``src/modules/simulation/simulator_sih`` (sih.cpp, sih_params.c) and
+       the parameters a ``sihsim_quadx`` SITL reads back (SIH_*).
 
 Frames: body FRD (x forward, y right, z down), metres.  Motor numbering is ArduCopter's QUAD X:
 1 front-right CCW, 2 back-left CCW, 3 front-left CW, 4 back-right CW ("CCW" seen from above).
@@ -24,6 +27,7 @@ The SDF's rotor_0..rotor_3 are exactly these four in this order (its poses are F
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -100,6 +104,48 @@ class QuadParams:
         base = dict(
             rotor_inertia_kg_m2=0.0,
             rotor_drag_coefficient_n_s2_m=0.0,
+            drag_quadratic_frd_n_s2_m2=(0.0, 0.0, 0.0),
+        )
+        base.update(overrides)
+        return cls(**base)
+
+    @classmethod
+    def arducopter_sitl(cls, **overrides: object) -> "QuadParams":
+        """The IRIS with the drag of ArduCopter 4.5.6 SITL's ``quad`` model as the reference
+        flights show it [REF]: half the IRIS rotor drag and twice its quadratic side drag (fitted
+        to the 20 deg pitch hold, -2.72 m/s^2 against g tan 20 deg = 3.57, and to 1 s open-loop
+        windows of a companion flight at 2 m/s: velocity change within 0.03 m/s RMS, against 0.16
+        with the IRIS drag).  Drag near hover 0.55 m/s^2 at 2 m/s, the IRIS's 0.83."""
+        base = dict(
+            rotor_drag_coefficient_n_s2_m=0.5 * 0.000175,
+            drag_quadratic_frd_n_s2_m2=(0.066, 0.066, 0.14),
+        )
+        base.update(overrides)
+        return cls(**base)
+
+    @classmethod
+    def px4_sih(cls, **overrides: object) -> "QuadParams":
+        """PX4 1.15's SIH quadrotor X (airframe 10040 ``sihsim_quadx``) with its default
+        parameters [SIH]: SIH_MASS 1 kg, SIH_IXX/IYY 0.025, SIH_IZZ 0.030 kg m^2, SIH_T_MAX 5 N
+        and SIH_Q_MAX 0.1 N m per rotor, SIH_L_ROLL/L_PITCH 0.2 m (rotors at x, y = +-0.2 m),
+        SIH_T_TAU 0.05 s, SIH_KDV 1 N/(m/s) linear drag (here the rotor drag, horizontal:
+        4 c w_hover = 1 N/(m/s)).  T_max = kT w_max^2 with w_max taken as 1000 rad/s; hover
+        thrust m g / (4 T_max) = 0.490."""
+        w_max = 1000.0
+        kt = 5.0 / w_max**2
+        w_hover = math.sqrt(1.0 * 9.80665 / (4.0 * kt))
+        base = dict(
+            mass_kg=1.0,
+            inertia_frd_kg_m2=(0.025, 0.025, 0.030),
+            motor_constant_n_s2=kt,
+            moment_constant_m=0.1 / 5.0,
+            rotor_max_rad_s=w_max,
+            rotor_min_rad_s=0.0,
+            motor_time_constant_up_s=0.05,
+            motor_time_constant_down_s=0.05,
+            rotor_pos_frd_m=((0.2, 0.2, 0.0), (-0.2, -0.2, 0.0), (0.2, -0.2, 0.0), (-0.2, 0.2, 0.0)),
+            rotor_inertia_kg_m2=0.0,
+            rotor_drag_coefficient_n_s2_m=1.0 / (4.0 * w_hover),
             drag_quadratic_frd_n_s2_m2=(0.0, 0.0, 0.0),
         )
         base.update(overrides)

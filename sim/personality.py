@@ -31,6 +31,13 @@ from sim.poscontrol import HorizontalGains, VerticalGains
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 
+#: The reference SITLs hover below their hover-thrust parameter: ArduCopter 4.5.6 (``--model quad``,
+#: 2240 m AMSL) at 0.3504 with MOT_THST_HOVER 0.39, PX4 1.15.4 SIH at 0.4898 with MPC_THR_HOVER 0.50
+#: (measured hover thrust of the reference flights).  The emulated airframe hovers at this
+#: fraction of the parameter's default, whatever the parameter is later set to.
+ARDUCOPTER_HOVER_RATIO = 0.3504 / 0.39
+PX4_HOVER_RATIO = 0.4898 / 0.50
+
 
 class Behaviour(Enum):
     """What the vehicle does in a mode (see :mod:`sim.vehicle`)."""
@@ -152,6 +159,13 @@ class Personality:
         return _px4_settings(params, quad, VehicleSettings)
 
 
+def _default(specs: tuple[ParamSpec, ...], name: str) -> float:
+    for spec in specs:
+        if spec.name == name:
+            return spec.default
+    raise KeyError(name)
+
+
 def _ardupilot_settings(p: ParamTable, quad: QuadParams, VehicleSettings):
     cm = 0.01
     hover = min(max(p["MOT_THST_HOVER"], 0.125), 0.6875)  # ArduCopter's MOT_THST_HOVER range
@@ -160,6 +174,7 @@ def _ardupilot_settings(p: ParamTable, quad: QuadParams, VehicleSettings):
         acc_imax=p["PSC_ACCZ_IMAX"], accel_m_s2=max(p["WPNAV_ACCEL_Z"] * cm, 0.1),
         climb_max_m_s=max(p["WPNAV_SPEED_UP"] * cm, 0.1), descent_max_m_s=max(p["WPNAV_SPEED_DN"] * cm, 0.1),
         hover_throttle=hover, plant_hover_thrust_norm=quad.hover_thrust_norm, angle_boost=p["ATC_ANGLE_BOOST"] != 0,
+        true_hover_throttle=ARDUCOPTER_HOVER_RATIO * _default(ARDUPILOT_PARAMS, "MOT_THST_HOVER"),
     )
     horiz = HorizontalGains(pos_p_1_s=p["PSC_POSXY_P"], vel_p_1_s=p["PSC_VELXY_P"], vel_i_1_s2=p["PSC_VELXY_I"],
                             vel_d=p["PSC_VELXY_D"])
@@ -209,7 +224,8 @@ def _px4_settings(p: ParamTable, quad: QuadParams, VehicleSettings):
     climb = max(p["MPC_Z_VEL_MAX_UP"], 0.1)
     vert = VerticalGains(accel_m_s2=max(min(p["MPC_ACC_UP_MAX"], 4.0) * 0.5, 0.5), climb_max_m_s=climb,
                          descent_max_m_s=max(p["MPC_Z_VEL_MAX_DN"], 0.1), hover_throttle=hover,
-                         plant_hover_thrust_norm=quad.hover_thrust_norm, angle_boost=False)
+                         plant_hover_thrust_norm=quad.hover_thrust_norm, angle_boost=False,
+                         true_hover_throttle=PX4_HOVER_RATIO * _default(PX4_PARAMS, "MPC_THR_HOVER"))
     gf_action = {0: FenceAction.REPORT, 1: FenceAction.REPORT, 2: FenceAction.HOLD, 3: FenceAction.RTL,
                  4: FenceAction.TERMINATE, 5: FenceAction.LAND}.get(int(p["GF_ACTION"]), FenceAction.HOLD)
     types = FENCE_TYPE_POLYGON

@@ -26,9 +26,12 @@ Vertical (compiled, every 2.5 ms tick; "up" is -z NED):
 
 Throttle to thrust: ArduCopter's throttle space has MOT_THST_HOVER at hover; the simulated
 airframe hovers at ``QuadParams.hover_thrust_norm``.  The fast loop scales
-``thrust_norm = throttle * k_thr`` with ``k_thr = hover_thrust_norm / MOT_THST_HOVER`` (so the
-parameter's value hovers), after the angle boost when it is on (``throttle / cos(tilt)``, tilt
-from the measured attitude, fading to zero past 84 deg as ArduCopter's ``get_throttle_boosted``).
+``thrust_norm = throttle * k_thr`` with ``k_thr = hover_thrust_norm / true hover throttle``
+(``VerticalGains.true_hover_throttle``: the personalities put it where the reference SITLs hover
+relative to their parameter, 0.3504 / 0.39 of MOT_THST_HOVER's default and 0.4898 / 0.50 of
+MPC_THR_HOVER's; without it the parameter's value hovers), after the angle boost when it is on
+(``throttle / cos(tilt)``, tilt from the measured attitude, fading to zero past 84 deg as
+ArduCopter's ``get_throttle_boosted``).
 
 Horizontal (Python, :func:`xy_step`, run by the vehicle at 100 Hz): position error through a
 square-root controller (PSC_POSXY_P, acceleration limit) plus the velocity feed-forward gives a
@@ -56,7 +59,7 @@ import numba
 import numpy as np
 
 from companion.frames import quat_from_euler
-from sim.attitude import attitude_kernel, _sqrt_controller, _lowpass_alpha
+from sim.attitude import active_message, attitude_kernel, deliver_kernel, _sqrt_controller, _lowpass_alpha
 from sim.plant import MODE_ROTOR, MODE_WRENCH, S_GROUND, S_POS, S_Q, S_VEL, _step_kernel
 
 # vertical modes
@@ -94,6 +97,10 @@ class VerticalGains:
     angle_boost: bool = True  # [ATC_ANGLE_BOOST]
     leash_up_m: float = 3.0  # [PSC] stopping distance up
     leash_down_m: float = 2.0  # [PSC] stopping distance down
+    # the throttle that really hovers the emulated airframe (None: hover_throttle does); the
+    # reference SITLs hover below their parameter (ArduCopter 0.350 for MOT_THST_HOVER 0.39,
+    # PX4 SIH 0.490 for MPC_THR_HOVER 0.50), and the controller's integrator takes up the rest
+    true_hover_throttle: float | None = None
 
     def packed(self) -> np.ndarray:
         c = np.zeros(ZC_SIZE)
@@ -105,7 +112,8 @@ class VerticalGains:
         c[ZC_FILT_HZ] = self.filt_hz
         c[ZC_ACCEL] = self.accel_m_s2
         c[ZC_HOVER] = self.hover_throttle
-        c[ZC_K_THR] = self.plant_hover_thrust_norm / max(self.hover_throttle, 1e-3)
+        hover = self.hover_throttle if self.true_hover_throttle is None else self.true_hover_throttle
+        c[ZC_K_THR] = self.plant_hover_thrust_norm / max(hover, 1e-3)
         c[ZC_BOOST] = 1.0 if self.angle_boost else 0.0
         c[ZC_CLIMB_MAX] = self.climb_max_m_s
         c[ZC_DESCENT_MAX] = self.descent_max_m_s
@@ -179,9 +187,13 @@ def _vertical_throttle(zc, zs, ps, z_mode, z_value, dt):
 
 
 @numba.njit(cache=True)
-def fast_loop_kernel(a, qp, zc, cs, ps, zs, att_mode, q_des, w_des, z_mode, z_value, dt, n, wind):
-    """``n`` ticks of vertical controller + attitude controller + plant; returns (ps, cs, zs)."""
+def fast_loop_kernel(a, qp, zc, cs, ps, zs, att_mode, q_des, w_des, z_mode, z_value, dt, n, wind, new=True):
+    """``n`` ticks of vertical controller + attitude controller + plant; returns (ps, cs, zs).
+    ``new``: (att_mode, q_des, w_des) arrive as a new attitude message at the start (the attitude
+    controller acts on it after its input delay, :func:`sim.attitude.active_message`)."""
     zs = zs.copy()
+    if new:
+        cs = deliver_kernel(cs, att_mode, q_des, w_des, 0.0)
     for _ in range(n):
         if z_mode == Z_OFF:
             ps = _step_kernel(qp, ps, _ZERO_WRENCH, MODE_WRENCH, dt, wind)
@@ -197,7 +209,8 @@ def fast_loop_kernel(a, qp, zc, cs, ps, zs, att_mode, q_des, w_des, z_mode, z_va
             inverted = min(max(10.0 * cos_tilt, 0.0), 1.0)
             thr = thr * inverted / min(max(cos_tilt, 0.1), 1.0)
         thrust_norm = min(max(thr * zc[ZC_K_THR], 0.0), 1.0)
-        w_cmd, cs = attitude_kernel(a, qp, cs, ps, att_mode, q_des, w_des, thrust_norm, dt)
+        mode, q_act, w_act, _, replace = active_message(a, cs)
+        w_cmd, cs = attitude_kernel(a, qp, cs, ps, mode, q_act, w_act, thrust_norm, dt, replace)
         ps = _step_kernel(qp, ps, w_cmd, MODE_ROTOR, dt, wind)
     return ps, cs, zs
 

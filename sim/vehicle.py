@@ -83,7 +83,7 @@ from typing import Union
 import numpy as np
 
 from companion.frames import GeodeticPoint, euler_from_quat, quat_from_euler, wrap_pi
-from sim.attitude import M_QUAT, M_RATE, AttitudeControllerParams, AttitudeControllerState
+from sim.attitude import M_QUAT, M_QUAT_RATES, M_RATE, AttitudeControllerParams, AttitudeControllerState
 from sim.environment import Battery, BatteryState, SensorNoise, Wind, battery_step, measure
 from sim.fence import FenceConfig, FenceZones, breaches
 from sim.params import QuadParams
@@ -436,6 +436,7 @@ class Vehicle:
         self._angle = (None, None, Z_CLIMB, 0.0)  # (quat, rates, z mode, z value)
         self._angle_t = 0.0
         self._angle_timed_out = False
+        self._angle_arrived = False  # a SET_ATTITUDE_TARGET arrived since the last outer step
         self._pva: PvaSetpoint | None = None
         self._pva_t = 0.0
         self._takeoff_alt: float | None = None
@@ -474,7 +475,10 @@ class Vehicle:
     def apply_settings(self, settings: VehicleSettings) -> None:
         """Take new settings (after a PARAM_SET); the controllers keep their state."""
         self.settings = settings
-        self._atc = AttitudeControllerParams(angle_max_rad=settings.angle_max_rad)
+        # the personality's calibrated attitude controller; its thrust is the vertical controller's
+        # (sim.poscontrol scales and boosts it), so the attitude controller's thrust is neutral
+        self._atc = AttitudeControllerParams.for_autopilot(
+            settings.personality, angle_max_rad=settings.angle_max_rad, thrust_scale=1.0, angle_boost=False)
         self._a_packed = self._atc.packed
         self._zc = settings.vertical.packed()
         self._zc_takeoff = replace(settings.vertical, climb_max_m_s=settings.takeoff_climb_m_s).packed()
@@ -609,11 +613,17 @@ class Vehicle:
         else:
             att_mode, q, w, zm, zv = M_QUAT, self._q_level, self._zero3, Z_OFF, 0.0
         self._demand = (att_mode, q, w, zm, zv)
+        # an attitude setpoint stream is a new message only when one arrived; every other demand
+        # is the autopilot's own, new each outer step
+        streamed = self._guided is GuidedSub.ANGLE and self.mode.behaviour in (
+            Behaviour.GUIDED, Behaviour.GUIDED_NOGPS, Behaviour.OFFBOARD) and not self._angle_timed_out
+        new = self._angle_arrived or not streamed
+        self._angle_arrived = False
         zc = self._zc_for(zm)
         wind = self._wind_const if self._wind_const is not None else self._wind.at(t)
         ps, cs, zs = fast_loop_kernel(self._a_packed, self.quad.packed, zc, self._cs, self._ps, self._zs,
                                       att_mode, q, w if w is not None else self._zero3, zm, float(zv), TICK_S,
-                                      OUTER_TICKS * k, wind)
+                                      OUTER_TICKS * k, wind, new)
         if zm == Z_OFF:
             cs = AttitudeControllerState().packed  # a fresh controller at the next arming
         self._ps, self._cs, self._zs = ps, cs, zs
@@ -845,7 +855,7 @@ class Vehicle:
         climb = zv > 0.0 if zm in (Z_CLIMB, Z_THRUST) else False
         if quat is None:
             return M_RATE, self._q_level, rates, zm, zv, climb
-        return M_QUAT, quat, rates, zm, zv, climb
+        return (M_QUAT if rates is None else M_QUAT_RATES), quat, rates, zm, zv, climb
 
     def _pva_step(self, t, sp: PvaSetpoint | None, sp_t: float, timeout: float, may_take_off: bool):
         pn, pe, pd = self._pos()
@@ -1221,6 +1231,7 @@ class Vehicle:
         self._angle = (quat, rates, zm, zv)
         self._angle_t = t
         self._angle_timed_out = False
+        self._angle_arrived = True
         if prev is not GuidedSub.ANGLE:
             self._hold_ne = None
         return True
@@ -1233,6 +1244,7 @@ class Vehicle:
         self._angle = (quat, rates, zm, zv)
         self._angle_t = self.time_s
         self._angle_timed_out = False
+        self._angle_arrived = True
 
     def pva_target(self, sp: PvaSetpoint) -> bool:
         """A SET_POSITION_TARGET_* (validated, local NED).  ArduCopter: GUIDED only; PX4: kept

@@ -1,4 +1,5 @@
-"""The emulated ArduCopter attitude controller flying the plant in closed loop at 400 Hz."""
+"""The emulated attitude controller (ArduCopter's, and its PX4 parameters) flying the plant in closed
+loop at 400 Hz.  The replay against the recorded SITL responses is in test_calibration.py."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ import pytest
 
 from companion.frames import euler_from_quat, quat_from_euler, rotation_from_quat, tilt_rad
 from sim.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget, attitude_control_step
+from sim.attitude import fly as fly_cycles
 from sim.params import QuadParams
-from sim.plant import PlantState, acceleration, step
+from sim.plant import PlantState, acceleration, step, wrench_for_rotor_speeds
 
 IRIS = QuadParams()
 PAPER = QuadParams.paper()
@@ -47,10 +49,11 @@ def step_response(quad, angle_rad=math.radians(10.0), seconds=2.0):
 
 def test_roll_step_of_10_degrees_rises_and_settles_like_arducopter():
     rise, overshoot, settle, final, states = step_response(PAPER)
-    # input time constant 0.15 s with ~25 ms of rate-loop lag: a 10-90 % rise of a few tenths of a second
-    assert 0.15 < rise < 0.35, rise
-    assert overshoot < 0.10, overshoot
-    assert settle < 1.0, settle
+    # ArduCopter 4.5.6 SITL: 0 -> 10 deg roll rises 10-90 % in 0.288 s, overshoots 0.1 %, within
+    # 5 % after 0.43 s (the shaped target, ATC_INPUT_TC 0.15 s, followed closely by the rate loop)
+    assert 0.26 < rise < 0.31, rise  # 0.285 s
+    assert overshoot < 0.02, overshoot  # 0.5 %
+    assert settle < 0.6, settle  # 2 % band: 0.48 s
     assert final == pytest.approx(math.radians(10.0), abs=math.radians(0.1))
     # pure roll: no pitch or yaw excursion
     assert max(abs(euler_from_quat(s.quat_ned_frd)[1]) for s in states) < 1e-6
@@ -68,7 +71,9 @@ def test_rates_only_mode_follows_a_body_rate():
     target = AttitudeTarget(None, (0.0, 0.0, yaw_rate), quad.hover_thrust_norm)
     t, states, _, _ = fly(quad, s0, lambda _t: target, 4.0)
     r = np.array([s.rate_frd_rad_s[2] for s in states])
-    assert np.all(np.abs(r[t > 2.0] - yaw_rate) < 0.02 * yaw_rate)
+    # the yaw rate loop is ArduCopter's slow one (ATC_RAT_YAW_P 0.3, error filter): 2.5 % off at 2 s
+    assert np.all(np.abs(r[t > 3.0] - yaw_rate) < 0.02 * yaw_rate)
+    assert np.all(np.abs(r[t > 2.0] - yaw_rate) < 0.05 * yaw_rate)
     assert max(tilt_rad(rotation_from_quat(s.quat_ned_frd)) for s in states) < math.radians(0.5)
     # a roll rate for half a second, then zero: the vehicle ends up banked by about rate * time
     roll_rate = math.radians(40.0)
@@ -179,3 +184,85 @@ def test_target_validation():
         AttitudeTarget((0.0, 0.0, 0.0, 0.0))
     with pytest.raises(ValueError, match="angle_max_rad"):
         AttitudeControllerParams(angle_max_rad=2.0)
+
+
+def test_legacy_parameters_are_the_faster_overshooting_emulation():
+    """The uncalibrated emulation stays selectable: it rises faster and overshoots 7 %, where
+    ArduCopter SITL overshoots 0.1 %."""
+    s0 = PlantState.hovering(PAPER, (0.0, 0.0, -100.0))
+    target = AttitudeTarget(quat_from_euler(math.radians(10.0), 0.0, 0.0), None, PAPER.hover_thrust_norm)
+    roll = {}
+    for name in ("ardupilot", "legacy"):
+        _, states, _, _ = fly(PAPER, s0, lambda _t: target, 1.5, params=AttitudeControllerParams.for_autopilot(name))
+        roll[name] = np.array([euler_from_quat(s.quat_ned_frd)[0] for s in states])
+    assert roll["legacy"].max() > math.radians(10.5)
+    assert roll["ardupilot"].max() < math.radians(10.2)
+    with pytest.raises(ValueError, match="autopilot"):
+        AttitudeControllerParams.for_autopilot("betaflight")
+
+
+SIH = QuadParams.px4_sih()
+
+
+def _roll_steps(params, seconds=0.6, rates=None, quad=SIH):
+    """A 10 deg roll step sent as 50 Hz messages (sim.attitude.fly, one message per 20 ms) after
+    level ones (the first message takes effect at once, a later one after the input delay)."""
+    state = PlantState.hovering(quad, (0.0, 0.0, -100.0))
+    level = AttitudeTarget(np.array([1.0, 0.0, 0.0, 0.0]), rates, quad.hover_thrust_norm)
+    state, ctrl = fly_cycles(params, quad, AttitudeControllerState(), state, level, DT, 8)
+    target = AttitudeTarget(quat_from_euler(math.radians(10.0), 0.0, 0.0), rates, quad.hover_thrust_norm)
+    roll = []
+    for _ in range(int(round(seconds / 0.02))):
+        for k in range(8):  # sample every 2.5 ms; the message arrives at the first
+            state, ctrl = fly_cycles(params, quad, ctrl, state, target, DT, 1, new_message=k == 0)
+            roll.append(euler_from_quat(state.quat_ned_frd)[0])
+    return np.array(roll)
+
+
+def test_input_delay_shifts_the_response_in_time():
+    """A setpoint takes effect input_delay_s after it arrives: from a level hover the response is
+    the undelayed one shifted by the delay (here 3 ticks; thrust at hover, so nothing else moves)."""
+    base = AttitudeControllerParams.px4(thrust_scale=1.0)
+    now = _roll_steps(base.replace(input_delay_s=0.0))
+    late = _roll_steps(base.replace(input_delay_s=3 * DT))
+    np.testing.assert_allclose(late[3:], now[:-3], atol=1e-9)
+    assert np.all(np.abs(late[:3]) < 1e-9)
+
+
+def test_px4_body_rates_replace_the_rate_setpoint_after_each_message():
+    """PX4 with type_mask 0: zero body rates sent with an attitude step hold the rate setpoint at
+    zero for 5 ms after each 50 Hz message, so the step is slower and overshoots less (recorded:
+    rise 0.21 s and 3 % against 0.17 s and 10 %); ArduCopter takes them as feed-forward only."""
+    px4 = AttitudeControllerParams.px4()
+
+    def rise_and_overshoot(roll):
+        t = np.arange(1, len(roll) + 1) * DT
+        a = math.radians(10.0)
+        return t[np.argmax(roll >= 0.9 * a)] - t[np.argmax(roll >= 0.1 * a)], roll.max() / a - 1.0
+
+    rise7, over7 = rise_and_overshoot(_roll_steps(px4))
+    rise0, over0 = rise_and_overshoot(_roll_steps(px4, rates=(0.0, 0.0, 0.0)))
+    assert rise0 > rise7 + 0.02 and over0 < over7 - 0.03
+    assert 0.14 < rise7 < 0.19 and 0.07 < over7 < 0.15  # 0.16 s, 11 %
+    # without the replacement the zero rates change nothing (no roll/pitch feed-forward on PX4)
+    quiet = px4.replace(rate_replace_s=0.0)
+    np.testing.assert_allclose(_roll_steps(quiet, rates=(0.0, 0.0, 0.0)), _roll_steps(quiet), atol=1e-12)
+    ac = AttitudeControllerParams()
+    np.testing.assert_allclose(_roll_steps(ac, rates=(0.0, 0.0, 0.0), quad=PAPER), _roll_steps(ac, quad=PAPER), atol=1e-12)
+
+
+def test_thrust_scale_and_angle_boost():
+    """The plant gets thrust_scale * thrust_norm of its maximum thrust, divided by cos(tilt) with
+    angle_boost (ArduCopter's hover at 0.350 with MOT_THST_HOVER 0.39: scale 1.113)."""
+    quad = PAPER
+    tilt = math.radians(20.0)
+    q = quat_from_euler(tilt, 0.0, 0.0)
+    s = PlantState.hovering(quad, (0.0, 0.0, -100.0), q)
+    for params, expected in (
+        (AttitudeControllerParams(), 0.4),
+        (AttitudeControllerParams.arducopter(), 0.4 * 0.39 / 0.3504 / math.cos(tilt)),
+        (AttitudeControllerParams.px4(), 0.4 * 0.50 / 0.4898),
+    ):
+        cmd, _ = attitude_control_step(params, quad, AttitudeControllerState(), s, AttitudeTarget(q, None, 0.4), DT)
+        thrust, _ = wrench_for_rotor_speeds(quad, cmd.rotor_rad_s)
+        assert thrust == pytest.approx(expected * quad.max_thrust_n, rel=1e-6)

@@ -168,9 +168,10 @@ async def _mavsdk_flight(url: str, px4: bool) -> dict:
         top = await until(tel.subscribe_position(), lambda p: p.relative_altitude_m > 4.8)
         out["takeoff_alt"] = top.relative_altitude_m
         before = await tel.position_velocity_ned()
-        # offboard attitude: 5 deg nose down at yaw 0 flies north; thrust 0.5 holds the altitude
-        # (ArduPilot: climb-rate thrust, 0.5 = hold; PX4: normalised thrust, MPC_THR_HOVER 0.5)
-        sp = Attitude(0.0, -5.0, 0.0, 0.5)
+        # offboard attitude: 5 deg nose down at yaw 0 flies north; the thrust holds the altitude
+        # (ArduPilot: climb-rate thrust, 0.5 = hold; PX4: normalised thrust, 0.49 hovers as on
+        # PX4 SIH, while MPC_THR_HOVER reads 0.5)
+        sp = Attitude(0.0, -5.0, 0.0, 0.49 if px4 else 0.5)
         await offboard.set_attitude(sp)
         await asyncio.sleep(0.4)
         await offboard.start()

@@ -138,11 +138,15 @@ def test_climb_rate_semantics_without_guid_options():
 
 
 def test_thrust_semantics_with_guid_options_8():
-    """GUID_OPTIONS bit 3: thrust is the throttle; MOT_THST_HOVER hovers, less sinks, more climbs,
-    with the acceleration the airframe gives (thrust_norm = throttle * hover_norm / MOT_THST_HOVER)."""
+    """GUID_OPTIONS bit 3: thrust is the throttle, with the acceleration the airframe gives
+    (thrust_norm = throttle * hover_norm / true hover throttle).  As on ArduCopter SITL, the
+    throttle that hovers is 0.3504 / 0.39 of MOT_THST_HOVER's default: the parameter's own value
+    climbs at about 0.11 g."""
     v = make(GUID_OPTIONS=8)
     hover_guided(v)
-    hover = v.settings.vertical.hover_throttle
+    param = v.settings.vertical.hover_throttle
+    assert v.settings.vertical.true_hover_throttle == pytest.approx(param * 0.3504 / 0.39)
+    hover = v.settings.vertical.true_hover_throttle
     level = tuple(quat_from_euler(0.0, 0.0, 0.0))
 
     def accel_with(throttle: float) -> float:
@@ -153,6 +157,7 @@ def test_thrust_semantics_with_guid_options_8():
         return (-v.plant.vel_ned_m_s[2] - v0) / 0.5
 
     assert accel_with(hover) == pytest.approx(0.0, abs=0.1)
+    assert accel_with(param) == pytest.approx(IRIS.gravity_m_s2 * (0.39 / 0.3504 - 1.0), abs=0.15)
     expected = (0.8 * IRIS.hover_thrust_norm * IRIS.max_thrust_n - IRIS.weight_n) / IRIS.mass_kg
     assert accel_with(0.8 * hover) == pytest.approx(expected, rel=0.15)  # about -2 m/s^2
     assert accel_with(1.15 * hover) > 1.0
@@ -239,10 +244,15 @@ def test_px4_offboard_needs_a_stream_and_fails_safe_when_it_stops():
     run(v, 0.3)
     v.attitude_target(AttitudeSetpoint(level, None, 0.5))
     assert v.set_mode(offboard).accepted
-    for _ in range(40):  # MPC_THR_HOVER (0.5) hovers
+    for _ in range(40):  # 0.4898 hovers, as on PX4 SIH (MPC_THR_HOVER reads 0.50)
+        v.attitude_target(AttitudeSetpoint(level, None, 0.4898))
+        run(v, 0.05)
+    assert v.mode is offboard and abs(v.plant.vel_ned_m_s[2]) < 0.05
+    vz0 = v.plant.vel_ned_m_s[2]
+    for _ in range(10):  # MPC_THR_HOVER itself climbs at 0.02 g
         v.attitude_target(AttitudeSetpoint(level, None, 0.5))
         run(v, 0.05)
-    assert v.mode is offboard and abs(v.plant.vel_ned_m_s[2]) < 0.2
+    assert -(v.plant.vel_ned_m_s[2] - vz0) / 0.5 == pytest.approx(9.80665 * (0.5 / 0.4898 - 1.0), abs=0.08)
     run(v, 0.9)
     assert v.mode is offboard
     run(v, 0.3)  # COM_OF_LOSS_T 1 s after the last setpoint
