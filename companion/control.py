@@ -42,6 +42,21 @@ Two outputs of the same law
 Both respect the lean-angle limit (ArduCopter ANGLE_MAX): the radial part of ``t''`` is limited so
 that the tilt approaches ``angle_max`` critically damped and never passes it, and the reference
 model's tilt is clipped to it.
+
+References a vehicle can follow
+-------------------------------
+The field's derivatives are taken along the vehicle's measured motion in both outputs (PAPER.md:
+p'' = g t and p''' = g t' with the measured, corrected tilt).  The law does not track the field's
+(t_d, t'_d, t''_d) itself but a *feasible reference*, law state: a second-order tracker of them
+(bandwidth 10 1/s) whose rate and acceleration stay within a share (0.7) of the vehicle's roll/pitch
+rate limits and angular-acceleration limits (and :class:`ReferenceLimits`) and whose tilt stays in
+the lean limit, so that the three stay one another's derivatives and the error dynamics exact.
+Where the field asks no more, the reference is the field's; where it asks more (a wall met head on,
+a stagnation point, the path's centre), the shortfall becomes velocity error for the outer
+saturator.  The attitude output's command turns, from tick to tick, by at most the body-rate limits
+(``ControllerConfig.rate_max_frd_rad_s``) times the tick on each body axis, its rate feed-forward is
+within those limits, and whatever these limits and the lean limit take from the reference model is
+taken from the feasible reference too.
 """
 
 from __future__ import annotations
@@ -58,6 +73,11 @@ from companion.field import FieldSample, VelocityField, _field_unit
 G_M_S2 = 9.80665
 G_M_S2 = 9.80665
 _TILT_BRAKE_PER_S = 10.0
+# bandwidth of the feasible reference's tracking of the field's (1/s): five times the chain's poles
+_REFERENCE_TRACK_PER_S = 10.0
+# what the feasible reference's rate and acceleration may use of the vehicle's rate and angular
+# acceleration limits; the rest is left to the law's feedback (at most b4 of tilt acceleration)
+_REFERENCE_SHARE = 0.7
 _B_Z_MIN = 0.1  # cos(84 deg): below it (nearly on the side, or inverted) t is computed as if at 84 deg
 _jit = numba.njit(cache=True)
 OUTPUTS = ("torque", "attitude")
@@ -97,15 +117,13 @@ class HoldGains:
 
 @dataclass(frozen=True)
 class ReferenceLimits:
-    """Guards on the feed-forward references (tilt rate t'_d and tilt acceleration t''_d, vector
-    norms; the tilt t_d itself is bounded by the lean limit).
-
-    They exist to keep every command finite, not to shape the flight: the error dynamics of the
-    law are an exact triple integrator only while the references are used unclipped, and
-    simulation shows that clipping them near the magnitudes a tight evasion needs (a few rad/s^2)
-    destabilises the saturated loop.  So the bounds sit far above what any feasible flight asks
-    (the paper's scenarios stay below 0.3 rad/s and 7 rad/s^2) and bind only where the field's
-    derivatives grow without bound, at a stagnation point or the path's centre."""
+    """Upper bounds on the feasible reference's tilt rate (rad/s) and tilt acceleration (rad/s^2),
+    vector norms, besides those derived from the vehicle (a share of its rate and angular
+    acceleration limits, see the module docstring); the tilt is bounded by the lean limit.  The
+    defaults leave the vehicle's bounds in charge.  They bound the reference as a whole (rate and
+    acceleration of one trajectory), not each derivative on its own: clipping the field's
+    derivatives separately breaks the exactness of the error dynamics and destabilises the
+    saturated loop."""
 
     tilt_rate_max_rad_s: float = 10.0
     tilt_accel_max_rad_s2: float = 100.0
@@ -128,8 +146,37 @@ class VehicleModel:
     angular_accel_max_rad_s2: tuple[float, float, float] = (18.85, 18.85, 3.14)
 
 
+# Body-rate limits (FRD roll, pitch, yaw; rad/s) assumed where the vehicle does not state its own
+# (ArduCopter's ATC_RATE_R/P/Y_MAX = 0, "no limit", or a parameter that could not be read): PX4's
+# defaults MC_ROLLRATE_MAX = MC_PITCHRATE_MAX = 220 deg/s and MC_YAWRATE_MAX = 200 deg/s.  They are
+# the limits a stock PX4 multirotor enforces on its own rate setpoints, well above what the paper's
+# flights ask (below 0.3 rad/s) and within what any multirotor's rate loop follows, so a command
+# inside them is one a vehicle with unknown limits can be expected to fly.
+DEFAULT_RATE_MAX_FRD_RAD_S: tuple[float, float, float] = (math.radians(220.0), math.radians(220.0), math.radians(200.0))
+
+
+def rate_limits_frd_rad_s(rate_max_frd_rad_s=None) -> tuple[float, float, float]:
+    """The body-rate limits (FRD roll, pitch, yaw; rad/s) with each missing entry (None, zero,
+    negative or not finite: the autopilot has no limit or it is unknown) replaced by
+    :data:`DEFAULT_RATE_MAX_FRD_RAD_S`; ``None`` as a whole gives the defaults."""
+    if rate_max_frd_rad_s is None:
+        return DEFAULT_RATE_MAX_FRD_RAD_S
+    values = tuple(rate_max_frd_rad_s)
+    if len(values) != 3:
+        raise ValueError(f"rate_max_frd_rad_s needs three entries (roll, pitch, yaw), got {values!r}")
+    out = []
+    for value, default in zip(values, DEFAULT_RATE_MAX_FRD_RAD_S):
+        ok = value is not None and math.isfinite(float(value)) and float(value) > 0.0
+        out.append(float(value) if ok else default)
+    return (out[0], out[1], out[2])
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
+    """Everything the law needs.  ``rate_max_frd_rad_s``: the vehicle's body-rate limits (FRD roll,
+    pitch, yaw; rad/s: ArduCopter ATC_RATE_R/P/Y_MAX, PX4 MC_ROLLRATE_MAX/MC_PITCHRATE_MAX/
+    MC_YAWRATE_MAX); a missing entry (None or 0) takes :data:`DEFAULT_RATE_MAX_FRD_RAD_S`."""
+
     field: VelocityField
     altitude_m: float
     heading_enu_rad: float = 0.5 * np.pi
@@ -145,8 +192,10 @@ class ControllerConfig:
     # does that division itself on the thrust of SET_ATTITUDE_TARGET; then the attitude output's
     # thrust_norm must not: False here.
     tilt_compensated_thrust: bool = True
+    rate_max_frd_rad_s: tuple[float, float, float] = DEFAULT_RATE_MAX_FRD_RAD_S
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "rate_max_frd_rad_s", rate_limits_frd_rad_s(self.rate_max_frd_rad_s))
         object.__setattr__(self, "_packed", pack_config(self))
 
 
@@ -185,11 +234,13 @@ class LawState:
     disturbance_rate_enu_m_s3: np.ndarray
     accel_up_cmd_m_s2: float = 0.0
     tilt_cmd: np.ndarray | None = None
+    tilt_feasible: np.ndarray | None = None
+    tilt_rate_feasible_per_s: np.ndarray | None = None
 
     @classmethod
     def engage(cls, state: VehicleState) -> "LawState":
         """Initial state at engagement: no accumulated error or disturbance, reference model at
-        the measured tilt."""
+        the measured tilt; the feasible reference starts on the field's at the first tick."""
         t, t_dot = tilt_and_rate(state)
         return cls(np.zeros(2), t, t_dot, np.array(state.vel_enu_m_s, dtype=float), np.zeros(3), np.zeros(3), 0.0, t)
 
@@ -203,6 +254,8 @@ class LawState:
         y[L_DRATE : L_DRATE + 3] = self.disturbance_rate_enu_m_s3
         y[L_AZ] = self.accel_up_cmd_m_s2
         y[L_TCMD : L_TCMD + 2] = self.tilt_ref if self.tilt_cmd is None else self.tilt_cmd
+        y[L_TF : L_TF + 2] = np.nan if self.tilt_feasible is None else self.tilt_feasible
+        y[L_TFD : L_TFD + 2] = np.nan if self.tilt_rate_feasible_per_s is None else self.tilt_rate_feasible_per_s
         return y
 
     @classmethod
@@ -210,6 +263,7 @@ class LawState:
         return cls(
             y[L_INT : L_INT + 2], y[L_TREF : L_TREF + 2], y[L_TDREF : L_TDREF + 2], y[L_OBSV : L_OBSV + 3],
             y[L_DIST : L_DIST + 3], y[L_DRATE : L_DRATE + 3], float(y[L_AZ]), y[L_TCMD : L_TCMD + 2],
+            y[L_TF : L_TF + 2], y[L_TFD : L_TFD + 2],
         )
 
 
@@ -245,9 +299,10 @@ class ControlOutput:
 # packed configuration
 (C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
  C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
- C_HEADING, C_KV, C_AMAX, C_BOOST, C_SIZE) = (*range(29), 29, 32, 33)
+ C_HEADING, C_KV, C_AMAX, C_BOOST, C_WMAX, C_SIZE) = (*range(29), 29, 32, 33, 36)
 # packed law state
-L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_SIZE = 0, 2, 4, 6, 9, 12, 15, 16, 18
+L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_TF, L_TFD, L_SIZE = (
+    0, 2, 4, 6, 9, 12, 15, 16, 18, 20, 22)
 
 
 @_jit
@@ -330,14 +385,19 @@ def limit_tilt_accel(t: np.ndarray, t_dot: np.ndarray, u: np.ndarray, t_max: flo
     """Limit the radial part of the tilt acceleration so that r = |t| obeys at most
     ``r'' = k^2 (t_max - r) - 2 k r'`` (critically damped toward t_max, so it never passes it);
     ``r'' = (t . t'')/r + (|t'|^2 - r'^2)/r``, the second term being the centripetal part of a tilt
-    turning round.  The tangential part of u is kept."""
+    turning round.  The tangential part of u is kept.
+
+    The centripetal part is taken at no less than half the lean limit's radius: a tilt passing
+    close by level with some rate has ``|t'|^2 / r`` without bound for an instant, which as a cap
+    would brake it hardest where it is furthest from the limit (a tilt acceleration of thousands
+    of rad/s^2 in one tick).  From half the radius outward the cap is exact."""
     r = math.hypot(t[0], t[1])
     if r < 1e-9:
         return u
     n = t / r
     u_r = u[0] * n[0] + u[1] * n[1]
     rate_r = t_dot[0] * n[0] + t_dot[1] * n[1]
-    centripetal = (t_dot[0] ** 2 + t_dot[1] ** 2 - rate_r**2) / r
+    centripetal = (t_dot[0] ** 2 + t_dot[1] ** 2 - rate_r**2) / max(r, 0.5 * t_max)
     k = _TILT_BRAKE_PER_S
     cap = k * k * (t_max - r) - 2.0 * k * rate_r - centripetal
     return u if u_r <= cap else u + (cap - u_r) * n
@@ -402,6 +462,72 @@ def attitude_from_tilt(tilt, tilt_rate, heading_enu_rad: float):
     return attitude_from_tilt_kernel(np.asarray(tilt, dtype=float), np.asarray(tilt_rate, dtype=float), float(heading_enu_rad))
 
 
+_GUARD = 1e3  # a bound on the field's tilt rate and acceleration that only keeps them finite
+
+
+@_jit
+def project_lean(t: np.ndarray, t_max: float) -> np.ndarray:
+    """The tilt vector scaled back onto the lean limit |t| = t_max if beyond it."""
+    return clip_norm(t, t_max)
+
+
+@_jit
+def _rate_scale(c: np.ndarray, w_flu: np.ndarray) -> float:
+    """The largest factor <= 1 that brings body rates (FLU) within the vehicle's limits."""
+    scale = 1.0
+    for i in range(3):
+        if abs(w_flu[i]) * scale > c[C_WMAX + i]:
+            scale = c[C_WMAX + i] / abs(w_flu[i])
+    return scale
+
+
+@_jit
+def _rotation_vector(r0: np.ndarray, r1: np.ndarray) -> np.ndarray:
+    """Rotation vector (rad, in r0's body axes) of the rotation r0^T r1."""
+    m = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            m[i, j] = r0[0, i] * r1[0, j] + r0[1, i] * r1[1, j] + r0[2, i] * r1[2, j]
+    cos_a = min(1.0, max(-1.0, 0.5 * (m[0, 0] + m[1, 1] + m[2, 2] - 1.0)))
+    angle = math.acos(cos_a)
+    axis = np.array([m[2, 1] - m[1, 2], m[0, 2] - m[2, 0], m[1, 0] - m[0, 1]])
+    n = math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    if n < 1e-300:
+        return np.zeros(3)
+    return axis * (angle / n)
+
+
+@_jit
+def _step_scale(c: np.ndarray, prev: np.ndarray, step: np.ndarray, dt: float) -> float:
+    """The largest factor <= 1 (to 0.1 %) for which the attitude of tilt ``prev + factor * step``
+    is reached from that of ``prev`` by a rotation within the body-rate limits times dt, axis by
+    axis (the rotation is nearly linear in the factor: a few rescalings converge)."""
+    zero = np.zeros(2)
+    r0, _ = attitude_from_tilt_kernel(prev, zero, c[C_HEADING])
+    scale = 1.0
+    for _ in range(6):
+        r1, _ = attitude_from_tilt_kernel(prev + scale * step, zero, c[C_HEADING])
+        phi = _rotation_vector(r0, r1)
+        f = 1.0
+        for i in range(3):
+            if abs(phi[i]) > c[C_WMAX + i] * dt:
+                f = min(f, 0.999 * c[C_WMAX + i] * dt / abs(phi[i]))
+        if f >= 1.0:
+            break
+        scale *= f
+    return scale
+
+
+@_jit
+def reference_bounds(c: np.ndarray) -> tuple[float, float]:
+    """Rate (rad/s) and acceleration (rad/s^2) bounds of the feasible tilt reference: a share of
+    the vehicle's roll/pitch rate and angular-acceleration limits, within the mission's
+    :class:`ReferenceLimits`."""
+    rate = min(c[C_RATE_MAX], _REFERENCE_SHARE * min(c[C_WMAX], c[C_WMAX + 1]))
+    acc = min(c[C_ACC_MAX], _REFERENCE_SHARE * min(c[C_AMAX], c[C_AMAX + 1]))
+    return rate, acc
+
+
 @_jit
 def _observe(omega, law, vel, model_accel, dt):
     """One step of the disturbance observer (see :func:`control_step`).  Returns the new velocity,
@@ -432,18 +558,26 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
         dist = law[L_DIST : L_DIST + 3].copy()
         dist_rate = law[L_DRATE : L_DRATE + 3].copy()
     offset = (dist[:2] + drag_meas) / g  # corrected tilt = actual tilt + offset
+    # the measured motion: p'' = g t_c, p''' = g t_c', t_c the measured tilt corrected
+    t_moving = t_meas + offset
+    t_dot_moving = t_dot_meas + (dist_rate[:2] + _drag(c, vel[:2], g * t_moving)[1]) / g
     if torque_out:
-        t_src = t_meas + offset
-        t_dot_src = t_dot_meas + (dist_rate[:2] + _drag(c, vel[:2], g * t_src)[1]) / g
+        t_src = t_moving
+        t_dot_src = t_dot_moving
     else:
         t_src = law[L_TREF : L_TREF + 2].copy()
         t_dot_src = law[L_TDREF : L_TDREF + 2].copy()
 
+    # The field's derivatives along the vehicle's measured motion (PAPER.md, eqs. 38-39), in both
+    # outputs.  Not along the reference model's: its tilt leads the vehicle's by the autopilot's
+    # lag, and V''' = J p''' + ... then feeds the model's own tilt rate back into its tilt
+    # acceleration with the gain Kv J, which beside an obstacle's wall exceeds what the chain's
+    # feedback holds (k3 k4 / (k3 + k4) = 1 1/s): the model ran away exponentially.
     p_jet = np.empty((2, 4))
     p_jet[:, 0] = pos[:2]
     p_jet[:, 1] = vel[:2]
-    p_jet[:, 2] = 0.5 * g * t_src
-    p_jet[:, 3] = g * t_dot_src / 6.0
+    p_jet[:, 2] = 0.5 * g * t_moving
+    p_jet[:, 3] = g * t_dot_moving / 6.0
     v_jet = _field_unit(field_args_kind, path_params, direction, gamma, smooth, obstacles, vortex, p_jet)
     derivs = np.empty((4, 2))
     for k in range(4):
@@ -453,13 +587,35 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
 
     t_max = c[C_TMAX]
     vel_des = kv * derivs[0]
-    tilt_des = clip_norm(kv * derivs[1] / g, t_max)
     e_v = vel[:2] - vel_des
-    e_t = t_src - tilt_des
-    e_r = t_dot_src - clip_norm(kv * derivs[2] / g, c[C_RATE_MAX])
-    t_ddot_des = clip_norm(kv * derivs[3] / g, c[C_ACC_MAX])
-    u, z, flags = nested_saturation(c, law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
     offset_rate = (dist_rate[:2] + _drag(c, vel[:2], g * t_src)[1]) / g
+    # The feasible reference: the tilt, tilt rate and tilt acceleration the field asks for (eqs.
+    # 38-39), followed by a second-order tracker whose rate and acceleration are bounded by what
+    # the vehicle can do and whose tilt stays inside the lean limit, so the three stay one
+    # another's derivatives.  Where the field asks no more than that the tracker holds it
+    # exactly; where it asks more (a stagnation point, a wall met head on, the path's centre),
+    # what cannot be flown is left to the velocity error instead of to tilt rates that the
+    # saturated feedback (at most b4 of tilt acceleration) would take seconds to undo.
+    rate_f, acc_f = reference_bounds(c)
+    t_d = clip_norm(kv * derivs[1] / g, t_max)
+    t_d_dot = clip_norm(kv * derivs[2] / g, _GUARD)
+    t_d_ddot = clip_norm(kv * derivs[3] / g, _GUARD)
+    if np.isnan(law[L_TF]):  # the first tick: start on the field's, as far as the bounds allow
+        tilt_des = t_d
+        tilt_rate_des = clip_norm(t_d_dot, rate_f)
+    else:
+        tilt_des = law[L_TF : L_TF + 2].copy()
+        tilt_rate_des = law[L_TFD : L_TFD + 2].copy()
+    w_f = _REFERENCE_TRACK_PER_S
+    t_ddot_des = t_d_ddot + w_f * w_f * (t_d - tilt_des) + 2.0 * w_f * (t_d_dot - tilt_rate_des)
+    t_ddot_des = clip_norm(t_ddot_des, acc_f)
+    t_ddot_des = limit_tilt_accel(tilt_des - offset, tilt_rate_des - offset_rate, t_ddot_des, t_max)
+    # the rate bound as a bound on this tick's acceleration, so that the law gets it as well
+    t_ddot_des = (clip_norm(tilt_rate_des + t_ddot_des * dt, rate_f) - tilt_rate_des) / dt
+    e_t = t_src - tilt_des
+    e_r = t_dot_src - tilt_rate_des
+    u, z, flags = nested_saturation(c, law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
+    u_law = u
     u = limit_tilt_accel(t_src - offset, t_dot_src - offset_rate, u, t_max)
 
     # altitude (8): thrust along body z giving z'' = -kp (z - zd) - kv z' (less the vertical estimate)
@@ -478,15 +634,38 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
             integral[i] = min(max(integral[i] + e_v[i] * dt, -bound), bound)
     # reference model (attitude output): exact integration of t_c'' = u over the tick; the
     # commanded actual tilt t_c - offset is kept inside the lean limit
+    t_ref_free = law[L_TREF : L_TREF + 2] + law[L_TDREF : L_TDREF + 2] * dt + 0.5 * u_law * dt * dt
+    t_dot_ref_free = law[L_TDREF : L_TDREF + 2] + u_law * dt
     t_ref = law[L_TREF : L_TREF + 2] + law[L_TDREF : L_TDREF + 2] * dt + 0.5 * u * dt * dt
     t_dot_ref = law[L_TDREF : L_TDREF + 2] + u * dt
-    t_cmd = t_ref - offset
+    t_cmd = project_lean(t_ref - offset, t_max)
+    # what the vehicle can follow: from one tick to the next the command turns no faster than the
+    # vehicle's body-rate limits (the first command may jump from a measured tilt outside the
+    # lean limit onto it), and the rate feed-forward is within them too
+    prev = law[L_TCMD : L_TCMD + 2]
+    if math.hypot(prev[0], prev[1]) <= t_max * (1.0 + 1e-12):
+        step = t_cmd - prev
+        t_cmd = project_lean(prev + step * _step_scale(c, prev, step, dt), t_max)
+    t_ref = t_cmd + offset  # the model is what was sent
     r_cmd = math.hypot(t_cmd[0], t_cmd[1])
-    if r_cmd > t_max:
+    if r_cmd >= t_max * (1.0 - 1e-12):  # on the lean limit: no rate outward
         n = t_cmd / r_cmd
-        t_cmd = n * t_max
-        t_ref = t_cmd + offset
         t_dot_ref = t_dot_ref - max(t_dot_ref[0] * n[0] + t_dot_ref[1] * n[1], 0.0) * n
+    t_dot_cmd = t_dot_ref - (dist_rate[:2] + _drag(c, vel[:2], g * t_ref)[1]) / g
+    _, w_cmd = attitude_from_tilt_kernel(t_cmd, t_dot_cmd, c[C_HEADING])
+    scale = _rate_scale(c, w_cmd)
+    t_dot_ref = t_dot_ref - (1.0 - scale) * t_dot_cmd
+    t_dot_cmd = t_dot_cmd * scale
+    tilt_f = tilt_des + tilt_rate_des * dt + 0.5 * t_ddot_des * dt * dt
+    tilt_rate_f = tilt_rate_des + t_ddot_des * dt
+    if not torque_out:
+        # What the command's limits (lean limit, turn per tick, rate feed-forward) took from the
+        # reference model is taken from the feasible reference too: the law's tilt errors then
+        # come from the vehicle alone, and what the limits withhold shows as velocity error, which
+        # the law's outer saturator handles, instead of as a tilt-rate error that its inner one
+        # (at most b4 of tilt acceleration) would take seconds to remove.
+        tilt_f = tilt_f + (t_ref - t_ref_free)
+        tilt_rate_f = tilt_rate_f + (t_dot_ref - t_dot_ref_free)
     new[L_INT : L_INT + 2] = integral
     new[L_TREF : L_TREF + 2] = t_ref
     new[L_TDREF : L_TDREF + 2] = t_dot_ref
@@ -495,6 +674,8 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
     new[L_DRATE : L_DRATE + 3] = dist_rate
     new[L_AZ] = az - dist[2]  # what the thrust was sized to give in calm air: the observer's model
     new[L_TCMD : L_TCMD + 2] = t_cmd
+    new[L_TF : L_TF + 2] = tilt_f
+    new[L_TFD : L_TFD + 2] = tilt_rate_f
 
     # yaw (7)
     heading = math.atan2(r[1, 0], r[0, 0])
@@ -517,7 +698,7 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
         r_sp = r.copy()
         w_sp = rate_flu.copy()
     else:
-        r_sp, w_sp = attitude_from_tilt_kernel(t_cmd, t_dot_ref - (dist_rate[:2] + _drag(c, vel[:2], g * t_ref)[1]) / g, c[C_HEADING])
+        r_sp, w_sp = attitude_from_tilt_kernel(t_cmd, t_dot_cmd, c[C_HEADING])
     quat = frames.quat_from_rotation_kernel(frames.swap_attitude_frames_kernel(r_sp))
     rate_frd = np.array([w_sp[0], -w_sp[1], -w_sp[2]])
     # the autopilot may divide by b_z itself (ArduCopter's angle boost): then send the thrust level
@@ -546,6 +727,7 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
     c[C_DRAG], c[C_DRAG2] = v.drag_per_s, v.drag_quadratic_per_m
     c[C_AMAX : C_AMAX + 3] = v.angular_accel_max_rad_s2
     c[C_BOOST] = 1.0 if config.tilt_compensated_thrust else 0.0
+    c[C_WMAX : C_WMAX + 3] = rate_limits_frd_rad_s(config.rate_max_frd_rad_s)
     c[C_OBS] = config.observer_bandwidth_rad_s
     c[C_ALT] = config.altitude_m
     c[C_HEADING] = config.heading_enu_rad

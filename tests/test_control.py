@@ -477,3 +477,96 @@ def test_disturbance_observer_removes_the_steady_altitude_error_of_a_wrong_mass(
     # what the observer should estimate: the acceleration the law's thrust model misses, -0.1 g
     assert dist[2] == pytest.approx(-0.1 * G_M_S2, rel=0.02)
     assert abs(err_obs) < 0.005
+
+
+# --- setpoints a vehicle can follow -----------------------------------------------------------------
+
+
+def random_field(rng) -> VelocityField:
+    """A circle and up to four non-overlapping obstacles anywhere within 20 m, any speed and gamma,
+    the published or the default field."""
+    path = CirclePath(tuple(rng.uniform(-10.0, 10.0, size=2)), rng.uniform(2.0, 10.0), clockwise=bool(rng.integers(2)))
+    obstacles: list[Obstacle] = []
+    for _ in range(int(rng.integers(0, 5))):
+        centre, radius = rng.uniform(-20.0, 20.0, size=2), rng.uniform(0.5, 3.0)
+        if all(np.hypot(*(centre - o.centre_enu_m)) > radius + o.radius_m + 1.5 for o in obstacles):
+            obstacles.append(Obstacle(tuple(centre), radius))
+    options = FieldOptions.published() if rng.integers(2) else FieldOptions.default()
+    return VelocityField(path, tuple(obstacles), gamma_per_m=rng.uniform(0.1, 2.0), speed_m_s=rng.uniform(0.5, 5.0),
+                         options=options)
+
+
+def hard_position(rng, f: VelocityField) -> np.ndarray:
+    """The circle's centre, an obstacle's centre, a point on or next to a wall (its stagnation
+    points included), the upstream stagnation point of an obstacle alone in the attractive field,
+    or anywhere."""
+    choice = rng.integers(5) if f.obstacles else rng.choice([0, 4])
+    if choice == 0:
+        return np.array(f.path.centre_enu_m) + rng.normal(size=2) * 10.0 ** rng.uniform(-12, -1)
+    if choice == 4:
+        return rng.uniform(-25.0, 25.0, size=2)
+    o = f.obstacles[rng.integers(len(f.obstacles))]
+    centre, radius = np.array(o.centre_enu_m), o.radius_m + f.options.margin_m
+    if choice == 1:
+        return centre + rng.normal(size=2) * 1e-6
+    if choice == 2:
+        angle = rng.uniform(-math.pi, math.pi)
+        return centre + (radius + rng.normal() * 10.0 ** rng.uniform(-9, -1)) * np.array([math.cos(angle), math.sin(angle)])
+    incoming = VelocityField(f.path, (), f.gamma_per_m, f.speed_m_s, f.options).unit_at(centre)
+    return centre - radius * incoming + rng.normal(size=2) * 10.0 ** rng.uniform(-12, -3)
+
+
+def random_flight_state(rng, f: VelocityField, max_tilt_deg: float) -> VehicleState:
+    pos = hard_position(rng, f)
+    roll, pitch = np.radians(rng.uniform(-1, 1, size=2) * max_tilt_deg / math.sqrt(2))
+    plant = PlantState(
+        pos_ned_m=frames.ned_from_enu([pos[0], pos[1], rng.uniform(2.0, 20.0)]),
+        vel_ned_m_s=rng.normal(size=3) * 10.0 ** rng.uniform(-2, 0.7),
+        quat_ned_frd=frames.quat_from_euler(roll, pitch, rng.uniform(-math.pi, math.pi)),
+        rate_frd_rad_s=rng.normal(size=3) * 10.0 ** rng.uniform(-2, 0.5),
+    )
+    return vehicle_state(plant)
+
+
+def body_rotation(q_from: np.ndarray, q_to: np.ndarray) -> np.ndarray:
+    """Rotation vector (FRD body of q_from, rad) taking attitude q_from to q_to."""
+    r = frames.rotation_from_quat(q_from).T @ frames.rotation_from_quat(q_to)
+    angle = math.acos(min(1.0, max(-1.0, (np.trace(r) - 1.0) / 2.0)))
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    n = np.linalg.norm(axis)
+    return np.zeros(3) if n < 1e-15 else axis / n * angle
+
+
+def test_attitude_setpoints_are_continuous_and_within_the_rate_and_lean_limits_for_random_states():
+    """Over random scenes (circle and obstacles anywhere, published or default field, any speed)
+    and random rate and lean limits, ticks of the attitude output for states drawn anew at every
+    tick (at the circle's centre, an obstacle's centre, on walls and stagnation points, anywhere;
+    any velocity, attitude within the lean limit, body rate): the setpoint stays within the lean
+    limit, its body-rate feed-forward within the rate limits, and from one tick to the next it
+    turns by no more than the rate limits allow in a tick, axis by axis."""
+    rng = np.random.default_rng(2024)
+    worst_rate, worst_step = 0.0, 0.0
+    for _ in range(150):
+        f = random_field(rng)
+        limits = tuple(None if rng.random() < 0.2 else rng.uniform(0.3, 6.0) for _ in range(3))
+        angle_max = math.radians(rng.uniform(10.0, 45.0))
+        cfg = config("attitude", field=f, angle_max_rad=angle_max, rate_max_frd_rad_s=limits,
+                     observer_bandwidth_rad_s=float(rng.choice([0.0, 3.0])),
+                     vehicle=dataclasses.replace(PAPER_VEHICLE, drag_per_s=float(rng.choice([0.0, 0.37]))))
+        rate_max = np.array(cfg.rate_max_frd_rad_s)
+        state = random_flight_state(rng, f, math.degrees(angle_max))
+        law = LawState.engage(state)
+        previous = None
+        for _ in range(8):
+            out, law = control_step(cfg, law, state, DT)
+            assert np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s))
+            assert frames.tilt_rad(frames.rotation_from_quat(out.quat_ned_frd)) <= angle_max + 1e-9
+            assert np.all(np.abs(out.rate_frd_rad_s) <= rate_max * (1.0 + 1e-9))
+            worst_rate = max(worst_rate, float(np.max(np.abs(out.rate_frd_rad_s) / rate_max)))
+            if previous is not None:
+                step = np.abs(body_rotation(previous, out.quat_ned_frd))
+                assert np.all(step <= rate_max * DT * 1.02 + 1e-9), (step, rate_max * DT)
+                worst_step = max(worst_step, float(np.max(step / (rate_max * DT))))
+            previous = out.quat_ned_frd
+            state = random_flight_state(rng, f, math.degrees(angle_max))
+    assert worst_rate > 0.9 and worst_step > 0.9  # the limits were reached: the draw is hard enough

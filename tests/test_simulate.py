@@ -28,9 +28,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.control import DEFAULT_RATE_MAX_FRD_RAD_S
 from companion.field import FieldOptions, LinePath, Obstacle
 from companion.flightlog import read_flight_log
 from companion.mission import EndCondition, Mission
+from conftest import shipped_mission
 
 REPO = Path(__file__).resolve().parent.parent
 ANGLE_MAX_DEG = 30.0
@@ -112,19 +114,55 @@ def test_paper_experiment_gets_round_the_head_on_obstacle(flights, fidelity):
 
 
 def test_paper_experiment_with_the_published_field_shows_the_hazard(flights):
-    """The published field leads the head-on approach into the upstream stagnation point.  In
-    paper fidelity the vehicle comes within 0.13 m of the wall, tilts past the 30 deg lean limit
-    (34.6 deg) and leaves the 40 m fence at 9.4 s (status diverged); through the emulated autopilot
-    it completes, but 0.085 m from the wall, at 45.8 deg of tilt and 9 s later on the circle than
-    the default field (21.8 s against 12.5 s)."""
+    """The published field leads the head-on approach into the upstream stagnation point: the
+    vehicle passes 0.055 m (paper fidelity) and 0.068 m (emulated autopilot) from the wall, against
+    0.84 m with the default field.  The law's feasible reference keeps the tilt inside the lean
+    limit there (26.8 and 28.7 deg), so the vehicle no longer tips over and leaves the fence, as
+    it did when the field's derivatives went to the law unbounded (diverged at 9.4 s)."""
     published = FieldOptions.published()
     paper = flights("paper_experiment", field_options=published).report
     assert paper["min_clearance_m"] < 0.2
-    assert paper["status"] != "completed"
+    assert paper["max_tilt_deg"] <= ANGLE_MAX_DEG
     auto = flights("paper_experiment", fidelity="autopilot", field_options=published).report
     default = flights("paper_experiment", fidelity="autopilot").report
     assert auto["min_clearance_m"] < 0.2 < default["min_clearance_m"]
-    assert auto["t_path_within_0_5m_s"] is None or auto["t_path_within_0_5m_s"] > default["t_path_within_0_5m_s"] + 5.0
+
+
+# --- a hand take-off: engaged where the mission does not start ------------------------------------
+
+
+def setpoint_steps_and_rates(cols) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick: the attitude setpoint's rotation from the previous one (rad, largest body axis)
+    and its largest body-rate feed-forward (rad/s)."""
+    q = np.stack([cols["sp_qw"], cols["sp_qx"], cols["sp_qy"], cols["sp_qz"]], axis=1)
+    steps = 2.0 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0.0, 1.0))
+    rates = np.abs(np.stack([cols["sp_roll_rate_rad_s"], cols["sp_pitch_rate_rad_s"], cols["sp_yaw_rate_rad_s"]], axis=1))
+    return steps, rates.max(axis=1)
+
+
+@pytest.mark.parametrize("fidelity, autopilot", [("paper", "ardupilot"), ("autopilot", "ardupilot"), ("autopilot", "px4")])
+def test_paper_obstacles_engaged_at_12_16_goes_round_obstacle_c_and_completes(flights, fidelity, autopilot):
+    """Engaged at (12, 16), as after a take-off by hand, the approach meets obstacle C (22, 20)
+    nearly head-on at full speed, where the field asks far more tilt rate and acceleration than a
+    vehicle has (up to 300 rad/s^2).  Measured: nearest wall 0.80 m (paper), 0.85 m (emulated
+    ArduCopter), 0.51 m (emulated PX4), speed at most 2.10 m/s, setpoint feed-forward at most
+    2.4 rad/s, setpoint steps at most 2.9 deg a tick.  Before the feasible reference the vehicle hit
+    the obstacle in all three (-0.47 m, diverged at 13 m/s; -1.96 m and -0.73 m, with 2430 and
+    2517 rad/s of feed-forward and 60 deg setpoint steps)."""
+    m = shipped_mission("paper_obstacles")
+    result = flights("paper_obstacles", fidelity=fidelity, autopilot=autopilot, start_enu_m=(12.0, 16.0))
+    rep = result.report
+    assert rep["completed"] and rep["status"] == "completed" and not rep["collided"]
+    assert rep["min_clearance_m"] > max(m.limits.min_clearance_m, 0.25)  # no failsafe, with room to spare
+    assert rep["max_speed_m_s"] < m.limits.speed_max_m_s
+    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 26.0
+    if fidelity == "autopilot":
+        steps, rates = setpoint_steps_and_rates(result.columns)
+        rate_max = min(DEFAULT_RATE_MAX_FRD_RAD_S)
+        assert rates.max() <= rate_max
+        assert steps.max() <= rate_max * 0.02 * 1.02
+        tilts = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (result.columns["sp_qx"] ** 2 + result.columns["sp_qy"] ** 2), -1, 1)))
+        assert tilts.max() <= ANGLE_MAX_DEG + 1e-9
 
 
 # --- stagnation: an exactly symmetric head-on approach -------------------------------------------
@@ -158,9 +196,10 @@ def test_head_on_approach_with_the_default_field_goes_round_and_reaches_the_path
 
 
 def test_head_on_approach_with_the_published_field_runs_into_the_stagnation_point(flights):
-    """Measured: the vehicle stays on the axis (|east| < 1e-5 m) until 0.13 m from the wall,
-    flips over there (tilt 152 deg) and passes through the obstacle (clearance -1.55 m) before it
-    recovers and reaches the line."""
+    """Measured: the vehicle stays on the axis (|east| < 1e-5 m) until 0.13 m from the wall and runs
+    into the obstacle before it recovers and reaches the line: the field gives no sideways direction
+    before the wall itself.  It no longer flips over there (27.7 deg of tilt; 152 deg when the
+    field's derivatives near the stagnation point went to the law unbounded)."""
     result = flights(head_on_mission(), field_options=FieldOptions.published())
     rep, cols = result.report, result.columns
     approach = cols["clearance_m"] > 0.2
@@ -168,7 +207,7 @@ def test_head_on_approach_with_the_published_field_runs_into_the_stagnation_poin
     assert first_close > 0 and np.all(approach[:first_close])
     assert np.abs(cols["east_m"][:first_close]).max() < 1e-5  # led straight at the stagnation point
     assert rep["collided"] and rep["min_clearance_m"] < 0.0
-    assert rep["max_tilt_deg"] > ANGLE_MAX_DEG
+    assert rep["max_tilt_deg"] < 45.0
 
 
 # --- the disturbance observer in a flight --------------------------------------------------------

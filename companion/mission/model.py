@@ -21,6 +21,7 @@ from companion.control import (
     ReferenceLimits,
     SaturationGains,
     VehicleModel,
+    rate_limits_frd_rad_s,
 )
 from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
 from companion.frames import GeodeticPoint, heading_enu_from_yaw_ned
@@ -107,7 +108,11 @@ class Mission:
         saturators: int | None = None,
         field_options: FieldOptions | None = None,
         tilt_compensated_thrust: bool = True,
+        rate_max_frd_rad_s: Sequence[float | None] | None = None,
     ) -> ControllerConfig:
+        """The law's configuration for this mission.  ``rate_max_frd_rad_s``: the vehicle's body-rate
+        limits (roll, pitch, yaw; rad/s), None (or a None/0 entry) for a limit the vehicle does not
+        state, which then takes :data:`companion.control.DEFAULT_RATE_MAX_FRD_RAD_S`."""
         gains = self.gains
         if saturators is not None and saturators != gains.saturators:
             gains = SaturationGains(**{**gains.__dict__, "saturators": saturators})
@@ -124,4 +129,5 @@ class Mission:
             vehicle=vehicle if vehicle is not None else self.vehicle,
             observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
             tilt_compensated_thrust=tilt_compensated_thrust,
+            rate_max_frd_rad_s=rate_limits_frd_rad_s(rate_max_frd_rad_s),
         )
