@@ -13,7 +13,8 @@ URLs as pymavlink and MAVProxy users write them:
 The one parser, :func:`parse_url`, serves both the companion and the simulator (:mod:`sim.transports`).
 
 A transport keeps no protocol state: :meth:`Transport.send` writes one datagram or a chunk of the
-stream, :meth:`Transport.recv` returns the next chunk received (``b""`` once closed).  Parsing
+stream, :meth:`Transport.recv` returns the next chunk received (``b""`` once closed) and
+``last_received_s`` when it arrived (UDP: the kernel's timestamp of the datagram).  Parsing
 belongs to :mod:`companion.mavlink_session`.
 """
 
@@ -22,6 +23,9 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import socket
+import struct
+import time
 from dataclasses import dataclass, field
 
 log = logging.getLogger(__name__)
@@ -88,24 +92,27 @@ class Transport:
     """The common face of every transport."""
 
     def __init__(self) -> None:
-        self._queue: asyncio.Queue[bytes] = asyncio.Queue()
+        self._queue: asyncio.Queue[tuple[bytes, float]] = asyncio.Queue()
         self.bytes_in = 0
         self.bytes_out = 0
         self.closed = False
+        self.last_received_s = 0.0  # when the chunk recv() returned last arrived (time.perf_counter())
 
-    def _received(self, data: bytes) -> None:
+    def _received(self, data: bytes, received_s: float | None = None) -> None:
         self.bytes_in += len(data)
-        self._queue.put_nowait(data)
+        self._queue.put_nowait((data, time.perf_counter() if received_s is None else received_s))
 
     def _lost(self) -> None:
         self.closed = True
-        self._queue.put_nowait(b"")
+        self._queue.put_nowait((b"", time.perf_counter()))
 
     async def recv(self) -> bytes:
-        """The next chunk received; b"" when the transport is closed."""
+        """The next chunk received; b"" when the transport is closed.  ``last_received_s`` is then
+        when it arrived."""
         if self.closed and self._queue.empty():
             return b""
-        return await self._queue.get()
+        data, self.last_received_s = await self._queue.get()
+        return data
 
     def send(self, data: bytes) -> bool:
         """Send now; False when there is nowhere to send yet (no peer) or the link is closed."""
@@ -115,37 +122,72 @@ class Transport:
         raise NotImplementedError
 
 
-class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, owner: "UdpTransport") -> None:
-        self.owner = owner
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        self.owner.peer = addr
-        self.owner._received(data)
-
-    def error_received(self, exc: Exception) -> None:
-        log.debug("udp error: %s", exc)
-
-    def connection_lost(self, exc) -> None:
-        self.owner._lost()
+def _kernel_clock_offset_s() -> float:
+    """time.perf_counter() minus the wall clock (CLOCK_REALTIME, the clock of SO_TIMESTAMPNS)."""
+    return time.perf_counter() - time.time()
 
 
 class UdpTransport(Transport):
-    def __init__(self) -> None:
+    """A UDP socket read by the event loop's reader callback: every datagram waiting in the socket
+    is read at each wake-up (so a companion that fell behind sees the newest telemetry at once,
+    not one datagram per loop iteration), each stamped with the kernel's arrival time
+    (SO_TIMESTAMPNS) where the platform has it."""
+
+    def __init__(self, sock: socket.socket) -> None:
         super().__init__()
         self.peer = None
-        self._t: asyncio.DatagramTransport | None = None
+        self._sock = sock
+        self._stamps = hasattr(socket, "SO_TIMESTAMPNS")
+        if self._stamps:
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_TIMESTAMPNS, 1)
+            except OSError:
+                self._stamps = False
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(sock.fileno(), self._readable)
+
+    def _readable(self) -> None:
+        offset = _kernel_clock_offset_s()
+        while not self.closed:
+            try:
+                if self._stamps:
+                    data, anc, _flags, addr = self._sock.recvmsg(65536, 64)
+                else:
+                    data, addr = self._sock.recvfrom(65536)
+                    anc = ()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:  # e.g. ICMP port unreachable reported on the socket
+                log.debug("udp error: %s", exc)
+                return
+            received_s = None
+            for level, kind, raw in anc:
+                if level == socket.SOL_SOCKET and kind == socket.SO_TIMESTAMPNS and len(raw) >= 16:
+                    sec, nsec = struct.unpack("qq", raw[:16])
+                    received_s = min(sec + nsec * 1e-9 + offset, time.perf_counter())
+            self.peer = addr
+            self._received(data, received_s)
 
     def send(self, data: bytes) -> bool:
-        if self._t is None or self.closed or self.peer is None:
+        if self.closed or self.peer is None:
             return False
-        self._t.sendto(data, self.peer)
+        try:
+            self._sock.sendto(data, self.peer)
+        except (BlockingIOError, InterruptedError):
+            return False  # the socket buffer is full: this datagram is lost, as on a radio link
+        except OSError as exc:
+            log.debug("udp send: %s", exc)
+            return False
         self.bytes_out += len(data)
         return True
 
     def close(self) -> None:
-        if self._t is not None:
-            self._t.close()
+        if not self.closed:
+            try:
+                self._loop.remove_reader(self._sock.fileno())
+            except (RuntimeError, ValueError):
+                pass
+            self._sock.close()
         self.closed = True
 
 
@@ -229,13 +271,16 @@ async def open_transport(endpoint: Endpoint | str) -> Transport:
     loop = asyncio.get_running_loop()
     try:
         if ep.kind in ("udpin", "udpout"):
-            t = UdpTransport()
-            if ep.kind == "udpin":
-                dt, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(t), local_addr=(ep.host, ep.port))
-            else:
-                dt, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(t), local_addr=("0.0.0.0", 0))
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.setblocking(False)
+                sock.bind((ep.host, ep.port) if ep.kind == "udpin" else ("0.0.0.0", 0))
+            except OSError:
+                sock.close()
+                raise
+            t = UdpTransport(sock)
+            if ep.kind == "udpout":
                 t.peer = (ep.host, ep.port)
-            t._t = dt
             return t
         if ep.kind == "tcp":
             s = StreamTransport()

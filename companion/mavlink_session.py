@@ -12,11 +12,21 @@ Telemetry samples
 -----------------
 The control loop runs once per :class:`Sample`: the autopilot's LOCAL_POSITION_NED (position and
 velocity, NED metres from the EKF origin) paired with its ATTITUDE_QUATERNION (attitude FRD->NED
-and FRD body rates) of the same instant.  A sample is emitted when the second of the two arrives
-with a ``time_boot_ms`` within 25 ms of the first (the same scheduler slot), so each instant gives
-exactly one sample; an older message arriving late never re-emits an instant.  A sample is made
-only of messages newer than the last sample's instant, and within 8 ms of each other (ArduPilot
-schedules the two streams in the same or the next 400 Hz loop; a 100 Hz stream is 10 ms apart).
+and FRD body rates) nearest to it in the autopilot's time (:class:`StreamPairer`).  One position
+message gives one sample, whatever the offset between the two streams (the autopilot schedules
+them independently: ArduPilot in the same or the next 400 Hz loop, PX4 anywhere within a
+period), and no instant is emitted twice.
+
+Mode changes
+------------
+ArduCopter sends HEARTBEAT at the rate asked for (MAV_CMD_SET_MESSAGE_INTERVAL).  PX4 refuses a
+heartbeat rate (its ``set_message_interval`` fails for HEARTBEAT: COMMAND_ACK result 4) and keeps
+it at 1 Hz, but PX4 1.15 streams CURRENT_MODE (the development dialect's message 436), which it
+sends whenever ``vehicle_status`` is published (on every change of ``nav_state``, and at least
+twice a second), at most at the rate asked for.  A CURRENT_MODE whose custom mode differs from the
+last one known becomes a :class:`Heartbeat` event (``source`` "CURRENT_MODE", with the armed state
+and flags of the last HEARTBEAT), so the app sees a mode change within one message interval on
+both autopilots.
 
 Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm``; PX4:
 ``mavutil.px4_map`` / ``interpret_px4_mode``).
@@ -26,14 +36,15 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+# the 'all' dialect: ardupilotmega's messages (same ids and CRCs) and the development dialect's
+# CURRENT_MODE, which PX4 1.15 sends
+from pymavlink.dialects.v20 import all as mavlink
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-_PAIR_WINDOW_MS = 8
 _NOT_AUTOPILOTS = {
     mavlink.MAV_TYPE_GCS,
     mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -56,6 +67,7 @@ class Heartbeat:
     system_status: int
     custom_mode: int
     base_mode: int
+    source: str = "HEARTBEAT"  # or "CURRENT_MODE" (PX4: a mode change seen before the next heartbeat)
 
 
 @dataclass(frozen=True)
@@ -68,7 +80,8 @@ class Sample:
     vel_ned_m_s: np.ndarray
     quat_ned_frd: np.ndarray
     rate_frd_rad_s: np.ndarray
-    received_s: float = 0.0  # time.perf_counter() when its last byte was read (for the latency)
+    received_s: float = 0.0  # time.perf_counter() when the message completing it was received
+    attitude_time_boot_ms: int = -1  # the ATTITUDE_QUATERNION's own time (the pairing's choice)
 
 
 @dataclass(frozen=True)
@@ -131,6 +144,7 @@ class LinkCounters:
     ignored: int = 0
     sent: int = 0
     samples: int = 0
+    samples_skipped: int = 0  # samples superseded by a newer one before the app took them
 
 
 def firmware_of(autopilot: int) -> str:
@@ -147,14 +161,153 @@ def mode_name(firmware: str, base_mode: int, custom_mode: int) -> str:
     return mavutil.mode_mapping_acm.get(custom_mode, f"MODE({custom_mode})")
 
 
+def current_mode_heartbeat(last: Heartbeat | None, custom_mode: int, keep=lambda hb: hb) -> Heartbeat | None:
+    """The Heartbeat a CURRENT_MODE implies: the last heartbeat with this custom mode, when the mode
+    differs from the last known one (None otherwise, or before any heartbeat); `keep` is given it."""
+    if last is None or last.firmware != "px4" or int(custom_mode) == last.custom_mode:
+        return None
+    return keep(replace(last, custom_mode=int(custom_mode), source="CURRENT_MODE",
+                        mode=mode_name(last.firmware, last.base_mode, int(custom_mode))))
+
+
+# --- pairing the two telemetry streams --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Stamped:
+    time_boot_ms: int
+    values: tuple
+    received_s: float
+
+
+class StreamPairer:
+    """Pairs each LOCAL_POSITION_NED with the ATTITUDE_QUATERNION nearest to it in the
+    autopilot's time, whatever the offset between the two streams (pure: no clock, no I/O).
+
+    The two streams are scheduled independently by the autopilot, so their ``time_boot_ms`` may
+    differ by anything from 0 to a whole period (PX4 boots where they are 8-12 ms apart at 50 Hz
+    are common).  Each position message gives at most one :class:`Sample`, stamped with the
+    position's time:
+
+    * its attitude is the one nearest in time among those received (ties: the earlier), if it
+      is within ``max_gap_ms`` (0.75 of the position period, the median interval of the stream;
+      20 ms until known) of the position: never across a gap in either stream;
+    * the sample is emitted as soon as no closer attitude can still come: at once when an
+      attitude at or after the position's time is known, or when the previous attitude is at
+      least as close as the next one is expected to be (previous attitude + the attitude period);
+      otherwise it waits for the next attitude, or is emitted with the best one known when the
+      next position arrives first;
+    * a position not newer than the last one paired (a duplicate, or one arriving late out of
+      order) gives nothing, so no instant is emitted twice and time never runs backwards.
+
+    ``push_position`` / ``push_attitude`` return the samples they complete (zero or one, or two
+    when a waiting position is flushed by the next).  ``received_s`` of a sample is the receipt
+    time of the message that completed it.
+    """
+
+    DEFAULT_PERIOD_MS = 20.0
+    _KEEP = 8  # attitudes kept (at 50 Hz: 160 ms)
+
+    def __init__(self) -> None:
+        self._atts: list[_Stamped] = []  # sorted by time_boot_ms
+        self._waiting: _Stamped | None = None  # a position waiting for a closer attitude
+        self._last_pos_ms: int | None = None  # the newest position seen (for the period)
+        self._last_paired_ms = -1  # the newest position paired or given up
+        self.pos_period_ms = self.DEFAULT_PERIOD_MS
+        self.att_period_ms = self.DEFAULT_PERIOD_MS
+        self._pos_intervals: list[float] = []
+        self._att_intervals: list[float] = []
+
+    @staticmethod
+    def _period(intervals: list, interval_ms: float) -> float:
+        """The stream's period: the median of its last 9 intervals between messages (intervals
+        outside 2..500 ms are duplicates or outages, not the period; the median ignores gaps)."""
+        if 2.0 <= interval_ms <= 500.0:
+            intervals.append(interval_ms)
+            del intervals[:-9]
+        return float(np.median(intervals)) if intervals else StreamPairer.DEFAULT_PERIOD_MS
+
+    @property
+    def max_gap_ms(self) -> float:
+        return 0.75 * self.pos_period_ms
+
+    def push_attitude(self, time_boot_ms: int, values: tuple, received_s: float) -> list:
+        atts = self._atts
+        if atts and any(a.time_boot_ms == time_boot_ms for a in atts):
+            return []  # a duplicate
+        if atts and time_boot_ms > atts[-1].time_boot_ms:
+            self.att_period_ms = self._period(self._att_intervals, time_boot_ms - atts[-1].time_boot_ms)
+        atts.append(_Stamped(time_boot_ms, values, received_s))
+        atts.sort(key=lambda a: a.time_boot_ms)
+        del atts[:-self._KEEP]
+        pos = self._waiting
+        if pos is None:
+            return []
+        if time_boot_ms >= pos.time_boot_ms or self._can_decide(pos):
+            self._waiting = None
+            return self._pair(pos, received_s)
+        return []
+
+    def push_position(self, time_boot_ms: int, values: tuple, received_s: float) -> list:
+        if self._last_pos_ms is not None and time_boot_ms > self._last_pos_ms:
+            self.pos_period_ms = self._period(self._pos_intervals, time_boot_ms - self._last_pos_ms)
+        self._last_pos_ms = time_boot_ms if self._last_pos_ms is None else max(self._last_pos_ms, time_boot_ms)
+        out = []
+        if self._waiting is not None:
+            if time_boot_ms <= self._waiting.time_boot_ms:
+                return []  # older than the one waiting: too late
+            out += self._pair(self._waiting, self._waiting.received_s)  # the best attitude it can still get
+            self._waiting = None
+        if time_boot_ms <= self._last_paired_ms:
+            return out
+        pos = _Stamped(time_boot_ms, values, received_s)
+        if self._can_decide(pos):
+            out += self._pair(pos, received_s)
+        else:
+            self._waiting = pos
+        return out
+
+    def _neighbours(self, t: int) -> tuple[_Stamped | None, _Stamped | None]:
+        before = after = None
+        for a in self._atts:
+            if a.time_boot_ms < t:
+                before = a
+            else:
+                after = a
+                break
+        return before, after
+
+    def _can_decide(self, pos: _Stamped) -> bool:
+        before, after = self._neighbours(pos.time_boot_ms)
+        if after is not None:
+            return True
+        if before is None:
+            return False
+        expected_next = before.time_boot_ms + self.att_period_ms
+        return pos.time_boot_ms - before.time_boot_ms <= expected_next - pos.time_boot_ms
+
+    def _pair(self, pos: _Stamped, received_s: float) -> list:
+        self._last_paired_ms = max(self._last_paired_ms, pos.time_boot_ms)
+        before, after = self._neighbours(pos.time_boot_ms)
+        candidates = [a for a in (before, after) if a is not None]
+        if not candidates:
+            return []
+        att = min(candidates, key=lambda a: abs(a.time_boot_ms - pos.time_boot_ms))
+        if abs(att.time_boot_ms - pos.time_boot_ms) > self.max_gap_ms:
+            return []
+        p, q = pos.values, att.values
+        return [Sample(
+            time_boot_ms=pos.time_boot_ms,
+            pos_ned_m=np.array(p[:3]),
+            vel_ned_m_s=np.array(p[3:6]),
+            quat_ned_frd=np.array(q[:4]),
+            rate_frd_rad_s=np.array(q[4:7]),
+            received_s=max(received_s, pos.received_s, att.received_s),
+            attitude_time_boot_ms=att.time_boot_ms,
+        )]
+
+
 # --- the session ----------------------------------------------------------------------------------
-
-
-@dataclass
-class _Pending:
-    pos: tuple | None = None
-    att: tuple | None = None
-    last_emitted_ms: int = -1
 
 
 class MavlinkSession:
@@ -170,16 +323,20 @@ class MavlinkSession:
         self.target_component: int | None = None
         self.firmware: str = "other"
         self.counters = LinkCounters()
-        self._pending = _Pending()
+        self.seen: dict[str, int] = {}  # messages accepted from the autopilot, by type (preflight says what is missing)
+        self.pairer = StreamPairer()
+        self._last_heartbeat: Heartbeat | None = None
         self._received_s = 0.0
         self.raw_in: list[bytes] = []  # the packets accepted or ignored since take_raw(): for the tlog
 
     # --- input --------------------------------------------------------------------------------
 
-    def receive(self, data: bytes) -> list[Event]:
-        """Parse bytes from the link; return the events they carry (possibly none)."""
+    def receive(self, data: bytes, received_s: float | None = None) -> list[Event]:
+        """Parse bytes from the link; return the events they carry (possibly none).  `received_s`:
+        when the bytes arrived (time.perf_counter(); the socket's own timestamp where the
+        transport has one), else now."""
         events: list[Event] = []
-        self._received_s = time.perf_counter()
+        self._received_s = time.perf_counter() if received_s is None else received_s
         try:
             messages = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
@@ -191,7 +348,9 @@ class MavlinkSession:
                 continue
             self.raw_in.append(bytes(msg.get_msgbuf()))
             event = self._accept(msg)
-            if event is not None:
+            if isinstance(event, list):
+                events.extend(event)
+            elif event is not None:
                 events.append(event)
         return events
 
@@ -215,54 +374,45 @@ class MavlinkSession:
             self.counters.ignored += 1
             return None
         self.counters.received += 1
+        self.seen[kind] = self.seen.get(kind, 0) + 1
         handler = getattr(self, "_on_" + kind, None)
         return handler(msg) if handler is not None else None
 
     def _on_HEARTBEAT(self, msg) -> Event:
-        return Heartbeat(
+        return self._remember(Heartbeat(
             firmware=self.firmware,
             mode=mode_name(self.firmware, msg.base_mode, msg.custom_mode),
             armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
             system_status=msg.system_status,
             custom_mode=msg.custom_mode,
             base_mode=msg.base_mode,
-        )
+        ))
 
-    def _on_LOCAL_POSITION_NED(self, msg) -> Event | None:
+    def _on_LOCAL_POSITION_NED(self, msg) -> list[Sample]:
         values = (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz)
         if not all(math.isfinite(v) for v in values):
             self.counters.bad_packets += 1
-            return None
-        self._pending.pos = (msg.time_boot_ms, values)
-        return self._pair()
+            return []
+        return self._count(self.pairer.push_position(msg.time_boot_ms, values, self._received_s))
 
-    def _on_ATTITUDE_QUATERNION(self, msg) -> Event | None:
+    def _on_ATTITUDE_QUATERNION(self, msg) -> list[Sample]:
         values = (msg.q1, msg.q2, msg.q3, msg.q4, msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if not all(math.isfinite(v) for v in values) or abs(math.hypot(*values[:4]) - 1.0) > 0.01:
             self.counters.bad_packets += 1
-            return None
-        self._pending.att = (msg.time_boot_ms, values)
-        return self._pair()
+            return []
+        return self._count(self.pairer.push_attitude(msg.time_boot_ms, values, self._received_s))
 
-    def _pair(self) -> Sample | None:
-        p = self._pending
-        if p.pos is None or p.att is None:
-            return None
-        t_pos, pos = p.pos
-        t_att, att = p.att
-        instant = max(t_pos, t_att)
-        if abs(t_pos - t_att) > _PAIR_WINDOW_MS or min(t_pos, t_att) <= p.last_emitted_ms:
-            return None
-        p.last_emitted_ms = instant
-        self.counters.samples += 1
-        return Sample(
-            time_boot_ms=t_pos,
-            pos_ned_m=np.array(pos[:3]),
-            vel_ned_m_s=np.array(pos[3:]),
-            quat_ned_frd=np.array(att[:4]),
-            rate_frd_rad_s=np.array(att[4:]),
-            received_s=self._received_s,
-        )
+    def _count(self, samples: list[Sample]) -> list[Sample]:
+        self.counters.samples += len(samples)
+        return samples
+
+    def _on_CURRENT_MODE(self, msg) -> Event | None:
+        """PX4's CURRENT_MODE: a Heartbeat event when it shows a mode the last heartbeat did not."""
+        return current_mode_heartbeat(self._last_heartbeat, msg.custom_mode, self._remember)
+
+    def _remember(self, hb: Heartbeat) -> Heartbeat:
+        self._last_heartbeat = hb
+        return hb
 
     def _on_COMMAND_ACK(self, msg) -> Event:
         return CommandAck(msg.command, msg.result)
@@ -322,7 +472,19 @@ class MavlinkSession:
         return self.encode_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
 
     def encode_takeoff(self, altitude_m: float) -> bytes:
-        return self.encode_command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, float("nan"), 0, 0, altitude_m)
+        """MAV_CMD_NAV_TAKEOFF straight up from where the vehicle is, `altitude_m` as the firmware
+        reads param 7 (the caller converts: ArduCopter above home, PX4 above mean sea level).
+
+        PX4 (``Commander`` / ``Navigator``'s take-off) reads params 5 and 6 as the latitude and
+        longitude to climb towards: NaN means "here", while 0, 0 is the point 0 N 0 E (PX4 accepts
+        it, selects TAKEOFF and never climbs); param 4 (yaw) NaN keeps the heading.  ArduCopter's
+        GUIDED take-off (``GCS_MAVLINK_Copter``, ``do_user_takeoff``) reads only param 7 (and
+        param 3, 0 = the autopilot navigates horizontally); its COMMAND_LONG to COMMAND_INT
+        conversion scales params 5 and 6 to integers, so they are sent as 0, not NaN."""
+        nan = float("nan")
+        if self.firmware == "px4":
+            return self.encode_command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, altitude_m)
+        return self.encode_command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
 
     def encode_set_mode(self, name: str) -> bytes:
         """MAV_CMD_DO_SET_MODE for a mode named as pymavlink names it; KeyError if unknown."""
@@ -332,18 +494,33 @@ class MavlinkSession:
         number = {v: k for k, v in mavutil.mode_mapping_acm.items()}[name]
         return self.encode_command(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
 
+    def attitude_type_mask(self, with_rates: bool = True) -> int:
+        """SET_ATTITUDE_TARGET's type_mask for this firmware.
+
+        ArduCopter (``GCS_MAVLINK_Copter::handle_message_set_attitude_target`` ->
+        ``ModeGuided::set_angle``) adds body rates that are not ignored to its shaped attitude
+        target as angular-velocity feed-forward: type_mask 0 sends the law's rates that way.
+        PX4 1.15 (``MavlinkReceiver::handle_message_set_attitude_target``) publishes the body
+        rates as ``vehicle_rates_setpoint`` whenever roll *and* pitch rates are not ignored,
+        *replacing* its attitude controller's output until the next attitude update, and uses a
+        body yaw rate that is not ignored as the yaw feed-forward (``yaw_sp_move_rate``, an earth
+        yaw rate).  So on PX4 all rates are ignored (type_mask 7, also what MAVSDK's offboard
+        attitude API sends): the attitude controller alone turns the quaternion into rates."""
+        if not with_rates or self.firmware != "ardupilot":
+            return (mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+        return 0
+
     def encode_attitude_target(
         self, time_boot_ms: int, quat_ned_frd, rate_frd_rad_s, thrust: float, with_rates: bool = True
     ) -> bytes:
-        """SET_ATTITUDE_TARGET: attitude (and body-rate feed-forward, type_mask 0) and thrust (a
-        normalised thrust or, on ArduCopter without GUID_OPTIONS bit 3, a climb-rate demand)."""
-        mask = 0 if with_rates else (
-            mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
-            | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
-            | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
-        )
+        """SET_ATTITUDE_TARGET: attitude, body-rate feed-forward where the firmware treats it as
+        such (:meth:`attitude_type_mask`; ignored rates are sent as 0) and thrust (a normalised
+        thrust or, on ArduCopter without GUID_OPTIONS bit 3, a climb-rate demand)."""
+        mask = self.attitude_type_mask(with_rates)
         q = [float(x) for x in quat_ned_frd]
-        r = [float(x) for x in rate_frd_rad_s] if with_rates else [0.0, 0.0, 0.0]
+        r = [float(x) for x in rate_frd_rad_s] if mask == 0 else [0.0, 0.0, 0.0]
         return self._pack(
             self._mav.set_attitude_target_encode(int(time_boot_ms) & 0xFFFFFFFF, *self._target, mask, q, *r, float(thrust))
         )
@@ -376,6 +553,8 @@ class VehicleStatus:
     home: HomePosition | None = None
     params: dict = field(default_factory=dict)
     texts: list = field(default_factory=list)
+    alerts: int = 0  # STATUSTEXTs of severity ERROR or worse so far (a refusal, a failure)
+    last_alert: str = ""
     last_sample: Sample | None = None
     heartbeats: int = 0
 
@@ -396,3 +575,6 @@ class VehicleStatus:
         elif isinstance(event, StatusText):
             self.texts.append(event.text)
             del self.texts[:-20]
+            if event.severity <= mavlink.MAV_SEVERITY_ERROR:
+                self.alerts += 1
+                self.last_alert = event.text

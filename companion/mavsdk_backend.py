@@ -24,8 +24,10 @@ Heartbeat          ``MavlinkDirect.subscribe_message("HEARTBEAT")`` of the autop
                    calls ArduCopter's GUIDED "OFFBOARD" and BRAKE "HOLD")
 Sample             ``Telemetry.position_velocity_ned`` (LOCAL_POSITION_NED) +
                    ``attitude_quaternion`` + ``attitude_angular_velocity_body`` (both from one
-                   ATTITUDE_QUATERNION), paired per instant as :class:`~companion.mavlink_session.MavlinkSession` pairs them
-                   (time_boot_ms within 8 ms, both newer than the last sample).  The quaternion
+                   ATTITUDE_QUATERNION), paired by :class:`~companion.mavlink_session.StreamPairer` as the
+                   pymavlink backend pairs them (each position with the attitude nearest in
+                   time, whatever the offset between the streams).  At most one sample waits
+                   for the app (:class:`~companion.backends.EventQueue`).  The quaternion
                    carries the autopilot's time (``timestamp_us`` = time_boot_ms x 1000); MAVSDK 4's
                    position carries none, so each position callback is matched, by its values, to
                    the LOCAL_POSITION_NED the incoming interception saw on the wire, whose
@@ -50,8 +52,11 @@ asks for); ``arm`` is ``Action.arm``; ``takeoff`` is ``Action.set_takeoff_altitu
 ``read_params`` is ``Param.get_param_float`` then ``get_param_int`` (ArduPilot's
 GUID_OPTIONS and ANGLE_MAX are integers to MAVSDK); ``request_home`` is MAV_CMD_REQUEST_MESSAGE
 HOME_POSITION; ``request_streams`` sets ``Telemetry.set_rate_*`` (LOCAL_POSITION_NED and
-ATTITUDE_QUATERNION at the control rate, GPS_RAW_INT and EXTENDED_SYS_STATE at 4 % of it) and
-HEARTBEAT at a fifth of it with MAV_CMD_SET_MESSAGE_INTERVAL (ArduCopter's own is 1 Hz).
+ATTITUDE_QUATERNION at the control rate, GPS_RAW_INT and EXTENDED_SYS_STATE at 4 % of it) and,
+with MAV_CMD_SET_MESSAGE_INTERVAL, the mode signal of :func:`companion.backends.mode_streams`:
+HEARTBEAT at a fifth of the control rate on ArduPilot (its own is 1 Hz), CURRENT_MODE at the
+control rate on PX4 (which refuses a heartbeat rate); a CURRENT_MODE with a new mode is a
+Heartbeat event, as in the pymavlink backend.
 
 Setpoints through the offboard API
 ----------------------------------
@@ -146,9 +151,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.frames import euler_from_quat, quat_from_euler
 from companion.link import parse_url
+from companion.backends import EventQueue, mode_streams
 from companion.mavlink_session import (
-    COMPANION_COMPONENT, GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, ParamValue, Sample,
-    StatusText, VehicleStatus, firmware_of, mode_name,
+    COMPANION_COMPONENT, GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, ParamValue,
+    StatusText, StreamPairer, VehicleStatus, current_mode_heartbeat, firmware_of, mode_name,
 )
 
 log = logging.getLogger(__name__)
@@ -161,7 +167,6 @@ _NOT_AUTOPILOTS = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, ma
 ADMIT_MAX_AGE_S = 0.1  # a setpoint that could not leave MAVSDK within this of its call is stale: dropped
 _Q_MATCH = 1e-4  # a setpoint message must carry its call's quaternion, thrust or yaw to this
 _POS_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
-_PAIR_WINDOW_MS = 8  # as companion.mavlink_session
 
 
 def mavsdk_url(url: str) -> str:
@@ -276,7 +281,7 @@ class MavsdkBackend:
         self.status = VehicleStatus()
         self.counters = MavsdkCounters()
         self.on_packet = None  # callback(bytes) for every message sent or received (re-encoded)
-        self._events: asyncio.Queue = asyncio.Queue()
+        self._events = EventQueue(self.counters)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mavsdk = None
         self._system = None
@@ -294,9 +299,9 @@ class MavsdkBackend:
         self._admit_lock = threading.Lock()
         self._admits: collections.deque[_Admit] = collections.deque(maxlen=64)  # calls not yet on the wire
         # sample pairing (loop thread)
-        self._pos = None  # (time_boot_ms, (n, e, d, vn, ve, vd), received_s)
+        self._pairer = StreamPairer()
         self._att = None  # (time_boot_ms, (w, x, y, z), (p, q, r) or None until its rates arrive)
-        self._last_sample_ms = -1
+        self._last_heartbeat: Heartbeat | None = None
         # LOCAL_POSITION_NED as the receive thread intercepted them, oldest first: (time_boot_ms,
         # values, perf_counter s); MAVSDK's position callback carries no time, so it is matched here
         self._pos_stamps: collections.deque = collections.deque(maxlen=64)
@@ -380,6 +385,10 @@ class MavsdkBackend:
         t.subscribe_home(lambda d, _: post(self._on_home, d))
         t.subscribe_status_text(lambda d, _: post(self._emit, StatusText(7 - int(d.type), d.text)))
         self._direct.subscribe_message("HEARTBEAT", lambda m, _: post(self._on_heartbeat, m))
+        try:
+            self._direct.subscribe_message("CURRENT_MODE", lambda m, _: post(self._on_current_mode, m))
+        except Exception as e:  # noqa: BLE001 - a MAVSDK without the message: heartbeats only
+            log.debug("MAVSDK cannot subscribe to CURRENT_MODE: %s", e)
         self._attached.set()
         log.debug("MAVSDK found the autopilot, system %d", system.get_system_id())
 
@@ -491,9 +500,22 @@ class MavsdkBackend:
             return
         f = json.loads(msg.fields_json)
         base, custom = int(f.get("base_mode", 0)), int(f.get("custom_mode", 0))
-        self._emit(Heartbeat(firmware=self._firmware, mode=mode_name(self._firmware, base, custom),
-                             armed=bool(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
-                             system_status=int(f.get("system_status", 0)), custom_mode=custom, base_mode=base))
+        hb = Heartbeat(firmware=self._firmware, mode=mode_name(self._firmware, base, custom),
+                       armed=bool(base & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
+                       system_status=int(f.get("system_status", 0)), custom_mode=custom, base_mode=base)
+        self._last_heartbeat = hb
+        self._emit(hb)
+
+    def _on_current_mode(self, msg) -> None:
+        """PX4's CURRENT_MODE (see :mod:`companion.mavlink_session`): a mode change before the
+        next 1 Hz heartbeat."""
+        if (msg.system_id, msg.component_id) != self._target:
+            return
+        custom = int(json.loads(msg.fields_json).get("custom_mode", 0))
+        hb = current_mode_heartbeat(self._last_heartbeat, custom)
+        if hb is not None:
+            self._last_heartbeat = hb
+            self._emit(hb)
 
     def _on_position(self, d) -> None:
         values = (d.position.north_m, d.position.east_m, d.position.down_m,
@@ -505,8 +527,7 @@ class MavsdkBackend:
         if stamp is None:
             log.debug("a position MAVSDK delivered was not seen on the wire: no time for it, skipped")
             return
-        self._pos = (stamp[0], values, stamp[2])
-        self._pair()
+        self._samples(self._pairer.push_position(stamp[0], values, stamp[2]))
 
     def _position_stamp(self, values) -> tuple | None:
         """The intercepted LOCAL_POSITION_NED these callback values came from (the oldest that
@@ -537,23 +558,17 @@ class MavsdkBackend:
             self.counters.bad_packets += 1
             self._att = None
             return
-        self._att = (self._att[0], self._att[1], values)
-        self._pair()
+        t_att, quat = self._att[0], self._att[1]
+        self._att = (t_att, quat, values)
+        received_s = self._att_rx_s.get(t_att, time.perf_counter())
+        self._samples(self._pairer.push_attitude(t_att, tuple(quat) + tuple(values), received_s))
 
-    def _pair(self) -> None:
-        """A Sample from the position and the attitude of one instant, as MavlinkSession pairs them:
-        time_boot_ms within 8 ms of each other, both newer than the last sample's instant."""
-        if self._pos is None or self._att is None or self._att[2] is None:
-            return
-        t_pos, pos, rx_pos = self._pos
-        t_att, quat, rate = self._att
-        if abs(t_pos - t_att) > _PAIR_WINDOW_MS or min(t_pos, t_att) <= self._last_sample_ms:
-            return
-        self._last_sample_ms = max(t_pos, t_att)
-        self.counters.samples += 1
-        received_s = max(rx_pos, self._att_rx_s.get(t_att, 0.0))
-        self._emit(Sample(time_boot_ms=t_pos, pos_ned_m=np.array(pos[:3]), vel_ned_m_s=np.array(pos[3:]),
-                          quat_ned_frd=np.array(quat), rate_frd_rad_s=np.array(rate), received_s=received_s))
+    def _samples(self, samples) -> None:
+        """Samples paired as :class:`~companion.mavlink_session.StreamPairer` pairs them (the same
+        rule as the pymavlink backend)."""
+        for sample in samples:
+            self.counters.samples += 1
+            self._emit(sample)
 
     def _on_home(self, h) -> None:
         if not (math.isfinite(h.latitude_deg) and math.isfinite(h.longitude_deg)):
@@ -564,6 +579,17 @@ class MavsdkBackend:
 
     async def next_event(self):
         return await self._events.get()
+
+    def has_event(self) -> bool:
+        """Whether an event is waiting (then :meth:`next_event_nowait` returns it without yielding)."""
+        return not self._events.empty()
+
+    def next_event_nowait(self):
+        return self._events.get_nowait()
+
+    @property
+    def newest_sample_ms(self) -> int | None:
+        return self._events.newest_sample_ms
 
     # --- commands ------------------------------------------------------------------------------
 
@@ -613,9 +639,9 @@ class MavsdkBackend:
             rate = max(rate_hz * share, 1.0)
             out = await self._mavsdk_call(lambda cb, s=setter, r=rate: s(r, cb), setter.__name__)
             ok = ok and out is not None and out[0] == TelemetryResult.SUCCESS
-        heartbeat_hz = max(rate_hz * 0.2, 1.0)
-        ok = await self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_HEARTBEAT,
-                                      1e6 / heartbeat_hz) and ok
+        for message_id, share in mode_streams(self._firmware):  # HEARTBEAT on ArduPilot, CURRENT_MODE on PX4
+            rate = max(rate_hz * share, 1.0)
+            ok = await self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate) and ok
         return ok
 
     async def request_home(self) -> bool:

@@ -8,6 +8,14 @@ the first logged tick of the follow phase.  Definitions:
 ``max_speed_error_after_settled_m_s``  the largest speed error after ``t_velocity_converged_s``:
                                  the "humps" of the paper's Fig. 8 (after the first settling, which
                                  is when the paper says the field is reached)
+``speed_error_p50_after_10s_m_s``, ``speed_error_p95_after_10s_m_s``, ``speed_error_max_after_10s_m_s``
+                                 median, 95th percentile and maximum of the speed error from 10 s
+                                 into the follow phase (``STEADY_FROM_S``: past the initial
+                                 acceleration of every shipped mission, and fixed, so a slowdown
+                                 shows wherever it happens, before or after the first convergence)
+``longest_speed_error_above_0_1_after_10s_s``  the longest stretch, in seconds, of a speed error
+                                 above 0.1 m/s from 10 s on (0.0: none), and
+                                 ``t_longest_speed_error_above_0_1_s`` when it began (None: none)
 ``t_path_settled_s``            position error < 0.05 m from then on
 ``t_path_within_0_5m_s``        position error < 0.5 m from then on
 ``final_speed_m_s``             horizontal ground speed at the last tick
@@ -43,6 +51,8 @@ class Status(str, enum.Enum):
 
 
 SPEED_SETTLED_M_S = 0.01
+STEADY_FROM_S = 10.0  # the follow phase's steady part starts this long after engaging
+SLOW_SPEED_ERROR_M_S = 0.1
 PATH_SETTLED_M = 0.05
 PATH_NEAR_M = 0.5
 
@@ -62,6 +72,26 @@ def settled_time(t: np.ndarray, err: np.ndarray, threshold: float) -> float | No
 def first_time_below(t: np.ndarray, err: np.ndarray, threshold: float) -> float | None:
     idx = np.nonzero(err < threshold)[0]
     return float(t[idx[0]]) if len(idx) else None
+
+
+def longest_stretch_above(t: np.ndarray, err: np.ndarray, threshold: float) -> tuple[float, float | None]:
+    """(duration s, start time s) of the longest run of consecutive ticks with err > threshold;
+    each tick lasts until the next (the last one a median tick); (0.0, None) when there is none."""
+    if len(t) == 0:
+        return 0.0, None
+    dt = np.diff(t)
+    dt = np.append(dt, np.median(dt) if len(dt) else 0.0)
+    best, best_start, run, start = 0.0, None, 0.0, None
+    for i in range(len(t)):
+        if err[i] > threshold:
+            if start is None:
+                start, run = float(t[i]), 0.0
+            run += float(dt[i])
+            if run > best:
+                best, best_start = run, start
+        else:
+            start = None
+    return best, best_start
 
 
 def _maybe(x: float | None, ndigits: int = 4) -> float | None:
@@ -86,6 +116,9 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         max_after = float(after.max()) if len(after) else None
     else:
         max_after = None
+    steady = speed_err[t >= STEADY_FROM_S] if len(t) else speed_err
+    steady_t = t[t >= STEADY_FROM_S] if len(t) else t
+    slow_s, slow_start = longest_stretch_above(steady_t, steady, SLOW_SPEED_ERROR_M_S)
     has_obstacles = bool(np.any(np.isfinite(clearance)))
     min_clearance = float(np.nanmin(clearance)) if has_obstacles else None
     speed = np.hypot(columns["vel_east_m_s"][follow], columns["vel_north_m_s"][follow])
@@ -100,6 +133,11 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         "t_path_within_0_5m_s": _maybe(settled_time(t, path_err, PATH_NEAR_M), 3),
         "final_speed_m_s": _maybe(float(speed[-1]) if len(speed) else None),
         "max_speed_error_after_settled_m_s": _maybe(max_after),
+        "speed_error_p50_after_10s_m_s": _maybe(float(np.percentile(steady, 50)) if len(steady) else None),
+        "speed_error_p95_after_10s_m_s": _maybe(float(np.percentile(steady, 95)) if len(steady) else None),
+        "speed_error_max_after_10s_m_s": _maybe(float(np.max(steady)) if len(steady) else None),
+        "longest_speed_error_above_0_1_after_10s_s": _maybe(slow_s if len(steady) else None, 3),
+        "t_longest_speed_error_above_0_1_s": _maybe(slow_start, 3),
         "final_path_error_m": _maybe(float(path_err[-1]) if len(path_err) else None),
         "min_clearance_m": _maybe(min_clearance),
         "collided": bool(min_clearance is not None and min_clearance < 0.0),

@@ -243,3 +243,45 @@ def test_magic_line_names_the_format(tmp_path):
     first = path.read_text().splitlines()[0]
     assert first.startswith(MAGIC) and '"mission": "x"' in first
     assert len(read_flight_log(path)) == 0
+
+
+# --- a slowdown after the initial acceleration shows wherever it happens ---------------------------
+
+
+def _slowdown_flight(slow_from_s: float, converge_at_s: float, duration_s: float = 60.0, dt_s: float = 0.02):
+    """A follow phase at 1 m/s commanded: the speed error decays from 0.5 m/s within a few
+    seconds to 0.02 m/s, falls below 0.01 m/s (the first convergence) at `converge_at_s`, and the
+    vehicle slows to 0.88 m/s for 4 s from `slow_from_s`."""
+    t = np.arange(0.0, duration_s, dt_s)
+    err = np.where(t < converge_at_s, 0.5 * np.exp(-t) + 0.02, 0.005)
+    err = np.where((t >= slow_from_s) & (t < slow_from_s + 4.0), 1.0 - 0.88, err)
+    n = len(t)
+    cols = {name: np.zeros(n) for name in COLUMNS}
+    cols["t_s"] = t
+    cols["phase"] = np.array(["follow"] * n, dtype=object)
+    cols["speed_error_m_s"] = err
+    cols["clearance_m"] = np.full(n, math.nan)
+    cols["vel_east_m_s"] = 1.0 - err
+    return cols
+
+
+@pytest.mark.parametrize("converge_at_s", [5.0, 30.0])  # first convergence before / after the slowdown
+def test_a_four_second_slowdown_to_0_88_m_s_after_settling_is_reported(converge_at_s):
+    rep = flight_report(_slowdown_flight(slow_from_s=20.0, converge_at_s=converge_at_s), Status.COMPLETED)
+    assert rep["speed_error_max_after_10s_m_s"] == pytest.approx(0.12, abs=1e-6)
+    assert rep["speed_error_p95_after_10s_m_s"] == pytest.approx(0.12, abs=1e-6)  # 4 s of 50 s is 8 %
+    assert rep["speed_error_p50_after_10s_m_s"] < 0.03
+    assert rep["longest_speed_error_above_0_1_after_10s_s"] == pytest.approx(4.0, abs=0.021)
+    assert rep["t_longest_speed_error_above_0_1_s"] == pytest.approx(20.0)
+    if converge_at_s > 24.0:
+        # the old figure starts at the first convergence, after the slowdown: it hides it
+        assert rep["max_speed_error_after_settled_m_s"] < 0.1
+
+
+def test_no_slowdown_no_stretch_and_the_initial_acceleration_is_not_one():
+    rep = flight_report(_slowdown_flight(slow_from_s=1e9, converge_at_s=8.0), Status.COMPLETED)
+    assert rep["longest_speed_error_above_0_1_after_10s_s"] == 0.0
+    assert rep["t_longest_speed_error_above_0_1_s"] is None
+    assert rep["speed_error_max_after_10s_m_s"] == pytest.approx(0.005)
+    short = flight_report(_slowdown_flight(slow_from_s=1e9, converge_at_s=2.0, duration_s=8.0), Status.COMPLETED)
+    assert short["speed_error_p95_after_10s_m_s"] is None and short["longest_speed_error_above_0_1_after_10s_s"] is None

@@ -322,19 +322,29 @@ def test_samples_pair_position_and_attitude_of_one_instant_whatever_the_callback
     # the first callback seen is an attitude whose position came before MAVSDK was listening
     backend._on_quaternion(SimpleNamespace(w=1.0, x=0.0, y=0.0, z=0.0, timestamp_us=980_000))
     backend._on_rates(SimpleNamespace(roll_rad_s=0.0, pitch_rad_s=0.0, yaw_rad_s=0.098))
+    samples = []
+
+    def take():
+        while not backend._events.empty():
+            e = backend._events.get_nowait()
+            if isinstance(e, Sample):
+                samples.append(e)
+
     for i, t in enumerate(range(1000, 1100, 20)):
         instant(t, start_with_attitude=i % 2 == 1)
-    samples = []
-    while not backend._events.empty():
-        e = backend._events.get_nowait()
-        if isinstance(e, Sample):
-            samples.append(e)
+        take()  # the app takes each sample before the next instant
     assert [s.time_boot_ms for s in samples] == [1000, 1020, 1040, 1060, 1080]
     for s in samples:  # position, attitude and rates all of the sample's own instant
         assert s.pos_ned_m[0] == pytest.approx(s.time_boot_ms / 1000.0)
         assert s.rate_frd_rad_s[2] == pytest.approx(s.time_boot_ms / 1e4)
         assert s.received_s > 0.0
     assert backend.counters.samples == 5 and backend.counters.received == 11
+    # an app that falls behind gets the newest sample, not the backlog
+    instant(1100, start_with_attitude=False)
+    instant(1120, start_with_attitude=True)
+    take()
+    assert [s.time_boot_ms for s in samples[5:]] == [1120]
+    assert backend.counters.samples_skipped == 1 and backend.newest_sample_ms == 1120
 
 
 def test_the_tlog_reencodes_mavsdks_json_as_mavlink():

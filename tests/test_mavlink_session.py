@@ -8,10 +8,10 @@ import math
 
 import numpy as np
 import pytest
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import all as mavlink  # ardupilotmega + CURRENT_MODE
 
 from companion.link import Endpoint, LinkError, parse_url
-from companion.mavlink_session import CommandAck, Heartbeat, MavlinkSession, Sample
+from companion.mavlink_session import CommandAck, Heartbeat, MavlinkSession, Sample, VehicleStatus
 from companion.phases import PHASES, Ev, Failsafe, IllegalTransition, Phase, check_position
 
 
@@ -112,12 +112,13 @@ def test_one_sample_per_instant_from_position_and_attitude():
     assert s.receive(position(v, 1000)) == []
     assert s.receive(attitude(v, 1020)) == []  # attitude first this time
     assert len(s.receive(position(v, 1020))) == 1
-    # messages 100 ms apart do not pair
+    # messages 100 ms apart do not pair (a gap in the attitude stream)
     assert s.receive(position(v, 1200)) == []
     assert s.receive(attitude(v, 1100)) == []
-    # nor 10 ms apart (a 100 Hz stream's neighbours)
-    assert s.receive(attitude(v, 1210)) == []
-    assert s.counters.samples == 2
+    assert s.receive(attitude(v, 1300)) == []
+    # half a period apart they do: one stream 10 ms behind the other is the same instant
+    assert [(e.time_boot_ms, e.attitude_time_boot_ms) for e in s.receive(position(v, 1310))] == [(1310, 1300)]
+    assert s.counters.samples == 3
 
 
 def test_bad_packets_are_dropped_and_counted():
@@ -154,7 +155,7 @@ def test_setpoint_and_commands_encode_what_the_autopilot_reads():
     decoder = mavlink.MAVLink(None)
     sp = decoder.parse_buffer(s.encode_attitude_target(1234, (0.9, 0.1, 0.2, 0.3), (0.1, -0.2, 0.3), 0.55))[0]
     assert sp.get_type() == "SET_ATTITUDE_TARGET"
-    assert (sp.target_system, sp.target_component, sp.type_mask) == (3, 1, 0)
+    assert (sp.target_system, sp.target_component, sp.type_mask) == (3, 1, 0)  # ArduCopter: rates as feed-forward
     assert sp.time_boot_ms == 1234 and sp.thrust == pytest.approx(0.55)
     assert sp.body_pitch_rate == pytest.approx(-0.2)
     mode = decoder.parse_buffer(s.encode_set_mode("LOITER"))[0]
@@ -192,3 +193,184 @@ def test_failsafe_predicates():
     assert "obstacle 'A'" in near.reason and near.hand_to == "hold"
     lost = check_position((math.nan, 0, 10), 2.0, **ok)
     assert lost == Failsafe("position estimate is not finite", hand_to="land")
+
+
+# --- pairing the two streams whatever their offset ------------------------------------------------
+
+
+def _pairing_flight(offset_ms: int, seed: int, n: int = 250, jitter_ms: int = 2, reorder: float = 0.1):
+    """n periods of 50 Hz telemetry: positions at 20 k ms (+ jitter), attitudes `offset_ms` later
+    (+ jitter), each message's arrival a little after its stamp, some neighbours swapped on the way;
+    returns (positions sent, samples the session made of them)."""
+    rng = np.random.default_rng(seed)
+    v = peer()
+    s = MavlinkSession()
+    s.receive(heartbeat(v))
+    wire = []  # (arrival ms, stamp ms, packet)
+    positions = []
+    for k in range(n):
+        t_pos = 1000 + 20 * k + int(rng.integers(-jitter_ms, jitter_ms + 1))
+        t_att = 1000 + 20 * k + offset_ms + int(rng.integers(-jitter_ms, jitter_ms + 1))
+        positions.append(t_pos)
+        # the position carries its own stamp in x, the attitude its stamp in the yaw rate
+        wire.append((t_pos + rng.uniform(0.1, 1.0), position(v, t_pos, x=t_pos / 1000.0)))
+        wire.append((t_att + rng.uniform(0.1, 1.0), attitude(v, t_att, rates=(0.0, 0.0, t_att / 1e4))))
+    wire.sort(key=lambda w: w[0])
+    swaps = 0
+    for i in range(len(wire) - 1):  # reordering: a neighbour overtakes
+        if rng.random() < reorder:
+            wire[i], wire[i + 1] = wire[i + 1], wire[i]
+            swaps += 1
+    samples = [e for _, packet in wire for e in s.receive(packet) if isinstance(e, Sample)]
+    return positions, samples, s, swaps
+
+
+@pytest.mark.parametrize("offset_ms", range(0, 20))
+def test_one_sample_per_position_whatever_the_offset_between_the_streams(offset_ms):
+    positions, samples, s, swaps = _pairing_flight(offset_ms, seed=offset_ms)
+    times = [x.time_boot_ms for x in samples]
+    # never an instant twice, never backwards in time
+    assert all(b > a for a, b in zip(times, times[1:]))
+    # the control rate is the telemetry rate: one sample per position message, except that a
+    # message overtaken on the way can cost one (a position arriving after a newer one is too late)
+    assert len(positions) - swaps <= len(samples) <= len(positions)
+    gaps = []
+    for x in samples:
+        # each sample carries its own position and an attitude near it: never more than 0.75 of a
+        # period away (the nearest one, unless the nearest arrived too late to wait for)
+        assert x.pos_ned_m[0] == pytest.approx(x.time_boot_ms / 1000.0)
+        assert x.rate_frd_rad_s[2] == pytest.approx(x.attitude_time_boot_ms / 1e4, abs=1e-6)
+        gaps.append(abs(x.attitude_time_boot_ms - x.time_boot_ms))
+    assert max(gaps) <= 15 and np.median(gaps) <= 10 + 2
+    assert s.counters.samples == len(samples)
+
+
+@pytest.mark.parametrize("offset_ms", [0, 3, 8, 10, 12, 17, 19])
+def test_in_order_streams_lose_no_sample_at_any_offset(offset_ms):
+    positions, samples, _, _ = _pairing_flight(offset_ms, seed=100 + offset_ms, reorder=0.0, jitter_ms=1)
+    # 50 Hz in, 50 Hz out (the first position may come before any attitude near it)
+    times = [x.time_boot_ms for x in samples]
+    assert len(times) >= len(positions) - 1 and times == positions[-len(times):]
+    assert max(abs(x.attitude_time_boot_ms - x.time_boot_ms) for x in samples) <= 10 + 2  # half a period + jitter
+
+
+def test_no_pairing_across_a_gap_in_the_attitude_stream():
+    v = peer()
+    s = MavlinkSession()
+    s.receive(heartbeat(v))
+    got = []
+    for k in range(10):
+        got += s.receive(attitude(v, 1000 + 20 * k) + position(v, 1000 + 20 * k))
+    assert len(got) == 10
+    # the attitudes stop: positions go on, and no sample is made of an old attitude
+    for k in range(10, 20):
+        got += s.receive(position(v, 1000 + 20 * k))
+    assert len(got) == 10
+    # they come back: samples again, each of its own instant
+    got += s.receive(attitude(v, 1400) + position(v, 1400))
+    assert [(x.time_boot_ms, x.attitude_time_boot_ms) for x in got[10:]] == [(1400, 1400)]
+
+
+# --- take-off, setpoint type_mask and mode signals per firmware -------------------------------------
+
+
+def test_takeoff_climbs_from_here_on_px4_and_arducopter():
+    for firmware, autopilot in (("px4", mavlink.MAV_AUTOPILOT_PX4), ("ardupilot", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)):
+        s = MavlinkSession()
+        s.receive(heartbeat(peer(), autopilot))
+        cmd = mavlink.MAVLink(None).parse_buffer(s.encode_takeoff(594.0))[0]
+        assert cmd.command == mavlink.MAV_CMD_NAV_TAKEOFF and cmd.param7 == pytest.approx(594.0)
+        if firmware == "px4":  # NaN latitude/longitude: "here" (0, 0 is the point 0 N 0 E)
+            assert math.isnan(cmd.param5) and math.isnan(cmd.param6) and math.isnan(cmd.param4)
+        else:  # ArduCopter reads only the altitude; 0 survives its COMMAND_INT conversion
+            assert (cmd.param3, cmd.param4, cmd.param5, cmd.param6) == (0, 0, 0, 0)
+
+
+def test_attitude_setpoint_type_mask_per_firmware():
+    decoder = mavlink.MAVLink(None)
+    rates = (0.1, -0.2, 0.3)
+    px4 = MavlinkSession()
+    px4.receive(heartbeat(peer(), mavlink.MAV_AUTOPILOT_PX4))
+    sp = decoder.parse_buffer(px4.encode_attitude_target(10, (1, 0, 0, 0), rates, 0.5))[0]
+    # PX4 would publish roll and pitch rates as rate setpoints, replacing its attitude controller
+    assert sp.type_mask == 7 and (sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == (0, 0, 0)
+    ardu = MavlinkSession()
+    ardu.receive(heartbeat(peer()))
+    sp = decoder.parse_buffer(ardu.encode_attitude_target(10, (1, 0, 0, 0), rates, 0.5))[0]
+    assert sp.type_mask == 0 and sp.body_yaw_rate == pytest.approx(0.3)  # ArduCopter: feed-forward
+    sp = decoder.parse_buffer(ardu.encode_attitude_target(10, (1, 0, 0, 0), rates, 0.5, with_rates=False))[0]
+    assert sp.type_mask == 7
+
+
+def test_px4_current_mode_reports_a_mode_change_before_the_next_heartbeat():
+    v = peer()
+    s = MavlinkSession()
+    offboard, loiter = 6 << 16, (4 << 16) | (3 << 24)
+    assert s.receive(packed(v, v.current_mode_encode(0, offboard, offboard))) == []  # no heartbeat yet: ignored
+    s.receive(heartbeat(v, mavlink.MAV_AUTOPILOT_PX4, custom_mode=offboard))
+    assert s.receive(packed(v, v.current_mode_encode(0, offboard, offboard))) == []  # same mode: nothing new
+    events = s.receive(packed(v, v.current_mode_encode(0, loiter, loiter)))
+    assert [(e.mode, e.armed, e.source) for e in events] == [("LOITER", True, "CURRENT_MODE")]
+    assert s.receive(packed(v, v.current_mode_encode(0, loiter, loiter))) == []
+    status = VehicleStatus()
+    status.apply(events[0])
+    assert status.mode == "LOITER"
+    # ArduCopter's heartbeat is the signal there; a CURRENT_MODE is never taken from it
+    a = MavlinkSession()
+    a.receive(heartbeat(v))
+    assert a.receive(packed(v, v.current_mode_encode(0, 5, 5))) == []
+
+
+def test_statustext_errors_are_counted_as_alerts():
+    v = peer()
+    s = MavlinkSession()
+    s.receive(heartbeat(v))
+    status = VehicleStatus()
+    for severity, text in ((mavlink.MAV_SEVERITY_INFO, "Takeoff detected"), (mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied")):
+        for e in s.receive(packed(v, v.statustext_encode(severity, text.encode()))):
+            status.apply(e)
+    assert status.alerts == 1 and status.last_alert == "Takeoff denied"
+
+
+# --- the take-off ends at once on a disarm or an error text ---------------------------------------
+
+
+def _takeoff_flight(tmp_path, trouble):
+    """``companion fly --arm --takeoff`` against test_app's scripted backend: the vehicle on the
+    ground, the take-off accepted, then `trouble` (events) instead of a climb."""
+    import asyncio
+
+    from tests.test_app import ScriptedBackend, circle, fly, heartbeat as app_heartbeat, sample
+    from companion.mavlink_session import GpsStatus, HomePosition, LandedState
+
+    async def feed(q):
+        q.put_nowait(app_heartbeat("STABILIZE", armed=False))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+        q.put_nowait(sample(1000, up=0.0))
+        await asyncio.sleep(1.0)  # preflight, GUIDED, arm, NAV_TAKEOFF accepted
+        q.put_nowait(app_heartbeat("GUIDED", armed=True))
+        q.put_nowait(sample(1020, up=0.0))
+        for event in trouble:
+            q.put_nowait(event)
+
+    return asyncio.run(fly(circle(), ScriptedBackend(), feed, tmp_path, arm=True, takeoff=True))
+
+
+def test_a_disarm_during_the_takeoff_ends_it_at_once(tmp_path):
+    from tests.test_app import heartbeat as app_heartbeat
+
+    # (PX4 given 0, 0 for latitude and longitude selects TAKEOFF, never climbs and disarms itself)
+    flight, report = _takeoff_flight(tmp_path, [app_heartbeat("GUIDED", armed=False)])
+    assert report["phase"] == "aborted" and report["status"] == "refused"
+    assert report["refused"] == "take-off failed: the vehicle disarmed during the take-off"
+    assert not flight.rows  # nothing was flown
+
+
+def test_an_error_text_during_the_takeoff_ends_it_at_once(tmp_path):
+    from companion.mavlink_session import StatusText
+
+    flight, report = _takeoff_flight(tmp_path, [StatusText(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied, disarm and re-try")])
+    assert "Takeoff denied, disarm and re-try" in report["refused"]
+    assert report["phase"] == "aborted" and not flight.rows

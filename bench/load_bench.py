@@ -1,0 +1,120 @@
+"""Sample age under load and the closed-loop lockstep factor: the companion flying against the
+simulator over loopback UDP.
+
+    python bench/load_bench.py [--quick]   # prints the JSON section bench/run.py merges
+
+``sample_age_ms``               per condition ("idle": the machine as it is; "loaded": the same
+                                flight beside a CPU-bound process): the report's ``sample_age_ms``
+                                of a ``companion fly`` of paper_circle (20 s of following, 10 s with
+                                ``--quick``) against the simulator at 5x: ``since_received``
+                                (a sample's arrival at the companion's socket -> its setpoint sent)
+                                and ``behind_newest`` (vehicle time between the answered sample and
+                                the newest one received), each median / p99 / max in ms, plus
+                                ``samples_skipped`` (samples superseded before they were answered)
+``closed_loop_lockstep_factor`` simulated seconds per wall second while following, in a
+                                ``--lockstep`` flight of paper_circle (the simulator waits for each
+                                setpoint before its next 20 ms frame)
+``load_ratios``                 the same figures as ratios against baselines run in this process:
+                                ``loaded_vs_idle`` (loaded median and p99 age / idle ones),
+                                ``median_age_per_baseline`` (idle and loaded median age / the
+                                pure-Python workload of bench/run.py, ``baseline_us``) and
+                                ``lockstep_factor_x_baseline`` (lockstep factor x baseline_us / 1000:
+                                comparable across machines of different speed)
+``baseline_us``                 that workload, timed in this process
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from tests.harness import fly, free_port, short_mission, simulator  # noqa: E402
+from tests.test_load import busy_loop  # noqa: E402
+
+
+def _baseline_us() -> float:
+    spec = importlib.util.spec_from_file_location("bench_run", Path(__file__).resolve().parent / "run.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module._baseline_us()
+
+
+def _flight(mission: Path, sim_args: tuple[str, ...], tmp: Path) -> dict:
+    port = free_port()
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--param", "GUID_OPTIONS=8", *sim_args):
+        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp, "--arm", "--takeoff")
+    if report.get("status") != "completed":
+        raise RuntimeError(f"flight did not complete: {report.get('status')}\n{out[-2000:]}")
+    return report
+
+
+def _follow_wall_s(tlog: Path) -> float:
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    times = []
+    while True:
+        msg = conn.recv_match(type="SET_ATTITUDE_TARGET")
+        if msg is None:
+            break
+        times.append(msg._timestamp)
+    return times[-1] - times[0]
+
+
+def _age(report: dict) -> dict:
+    age = report["sample_age_ms"]
+    return {"since_received": age["since_received"], "behind_newest": age["behind_newest"],
+            "samples_skipped": report["samples_skipped"], "answered": age["answered"]}
+
+
+def run(quick: bool = False) -> dict:
+    baseline = _baseline_us()
+    out: dict = {"sample_age_ms": {}}
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        follow_s = 10 if quick else 20
+        mission = short_mission(tmp, ROOT / "missions" / "paper_circle.yaml", end=f"end:\n  time_s: {follow_s}\n  action: hold")
+        for condition in ("idle", "loaded"):
+            run_dir = tmp / condition
+            run_dir.mkdir()
+            hog = busy_loop(300.0) if condition == "loaded" else None
+            try:
+                out["sample_age_ms"][condition] = _age(_flight(mission, ("--speed", "5"), run_dir))
+            except (RuntimeError, KeyError, TypeError, subprocess.SubprocessError) as e:
+                out["sample_age_ms"][condition] = {"error": str(e).splitlines()[0]}
+            finally:
+                if hog is not None:
+                    hog.kill()
+                    hog.wait()
+        lock_dir = tmp / "lockstep"
+        lock_dir.mkdir()
+        report = _flight(mission, ("--lockstep",), lock_dir)
+        factor = report["duration_s"] / _follow_wall_s(Path(report["tlog"]))
+        out["closed_loop_lockstep_factor"] = round(factor, 1)
+    ratios: dict = {"lockstep_factor_x_baseline": round(factor * baseline / 1000.0, 3)}
+    ages = out["sample_age_ms"]
+    try:
+        idle, loaded = ages["idle"]["since_received"], ages["loaded"]["since_received"]
+        ratios["loaded_vs_idle"] = {k: round(loaded[k] / idle[k], 2) for k in ("median", "p99")}
+        ratios["median_age_per_baseline"] = {c: round(ages[c]["since_received"]["median"] * 1000.0 / baseline, 3)
+                                             for c in ("idle", "loaded")}
+    except (KeyError, TypeError, ZeroDivisionError):
+        pass
+    out["load_ratios"] = ratios
+    out["baseline_us"] = round(baseline, 2)
+    return out
+
+
+if __name__ == "__main__":
+    started = time.perf_counter()
+    result = run("--quick" in sys.argv)
+    result["wall_s"] = round(time.perf_counter() - started, 1)
+    print(json.dumps(result, indent=2))
