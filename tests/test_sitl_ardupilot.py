@@ -1,0 +1,50 @@
+"""The paper missions flown against a real ArduCopter: ArduCopter 4.5.6 SITL from ``../shared/sitl/``.
+
+Each test boots the SITL and starts ``companion fly MISSION --arm --takeoff`` at the same moment,
+as a companion computer boots with its vehicle: the companion waits for the EKF (LOCAL_POSITION_NED
+only after about 40 s of vehicle time), selects GUIDED, arms, takes off, flies the whole mission and
+does its end action.  Asserted (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe,
+no collision, no setpoint beyond the mission's lean limit and the vehicle within it (plus 10 % of
+attitude-loop overshoot), the loop at the telemetry rate, every setpoint within one control
+period of vehicle time of its sample.
+
+GUID_OPTIONS 8 (an extra parameter file), so that SET_ATTITUDE_TARGET's thrust is thrust and the
+paper's altitude law is flown.  ``paper_experiment`` has a home (Mexico City, 2240 m): the SITL
+starts there (``--home``); the other two fly from ArduPilot's default site.
+
+Speed: ``--speedup 3``, a flight in 32-40 s, the fastest that stays faithful.  At 5 the SITL
+delivers about a third of its telemetry frames in bursts (two LOCAL_POSITION_NED well under 1 ms
+apart, seen by a bare pymavlink listener), so the companion, which answers the newest sample and
+skips an older one still waiting, answered only 60-65 % of the samples (the loop at 32-34 Hz of
+vehicle time) even on an idle machine; at 3 no frame came in a burst, 94 % or more of the samples
+were answered with other work on the two cores, p99 5 ms of wall time, 15 ms of vehicle time.
+At 10 the vehicle tilted to 26 deg on the circle against 6 deg.  The assertions on the loop rate
+and the sample age reject a run that does not keep up.  Skipped where ``../shared/sitl/`` is
+absent.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.mission import load_mission
+from tests import sitl
+from tests.harness import ROOT
+
+MISSIONS = ROOT / "missions"
+SPEEDUP = 3.0
+FLY_TIMEOUT_S = 200.0  # the ready wait (120 s) plus the flight, with room for a busy machine
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+def test_paper_mission_on_arducopter_sitl(name, tmp_path):
+    sitl.require(sitl.ARDUCOPTER_DIR / "arducopter")
+    mission_path = MISSIONS / f"{name}.yaml"
+    mission = load_mission(mission_path)
+    with sitl.arducopter(speedup=SPEEDUP, home=sitl.mission_home(mission), params={"GUID_OPTIONS": 8},
+                         keep_dir=tmp_path) as autopilot:
+        rc, report, output = sitl.fly_mission(autopilot, mission_path, tmp_path, timeout_s=FLY_TIMEOUT_S)
+    sitl.assert_mission_flown(rc, report, output, autopilot, mission, SPEEDUP)  # its console complete
+    assert report["backend"] == "pymavlink" and report["mission"] == name

@@ -1,0 +1,67 @@
+"""The paper missions flown against a real PX4: PX4 1.15.4 SITL with SIH physics from ``../shared/sitl/``,
+with both backends (pymavlink and MAVSDK).
+
+Each test boots PX4 (airframe 10040, SIH's 1 kg quadrotor X) and starts ``companion fly MISSION
+--arm --takeoff --backend B`` at the same moment, as a companion computer boots with its vehicle:
+the companion waits for the estimator (ATTITUDE_QUATERNION only after about 34 s of vehicle time,
+while it aligns) and for PX4 to accept arming (its pre-arm checks pass a few seconds later), arms, takes off (NAV_TAKEOFF), streams setpoints, selects OFFBOARD, flies the
+whole mission and does its end action.  Asserted as on ArduCopter
+(:func:`tests.sitl.assert_mission_flown`): completed, no failsafe, no collision, no setpoint
+beyond the lean limit and the vehicle within it plus 10 %, the loop at the telemetry rate, every
+setpoint within one control period of vehicle time of its sample.
+
+``paper_experiment`` has a home (Mexico City, 2240 m): SIH starts there (SIH_LOC_LAT0, _LON0,
+_H0); the other two fly from SIH's default site (45.467 N, 73.758 W).
+
+The pymavlink backend flies the missions whole, as on ArduCopter.  The MAVSDK backend flies them
+shortened, to keep CI within its time: 30 s of following instead of 60 (``paper_circle``,
+``paper_obstacles``: the take-off, OFFBOARD, the approach past the three obstacles, which ends
+after about 18 s, and the arrival on the circle are all in it), one lap instead of two
+(``paper_experiment``: the head-on dodge, a lap, the landing).
+
+Speed: PX4_SIM_SPEED_FACTOR 2 (SIH runs in lockstep with PX4's modules, and PX4's own timeouts
+follow its clock), so a flight takes 45-65 s.  At 3 and 4 the MAVSDK backend fell behind on two
+cores (at 3: 17 % of the samples superseded before they were answered, p99 22 ms of wall time,
+65 ms of vehicle time; at 4: MAVSDK dropped telemetry callbacks and PX4's offboard-loss failsafe
+took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
+(:func:`tests.sitl.px4`) and run one at a time.  Skipped where ``../shared/sitl/`` is absent.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.mission import load_mission
+from tests import sitl
+from tests.harness import ROOT, short_mission
+
+MISSIONS = ROOT / "missions"
+SPEED_FACTOR = 2.0
+FLY_TIMEOUT_S = 240.0  # the ready wait (120 s) plus the flight, with room for a busy machine
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
+
+# the MAVSDK backend's flights: each mission's end replaced (see above)
+SHORT_END = {
+    "paper_circle": "end:\n  time_s: 30\n  action: hold",
+    "paper_obstacles": "end:\n  time_s: 30\n  action: hold",
+    "paper_experiment": "end:\n  laps: 1\n  action: land",
+}
+
+
+def mission_file(name: str, backend: str, tmp):
+    source = MISSIONS / f"{name}.yaml"
+    return source if backend == "pymavlink" else short_mission(tmp, source, end=SHORT_END[name])
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+def test_paper_mission_on_px4_sitl(name, backend, tmp_path):
+    sitl.require(sitl.PX4_DIR / "bin" / "px4")
+    mission_path = mission_file(name, backend, tmp_path)
+    mission = load_mission(mission_path)
+    with sitl.px4(speed_factor=SPEED_FACTOR, home=sitl.mission_home(mission), keep_dir=tmp_path) as autopilot:
+        rc, report, output = sitl.fly_mission(autopilot, mission_path, tmp_path, backend=backend,
+                                              timeout_s=FLY_TIMEOUT_S)
+    sitl.assert_mission_flown(rc, report, output, autopilot, mission, SPEED_FACTOR)  # its console complete
+    assert report["backend"] == backend and report["mission"] == name
