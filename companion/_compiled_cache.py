@@ -31,9 +31,24 @@ def _sources_digest() -> str:
 
 
 def is_warm() -> bool:
-    """Whether compiled kernels for these sources are already on disk."""
+    """Whether compiled kernels for this checkout's sources are already on disk.
+
+    numba files the kernels of a source file under a folder named by that file's directory (its
+    absolute path, hashed), so another checkout of the same sources (a fresh clone) is cold even
+    where the digest of the sources matches."""
     d = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
-    return d.is_dir() and any(d.rglob("*.nbi"))
+    if not d.is_dir():
+        return False
+    try:
+        from numba.core.caching import _CacheLocator
+    except ImportError:  # another numba: any index at all
+        return any(d.rglob("*.nbi"))
+    root = Path(__file__).resolve().parent.parent
+    for package in _PACKAGES:
+        sub = d / _CacheLocator.get_suitable_cache_subpath(str(root / package / "__init__.py"))
+        if not (sub.is_dir() and any(sub.glob("*.nbi"))):
+            return False
+    return True
 
 
 def configure() -> None:

@@ -30,8 +30,20 @@ the setpoint computation failing            hold
 The pilot takes over: any mode change away from GUIDED (ArduCopter) / OFFBOARD (PX4), or a
 disarm, stands the companion down at the sample it is seen (heartbeats are requested at a fifth
 of the control rate, so within 0.1 s at 50 Hz); it never selects that mode again itself and
-engages again only when the pilot selects it.  Ctrl-C or SIGTERM while flying hands the vehicle
-to hold (LOITER) and exits.
+engages again only when the pilot selects it.  After the companion itself commanded a mode (a
+failsafe's hold or land, the end action, Ctrl-C's hold), a GUIDED/OFFBOARD heartbeat counts as the
+pilot's hand-back only once a heartbeat in another mode has shown the command's effect
+(:data:`companion.phases.AUTHORITY`): heartbeats sent before the switch still say GUIDED.
+Ctrl-C or SIGTERM while flying hands the vehicle to hold (LOITER) and exits.
+
+Before the link is opened every numba kernel of the flight path is compiled (or loaded from the
+cache): :mod:`companion.warmup`.  Preflight then waits (``ready_timeout_s``, default 120 s) until
+the vehicle gives everything a flight needs (heartbeat, attitude, local position, a 3D GPS fix,
+home, a valid estimate), saying what is still missing; a refusal names exactly that.
+
+End: after the end action; or, stood down or failed safe, as soon as the vehicle is disarmed
+(landed), or when the pilot has not handed control back within ``handback_timeout_s`` (default
+120 s), leaving the vehicle in the mode it is in; or Ctrl-C / SIGTERM.
 
 Logs (``--log-dir``, default ``logs/``): ``<mission>-<time>.tlog`` (every packet both ways),
 ``<mission>-<time>.csv`` (the controller's internals, :mod:`companion.flightlog`) and
@@ -60,7 +72,8 @@ from companion.control import G_M_S2, LawState, VehicleState, control_step
 from companion.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
 from companion.mavlink_session import GpsStatus, Heartbeat, HomePosition, Sample
 from companion.mission import Mission
-from companion.phases import CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Ev, Failsafe, Phase, check_position
+from companion.phases import (AUTHORITY, CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Authority, Ev,
+                              Failsafe, ModeEv, Phase, check_position)
 from companion.progress import Progress, advance, end_reached
 from companion.report import Status, flight_report
 from companion.tlog import TlogWriter
@@ -68,8 +81,18 @@ from companion.tlog import TlogWriter
 log = logging.getLogger("companion.fly")
 
 LINK_TIMEOUT_S = 3.0
+MAX_STEP_S = 0.1  # the longest step the law integrates at once (5 periods at 50 Hz; stable for its observer)
+MAX_GAP_S = 1.0  # a longer gap between answered samples restarts the law
 TAKEOFF_TIMEOUT_S = 60.0
 END_TIMEOUT_S = 180.0
+READY_TIMEOUT_S = 120.0  # ArduCopter SITL: LOCAL_POSITION_NED after ~41 s; PX4 SIH: attitude after ~34 s
+HANDBACK_TIMEOUT_S = 120.0
+_READY_LOG_S = 10.0  # how often the still-missing pieces are logged while preflight waits
+_HOME_REQUEST_S = 5.0
+_ESTIMATOR_MESSAGES = 10  # of each, arrived without a valid sample between them: the estimator's doing
+# body-rate limit parameters (deg/s; 0 = none), roll, pitch, yaw
+RATE_PARAMS = {"ardupilot": ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
+               "px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")}
 
 
 class PreflightError(RuntimeError):
@@ -87,6 +110,9 @@ class FlyOptions:
     connect_timeout_s: float = 30.0
     status_line: bool = True
     check_only: bool = False
+    ready_timeout_s: float = READY_TIMEOUT_S  # preflight waits this long for the vehicle to be ready
+    handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
+    warm_up: bool = True  # compile the kernels before the link is opened (companion.warmup)
 
 
 @dataclass
@@ -102,6 +128,7 @@ class Preflight:
     home_offset_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     home_local_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     params: dict = field(default_factory=dict)
+    rate_max_frd_rad_s: tuple = (None, None, None)  # the vehicle's body-rate limits, None where none
 
 
 def _fmt(v: float, nd: int = 2) -> str:
@@ -131,7 +158,11 @@ class Flight:
         self._takeoff_mode_set = False
         self._engaged_at = 0.0
         self._end_deadline = math.inf  # when the end action stops being waited for
+        self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
+        self.authority = Authority.PILOT  # who chose the mode the heartbeats show (phases.AUTHORITY)
+        self.missing: list[str] = []  # preflight: what the vehicle does not give yet
         self.latencies_s: list[float] = []  # sample received -> its setpoint sent
+        self.lags_ms: list[float] = []  # newest sample's time_boot_ms - the answered one's, when answering
         self.failsafes: list[str] = []  # every failsafe of the flight, in order
         stamp = time.strftime("%Y%m%d-%H%M%S")
         base = Path(options.log_dir) / f"{mission.name}-{stamp}"
@@ -147,6 +178,27 @@ class Flight:
         new = PHASES.next(self.phase, event)
         log.info("%s -> %s%s", self.phase.value, new.value, f": {why}" if why else "")
         self.phase = new
+        if new in (Phase.STOOD_DOWN, Phase.FAILSAFE):
+            self._handback_deadline = time.monotonic() + self.options.handback_timeout_s
+        if new is Phase.STOOD_DOWN:
+            self.end_status = Status.STOOD_DOWN
+
+    def _mode_commanded(self) -> None:
+        """The companion is about to command a mode: heartbeats in GUIDED/OFFBOARD no longer read as
+        the pilot's choice until one in another mode shows the command took effect."""
+        self.authority = AUTHORITY.next(self.authority, ModeEv.COMMANDED)
+
+    def _mode_seen(self, hb: Heartbeat) -> None:
+        control = CONTROL_MODE.get(self.pre.firmware)
+        if control is None:
+            return
+        event = ModeEv.CONTROL_SEEN if hb.mode == control else ModeEv.OTHER_SEEN
+        new = AUTHORITY.next(self.authority, event)
+        if new is not self.authority:
+            log.debug("mode authority: %s -> %s (heartbeat in %s)", self.authority.value, new.value, hb.mode)
+        elif event is ModeEv.CONTROL_SEEN and new is Authority.COMMANDED:
+            log.info("a heartbeat in %s from before the commanded switch took effect: not a hand-back", hb.mode)
+        self.authority = new
 
     # --- frames -----------------------------------------------------------------------------
 
@@ -160,6 +212,12 @@ class Flight:
 
     async def run(self) -> dict:
         loop = asyncio.get_running_loop()
+        if self.options.warm_up:
+            # before the link opens and before the signal handlers (Ctrl-C stops a compile at once):
+            # nothing is compiled once the vehicle can be armed (companion.warmup says why not later)
+            from companion import warmup
+
+            warmup.run_with_notice(lambda: warmup.flight_path(self.mission))
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
                 loop.add_signal_handler(sig, self._on_signal, sig)
@@ -183,8 +241,8 @@ class Flight:
                     tg.create_task(self._watchdog(), name="watchdog"),
                     tg.create_task(self._status(), name="status"),
                 ]
-                await main
-                for t in aux:
+                await main  # (which sets _over: the aux loops end by themselves too, since a cancel that
+                for t in aux:  # lands as an awaited acknowledgement arrives is lost in asyncio.wait_for, 3.11)
                     t.cancel()
         finally:
             for sig in (signal.SIGINT, signal.SIGTERM):
@@ -205,14 +263,16 @@ class Flight:
         log.warning("%s received", signal.Signals(sig).name)
         self._interrupt.set()
 
+    _over = False  # the flight task has returned: the auxiliary tasks stop
+
     async def _heartbeat(self) -> None:
-        while True:
+        while not self._over:
             self.backend.heartbeat()
             await asyncio.sleep(1.0)
 
     async def _watchdog(self) -> None:
         timeout = self.mission.limits.telemetry_timeout_s
-        while True:
+        while not self._over:
             await asyncio.sleep(min(0.05, timeout / 4))
             if self.phase is not Phase.FOLLOWING:
                 continue
@@ -226,7 +286,7 @@ class Flight:
     async def _status(self) -> None:
         tty = sys.stderr.isatty()
         last_line = 0.0
-        while True:
+        while not self._over:
             await asyncio.sleep(0.5)
             if self.tlog is not None:
                 self.tlog.flush()
@@ -248,6 +308,11 @@ class Flight:
         now = time.monotonic()
         self._samples_window = [t for t in self._samples_window if now - t < 1.0]
         text = f"{self.phase.value:<10} {st.mode or '-':<8} {'armed' if st.armed else 'disarmed'}"
+        if self.phase in (Phase.CONNECTING, Phase.PREFLIGHT) and self.missing:
+            return text + " | waiting for: " + ", ".join(self.missing)
+        if self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and math.isfinite(self._handback_deadline):
+            text += f" | waiting for the pilot to select {CONTROL_MODE.get(self.pre.firmware, '-')}: " \
+                    f"{max(0.0, self._handback_deadline - now):.0f} s left"
         row = self._last_row
         if row is not None:
             text += (f" | E {row[2]:7.2f} N {row[3]:7.2f} U {row[4]:6.2f} | path err {_fmt(row[24])} m"
@@ -261,6 +326,12 @@ class Flight:
 
     async def _next(self, timeout_s: float | None = None):
         """The next vehicle event, or "interrupt", or None (link closed / timeout)."""
+        if not self._interrupt.is_set() and getattr(self.backend, "has_event", lambda: False)():
+            # an event already waiting is taken at once: no hop through the event loop, in which
+            # newer telemetry could arrive and make this sample stale before it is answered
+            event = self.backend.next_event_nowait()
+            self._note(event)
+            return event
         get = asyncio.ensure_future(self.backend.next_event())
         stop = asyncio.ensure_future(self._interrupt.wait())
         done, _ = await asyncio.wait({get, stop}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
@@ -281,6 +352,7 @@ class Flight:
         now = time.monotonic()
         if isinstance(event, Heartbeat):
             self._last_heartbeat_wall = now
+            self._mode_seen(event)
         elif isinstance(event, Sample):
             self._last_sample_wall = now
             self._samples_window.append(now)
@@ -300,10 +372,13 @@ class Flight:
                 self._move(Ev.PREFLIGHT_FAILED, "refused")
             elif self.phase is Phase.CONNECTING:
                 self._move(Ev.LINK_LOST, "no autopilot")
+        finally:
+            self._over = True
 
     async def _connect(self) -> None:
         log.info("connecting to %s (%s backend)", self.options.connect, self.backend.name)
         deadline = time.monotonic() + self.options.connect_timeout_s
+        self.missing = ["heartbeat"]
         while True:
             event = await self._next(max(0.0, deadline - time.monotonic()))
             if event == "interrupt":
@@ -353,25 +428,21 @@ class Flight:
             ["GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "ATC_ANGLE_BOOST", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
              "FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX"]
             if fw == "ardupilot" else ["MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T"]
-        )
+        ) + list(RATE_PARAMS[fw])
         params = await self.backend.read_params(names)
         self.pre.params = params
         log.info("parameters: %s", ", ".join(f"{k}={_fmt(v, 3) if v is not None else 'missing'}" for k, v in params.items()))
-        await self.backend.request_home()
         st = self.backend.status
-        await self._wait_for(
-            lambda: st.last_sample is not None and st.home is not None and (st.gps_fix is None or st.gps_fix >= 3),
-            15.0, "waiting for a position estimate, home and a GPS fix")
+        ready = await self._wait_ready()
         if self.phase is not Phase.PREFLIGHT:
             raise PreflightError("interrupted")
         problems = []
-        if st.last_sample is None:
-            problems.append("no position estimate: LOCAL_POSITION_NED and ATTITUDE_QUATERNION do not arrive "
-                            "(no GPS fix or EKF origin yet?)")
-        if st.home is None:
-            problems.append("home is not known (no HOME_POSITION): wait for the GPS fix, or set home")
-        if st.gps_fix is not None and st.gps_fix < 3:
-            problems.append(f"GPS has no 3D fix (fix type {st.gps_fix})")
+        if not ready:
+            problems.append(f"the vehicle was not ready within {self.options.ready_timeout_s:g} s (--ready-timeout): "
+                            f"missing {'; '.join(self.missing)}")
+        self.pre.rate_max_frd_rad_s = tuple(
+            math.radians(v) if v is not None and math.isfinite(v) and v > 0 else None
+            for v in (params.get(n) for n in RATE_PARAMS[fw]))
         lim = self.mission.limits
         if fw == "ardupilot":
             guid = params.get("GUID_OPTIONS")
@@ -417,7 +488,7 @@ class Flight:
                 vehicle_home = frames.GeodeticPoint(st.home.lat_deg, st.home.lon_deg, st.home.alt_m)
                 offset_ned = frames.ned_from_geodetic(vehicle_home, self.mission.home)
                 self.pre.home_offset_enu_m = frames.enu_from_ned(offset_ned)
-                distance = float(np.hypot(*offset_ned[:2]))
+                distance = frames.geodesic_distance_m(vehicle_home, self.mission.home)
                 if distance > lim.fence.radius_m:
                     problems.append(f"the vehicle's home is {distance:.0f} m from the mission's home, outside the "
                                     f"mission fence ({lim.fence.radius_m:g} m): wrong mission or wrong site?")
@@ -436,12 +507,76 @@ class Flight:
         self.pre.autopilot_boosts = fw == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
         config = self.mission.controller_config(
             output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
-            tilt_compensated_thrust=not self.pre.autopilot_boosts)
+            tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
         self.config = config
         log.info("preflight ok: %s, thrust as %s", fw,
                  f"normalised thrust (hover {self.pre.hover_thrust_norm:.3f})" if self.pre.thrust_mode == "thrust"
                  else "a climb rate")
         self._move(Ev.PREFLIGHT_OK)
+
+    def _missing(self) -> list[str]:
+        """What the vehicle does not give yet that a flight needs, each named as a user would
+        look for it (empty: ready)."""
+        st = self.backend.status
+        out = []
+        if time.monotonic() - self._last_heartbeat_wall > LINK_TIMEOUT_S:
+            out.append(f"heartbeat (none for more than {LINK_TIMEOUT_S:g} s)")
+        if st.last_sample is None:
+            seen_of = getattr(self.backend, "messages_seen", None)
+            seen = seen_of() if seen_of is not None else None
+            if seen is None:
+                out.append("attitude or local position (no ATTITUDE_QUATERNION with LOCAL_POSITION_NED yet)")
+            else:
+                attitude, position = seen.get("ATTITUDE_QUATERNION", 0), seen.get("LOCAL_POSITION_NED", 0)
+                if not attitude:
+                    out.append("attitude (no ATTITUDE_QUATERNION yet)")
+                if not position:
+                    out.append("local position (no LOCAL_POSITION_NED yet: the estimator has no origin)")
+                if min(attitude, position) >= _ESTIMATOR_MESSAGES:  # (fewer: the first sample may be queued still)
+                    out.append("estimator (LOCAL_POSITION_NED and ATTITUDE_QUATERNION arrive but give no valid sample)")
+        if st.gps_fix is None:
+            out.append("GPS fix (no GPS_RAW_INT yet)")
+        elif st.gps_fix < 3:
+            out.append(f"GPS fix (fix type {st.gps_fix}; 3 is a 3D fix)")
+        if st.home is None:
+            out.append("home (no HOME_POSITION yet)")
+        return out
+
+    async def _wait_ready(self) -> bool:
+        """Wait (at most ``ready_timeout_s``) until nothing is :meth:`_missing`; the live status and
+        the log (every few seconds, and at each change) say what still is.  False on a timeout or
+        an interrupt."""
+        timeout_s = self.options.ready_timeout_s
+        started = time.monotonic()
+        deadline = started + timeout_s
+        next_log, next_home = started + _READY_LOG_S, started + _HOME_REQUEST_S
+        said: list[str] | None = None
+        await self.backend.request_home()
+        st = self.backend.status
+        while True:
+            self.missing = self._missing()
+            now = time.monotonic()
+            if not self.missing:
+                if said:
+                    log.info("the vehicle is ready after %.1f s", now - started)
+                return True
+            # (the first second only drains what queued up while the parameters were read)
+            if now - started >= 1.0 and (self.missing != said or now >= next_log):
+                log.info("waiting for the vehicle to be ready (%.0f s of %g s): still missing %s", now - started,
+                         timeout_s, "; ".join(self.missing))
+                said, next_log = list(self.missing), now + _READY_LOG_S
+            if now >= deadline:
+                return False
+            if st.home is None and now >= next_home:
+                next_home = now + _HOME_REQUEST_S
+                await self.backend.request_home()  # ArduCopter has a home only once its EKF has an origin
+            event = await self._next(max(0.0, min(1.0, deadline - now)))
+            if event == "interrupt":
+                log.warning("interrupted while waiting for the vehicle to be ready")
+                await self._interrupted()
+                return False
+            if event is None:
+                raise PreflightError("the link closed during preflight")
 
     def _open_logs(self) -> None:
         meta = {
@@ -506,7 +641,16 @@ class Flight:
         else:
             log.info("waiting for the pilot: arm, take off and select %s (the companion commands nothing)", CONTROL_MODE[fw])
         while self.phase not in (Phase.DONE, Phase.ABORTED):
-            event = await self._next(0.5)
+            wait_s = 0.5
+            if self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE):
+                left_s = self._handback_deadline - time.monotonic()
+                if left_s <= 0:
+                    self._move(Ev.HANDBACK_TIMEOUT, f"the pilot did not select {CONTROL_MODE[fw]} within "
+                               f"{self.options.handback_timeout_s:g} s (--handback-timeout): leaving the vehicle "
+                               f"in {self.backend.status.mode}")
+                    continue
+                wait_s = min(wait_s, left_s)
+            event = await self._next(wait_s)
             if event == "interrupt":
                 await self._interrupted()
                 return
@@ -533,7 +677,10 @@ class Flight:
                 log.warning("the pilot took control (%s): standing down, no more setpoints", why)
                 self._move(Ev.MODE_LOST, why)
                 await self.backend.stop_setpoints()
-            elif self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and self._ready_to_engage():
+            elif self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and not event.armed:
+                self._move(Ev.DISARMED, f"disarmed in {event.mode}: landed, nothing left to wait for")
+            elif (self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and self.authority is Authority.PILOT
+                  and self._ready_to_engage()):
                 if self.phase is Phase.FAILSAFE and self.failsafe is not None:
                     log.info("the pilot handed control back after the failsafe (%s)", self.failsafe.reason)
                 self._move(Ev.HANDED_BACK, f"the pilot selected {control_mode}")
@@ -541,7 +688,7 @@ class Flight:
             elif self.phase is Phase.WAITING and self._ready_to_engage():
                 self._move(Ev.PILOT_ENGAGED, f"armed, airborne, {control_mode}")
                 self._engage()
-            elif self.phase in (Phase.ENDING, Phase.FAILSAFE):
+            elif self.phase is Phase.ENDING:
                 await self._check_end_done()
         elif isinstance(event, GpsStatus):
             if self.phase is Phase.FOLLOWING and event.fix_type < 3:
@@ -565,6 +712,7 @@ class Flight:
         self._last_sample_wall = time.monotonic()
         self.failsafe = None
         self.end_status = None
+        self._handback_deadline = math.inf
         log.info("engaged at E %.1f N %.1f: following %s", *self._state(s).pos_enu_m[:2], self.mission.name)
 
     def _thrust(self, out) -> float:
@@ -576,6 +724,12 @@ class Flight:
     async def _control(self, s: Sample) -> None:
         if s.received_s and s.received_s < self._engaged_at:
             return  # queued while the companion was busy engaging (take-off, mode change): too old
+        newest_ms = getattr(self.backend, "newest_sample_ms", None)
+        if newest_ms is not None and newest_ms > s.time_boot_ms:
+            # a newer sample arrived between this one leaving the queue and now (a busy loop):
+            # it waits in the queue and is answered instead
+            self.backend.counters.samples_skipped += 1
+            return
         period = 1.0 / self.mission.control_rate_hz
         if self._last_time_ms is None:
             dt = period
@@ -583,9 +737,12 @@ class Flight:
             dt = (s.time_boot_ms - self._last_time_ms) / 1000.0
             if dt <= 0:
                 return  # not a new instant
-            if dt > 0.25:  # a gap (the vehicle was elsewhere): start the law afresh
+            if dt > MAX_GAP_S:  # a gap (the vehicle was elsewhere): start the law afresh
                 self.law = LawState.engage(self._state(s))
                 dt = period
+            # a shorter gap (samples lost, or the companion starved of CPU at a speedup) keeps the
+            # law's state: its observer and reference integrate over at most MAX_STEP_S at once
+            dt = min(dt, MAX_STEP_S)
         self._last_time_ms = s.time_boot_ms
         state = self._state(s)
         # the failsafes a sample can trip are checked before it is answered: no setpoint is sent
@@ -610,6 +767,9 @@ class Flight:
         self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, self._thrust(out))
         if s.received_s:
             self.latencies_s.append(time.perf_counter() - s.received_s)
+        newest_ms = getattr(self.backend, "newest_sample_ms", None)
+        if newest_ms is not None:
+            self.lags_ms.append(float(newest_ms - s.time_boot_ms))
         row = record_row(s.time_boot_ms / 1000.0, "follow", state, out, self.config.field)
         self._last_row = row
         self.rows.append(row)
@@ -629,6 +789,7 @@ class Flight:
         self._move(event, failsafe.reason)
         self.end_status = Status.FAILSAFE
         await self.backend.stop_setpoints()
+        self._mode_commanded()
         if not await self.backend.set_mode(mode):
             log.error("the autopilot did not acknowledge %s; its own failsafes apply", mode)
 
@@ -639,6 +800,7 @@ class Flight:
         self._move(Ev.END_REACHED, action)
         self.end_status = Status.COMPLETED
         await self.backend.stop_setpoints()
+        self._mode_commanded()
         if not await self.backend.set_mode(mode):
             log.error("the autopilot refused %s", mode)
         self._end_deadline = time.monotonic() + END_TIMEOUT_S
@@ -656,8 +818,6 @@ class Flight:
                 self._move(Ev.END_DONE, "end action still running; the autopilot carries on")
             if self.phase is Phase.DONE:
                 self._save_progress(done=True)
-        elif self.phase is Phase.FAILSAFE and not st.armed:
-            self._move(Ev.END_DONE, "disarmed after the failsafe")
 
     def _takeoff_taken_over(self, hb: Heartbeat) -> bool:
         """A mode during the companion's take-off that the take-off itself did not select."""
@@ -685,13 +845,34 @@ class Flight:
             self.status_reason = f"arming refused: {reason}"
             return False
         log.info("taking off to %.1f m", alt)
+        alerts_before, seen_armed = st.alerts, [st.armed]
         if not await self.backend.takeoff(alt):
-            self._move(Ev.TAKEOFF_FAILED, "take-off refused")
+            why = "; ".join(x for x in (getattr(self.backend, "last_refusal", ""),
+                                        st.last_alert if st.alerts > alerts_before else "") if x)
+            self.status_reason = f"take-off refused{': ' + why if why else ''}"
+            self._move(Ev.TAKEOFF_FAILED, self.status_reason)
             return False
+
+        def takeoff_failed() -> str | None:
+            """A disarm or an error text from the autopilot ends the take-off at once."""
+            seen_armed[0] = seen_armed[0] or st.armed
+            if seen_armed[0] and not st.armed:
+                return "the vehicle disarmed during the take-off" + (f" ({st.last_alert})" if st.alerts > alerts_before else "")
+            if st.alerts > alerts_before:
+                return f"the autopilot reported: {st.last_alert}"
+            return None
+
         reached = await self._wait_for(
-            lambda: st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] > 0.95 * alt,
+            lambda: takeoff_failed() is not None or (
+                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] > 0.95 * alt),
             TAKEOFF_TIMEOUT_S, "taking off")
         if self.phase is not Phase.TAKEOFF:
+            return False
+        failure = takeoff_failed()
+        if failure is not None:
+            log.error("take-off failed: %s", failure)
+            self.status_reason = f"take-off failed: {failure}"
+            self._move(Ev.TAKEOFF_FAILED, failure)
             return False
         if not reached:
             self._move(Ev.TAKEOFF_FAILED, f"did not reach {alt:g} m in {TAKEOFF_TIMEOUT_S:g} s")
@@ -715,21 +896,39 @@ class Flight:
             mode = HOLD_MODE[self.pre.firmware]
             log.warning("interrupted while flying: handing the vehicle to %s (hold position) and exiting", mode)
             await self.backend.stop_setpoints()
+            self._mode_commanded()
             if not await self.backend.set_mode(mode):
                 log.error("the autopilot did not acknowledge %s", mode)
-        self.end_status = self.end_status or Status.INTERRUPTED
+        if self.end_status in (None, Status.STOOD_DOWN):
+            self.end_status = Status.INTERRUPTED
         if self.phase not in (Phase.DONE, Phase.ABORTED):
             self._move(Ev.INTERRUPT)
 
     # --- the report ---------------------------------------------------------------------------
 
     def latency_ms(self) -> dict | None:
-        """Median and 99th percentile of sample received -> setpoint sent, milliseconds."""
+        """Median, 99th percentile and maximum of sample received -> setpoint sent, milliseconds."""
         if not self.latencies_s:
             return None
         ms = np.array(self.latencies_s) * 1e3
         return {"median": round(float(np.median(ms)), 4), "p99": round(float(np.percentile(ms, 99)), 4),
-                "samples": len(ms)}
+                "max": round(float(np.max(ms)), 4), "samples": len(ms)}
+
+    def sample_age_ms(self) -> dict | None:
+        """How old each answered sample was when its setpoint left, milliseconds (median, p99, max):
+        ``since_received`` from its arrival at the companion (the socket's timestamp on UDP) to
+        its setpoint; ``behind_newest`` the vehicle time (time_boot_ms) between it and the newest
+        sample the companion had received by then (0 when the newest is always the one answered)."""
+        def stats(values) -> dict | None:
+            if not len(values):
+                return None
+            v = np.asarray(values, dtype=float)
+            return {"median": round(float(np.median(v)), 4), "p99": round(float(np.percentile(v, 99)), 4),
+                    "max": round(float(np.max(v)), 4)}
+        if not self.latencies_s and not self.lags_ms:
+            return None
+        return {"since_received": stats(np.array(self.latencies_s) * 1e3), "behind_newest": stats(self.lags_ms),
+                "answered": len(self.latencies_s)}
 
     def report(self) -> dict:
         if self.end_status is not None:
@@ -751,6 +950,8 @@ class Flight:
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
             "latency_ms": self.latency_ms(),
+            "sample_age_ms": self.sample_age_ms(),
+            "samples_skipped": getattr(self.backend.counters, "samples_skipped", 0),
             "log": str(self.csv_path) if self.csv is not None else None,
             "tlog": str(self.tlog_path) if self.tlog is not None else None,
         }

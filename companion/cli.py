@@ -143,7 +143,8 @@ def cmd_check(args) -> int:
     from companion.app import Flight, FlyOptions
 
     flight = Flight(mission, FlyOptions(connect=args.connect, backend=args.backend, check_only=True,
-                                        status_line=False, connect_timeout_s=args.timeout))
+                                        status_line=False, connect_timeout_s=args.timeout,
+                                        ready_timeout_s=args.ready_timeout))
     report = asyncio.run(flight.run())
     if report.get("refused"):
         print(f"{args.connect}: refused: {report['refused']}", file=sys.stderr)
@@ -174,6 +175,8 @@ def cmd_fly(args) -> int:
         report=Path(args.report) if args.report else None,
         connect_timeout_s=args.timeout,
         status_line=not args.quiet,
+        ready_timeout_s=args.ready_timeout,
+        handback_timeout_s=args.handback_timeout,
     )
     flight = Flight(mission, options)
     report = asyncio.run(flight.run())
@@ -219,9 +222,12 @@ def cmd_demo(args) -> int:
     with open(out / "sim.log", "w") as sim_log:
         sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
         try:
+            # the simulator compiles its kernels before it answers (a minute on a first run), hence the
+            # long wait for its heartbeat; nobody hands control back in a demo, hence no wait for that
             fly_args = build_parser().parse_args([
                 "fly", args.mission, "--connect", f"udpin:127.0.0.1:{port}", "--arm", "--takeoff",
                 "--log-dir", str(out / "logs"), "--report", str(out / "report.json"), "--plot", str(out),
+                "--timeout", "600", "--handback-timeout", "0",
             ])
             print(f"flying {args.mission} against it (simulated time runs {args.speed}x real time)")
             rc = cmd_fly(fly_args)
@@ -232,6 +238,23 @@ def cmd_demo(args) -> int:
             except subprocess.TimeoutExpired:
                 sim.kill()
     return rc
+
+
+READY_TIMEOUT_S = 120.0  # companion.app.READY_TIMEOUT_S (not imported: the parser loads no numba)
+HANDBACK_TIMEOUT_S = 120.0  # companion.app.HANDBACK_TIMEOUT_S
+READY_HELP = (f"preflight waits this long (default {READY_TIMEOUT_S:g}) for the vehicle to be ready: heartbeat, "
+              "attitude, local position, GPS fix, home, estimator; the status says what is still missing, and a "
+              "refusal names it")
+
+
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not v >= 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: seconds must be >= 0")
+    return v
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -259,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--connect", metavar="URL", help="also check against the vehicle: home, position, fence, parameters")
     c.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     c.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
+    c.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
     c.set_defaults(func=cmd_check)
 
     f = sub.add_parser("fly", help="fly a mission over MAVLink")
@@ -271,7 +295,13 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--log-dir", default="logs", metavar="DIR", help="tlog, CSV log and progress (default logs/)")
     f.add_argument("--report", metavar="FILE.json", help="write the JSON report (as simulate's)")
     f.add_argument("--plot", metavar="DIR", help="write the figures of the flight into DIR")
-    f.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
+    f.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot's heartbeat")
+    f.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
+    f.add_argument("--handback-timeout", type=_seconds, default=HANDBACK_TIMEOUT_S, metavar="S",
+                   help="after a stand-down (the pilot took over) or a failsafe, wait this long for the pilot to "
+                        "select GUIDED/OFFBOARD again, then exit leaving the vehicle in the mode it is in "
+                        f"(default {HANDBACK_TIMEOUT_S:g}; 0: exit at once; inf: wait for ever). The companion "
+                        "also exits as soon as the vehicle is disarmed (landed) while it waits")
     f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
     f.set_defaults(func=cmd_fly)
 

@@ -211,3 +211,15 @@ def geodetic_from_ned(pos_ned_m: np.ndarray, home: GeodeticPoint) -> GeodeticPoi
         float(pos_ned_m[0]), float(pos_ned_m[1]), float(pos_ned_m[2]), home.lat_deg, home.lon_deg, home.alt_m
     )
     return GeodeticPoint(float(lat), float(lon), float(alt))
+
+
+def geodesic_distance_m(a: GeodeticPoint, b: GeodeticPoint) -> float:
+    """Distance along the WGS-84 ellipsoid's surface between two points, metres (Vincenty's inverse
+    formula, pymap3d's ``vincenty.vdist``; altitudes ignored).  Unlike the horizontal part of
+    :func:`ned_from_geodetic`, a straight chord in the home's tangent plane, it is right at any range."""
+    from pymap3d import vincenty
+
+    if a.lat_deg == b.lat_deg and a.lon_deg == b.lon_deg:
+        return 0.0
+    distance_m, _ = vincenty.vdist(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg)[:2]
+    return float(distance_m)

@@ -12,10 +12,24 @@ Phases
                  selects GUIDED/OFFBOARD again
 ``FAILSAFE``     a failsafe fired; the vehicle was handed a hold/land mode; as STOOD_DOWN after
 ``ENDING``       the end condition was reached and the end action (hold / land / return) commanded
-``DONE``         the mission is over
+``DONE``         the mission is over (also: disarmed, or no hand-back within ``--handback-timeout``,
+                 while stood down or after a failsafe)
 ``ABORTED``      preflight refused, Ctrl-C/SIGTERM, or the link was lost before or after following
 
 An event the table does not list for the current phase raises :class:`IllegalTransition`.
+
+Who chose the mode (:data:`AUTHORITY`)
+--------------------------------------
+A hand-back (the pilot selecting GUIDED/OFFBOARD after a stand-down or a failsafe) is recognised
+only once the effect of the companion's own last mode command has been seen.  Heartbeats sent
+before a commanded switch took effect still show GUIDED/OFFBOARD, arrive late (queued in the link,
+or behind a busy companion) and must not read as the pilot handing control back:
+
+``PILOT``      the mode the heartbeats show is not the companion's doing; a GUIDED/OFFBOARD
+               selection is the pilot's
+``COMMANDED``  the companion commanded a mode (failsafe hold/land, end action, Ctrl-C hold) and no
+               heartbeat has shown a mode other than GUIDED/OFFBOARD since: a GUIDED/OFFBOARD
+               heartbeat now is stale, from before the switch
 """
 
 from __future__ import annotations
@@ -55,6 +69,8 @@ class Ev(enum.Enum):
     FAILSAFE = "failsafe"
     INTERRUPT = "interrupt"
     LINK_LOST = "link_lost"
+    DISARMED = "disarmed"  # seen disarmed while stood down or after a failsafe (landed)
+    HANDBACK_TIMEOUT = "handback_timeout"  # no hand-back within --handback-timeout
 
 
 P, E = Phase, Ev
@@ -84,16 +100,46 @@ PHASES = TransitionTable(
         (P.FOLLOWING, E.INTERRUPT): P.ABORTED,
         (P.FOLLOWING, E.LINK_LOST): P.FAILSAFE,
         (P.STOOD_DOWN, E.HANDED_BACK): P.FOLLOWING,
+        (P.STOOD_DOWN, E.DISARMED): P.DONE,
+        (P.STOOD_DOWN, E.HANDBACK_TIMEOUT): P.DONE,
         (P.STOOD_DOWN, E.INTERRUPT): P.ABORTED,
         (P.STOOD_DOWN, E.LINK_LOST): P.ABORTED,
         (P.FAILSAFE, E.HANDED_BACK): P.FOLLOWING,
-        (P.FAILSAFE, E.END_DONE): P.DONE,
+        (P.FAILSAFE, E.DISARMED): P.DONE,
+        (P.FAILSAFE, E.HANDBACK_TIMEOUT): P.DONE,
         (P.FAILSAFE, E.INTERRUPT): P.ABORTED,
         (P.FAILSAFE, E.LINK_LOST): P.ABORTED,
         (P.ENDING, E.END_DONE): P.DONE,
         (P.ENDING, E.MODE_LOST): P.DONE,
         (P.ENDING, E.INTERRUPT): P.DONE,
         (P.ENDING, E.LINK_LOST): P.DONE,
+    },
+)
+
+
+
+
+class Authority(enum.Enum):
+    PILOT = "pilot"
+    COMMANDED = "commanded"
+
+
+class ModeEv(enum.Enum):
+    COMMANDED = "the companion commanded a mode"
+    CONTROL_SEEN = "a heartbeat in GUIDED/OFFBOARD"
+    OTHER_SEEN = "a heartbeat in another mode"
+
+
+A, M = Authority, ModeEv
+AUTHORITY = TransitionTable(
+    "mode authority",
+    {
+        (A.PILOT, M.COMMANDED): A.COMMANDED,
+        (A.PILOT, M.CONTROL_SEEN): A.PILOT,
+        (A.PILOT, M.OTHER_SEEN): A.PILOT,
+        (A.COMMANDED, M.COMMANDED): A.COMMANDED,
+        (A.COMMANDED, M.CONTROL_SEEN): A.COMMANDED,  # stale: sent before the command took effect
+        (A.COMMANDED, M.OTHER_SEEN): A.PILOT,  # the command's effect (or the pilot's own choice) seen
     },
 )
 

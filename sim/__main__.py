@@ -31,6 +31,11 @@ Time:
   never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
   run is deterministic: same seed, same messages from the peer, same flight.
 
+Start: before it opens any link the simulator compiles its kernels (numba), flying a throwaway copy
+of the vehicle in memory (:func:`sim.runner.warm_up`); on the first run after an install or an
+update that takes about a minute (a message says so), afterwards about a second.  So no client
+ever meets a simulator that stalls to compile.
+
 Exit: Ctrl-C or SIGTERM closes the links, logs each link's counters, and exits with status 0.
 """
 
@@ -139,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     from sim.environment import SensorNoise, Wind
     from sim.personality import PERSONALITIES
     from sim.mavlink import MavlinkVehicle, SimConfig
-    from sim.runner import Pacing, run_forever
+    from sim.runner import Pacing, run_forever, warm_up
     from sim.mavlink.transports import parse_url
 
     urls_text = args.listen or ["tcpin:0.0.0.0:5760", "udpout:127.0.0.1:14550"]
@@ -170,6 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, KeyError, OSError) as exc:
         log.error("%s", exc)
         return 2
+
+    from companion.warmup import run_with_notice
+
+    run_with_notice(lambda: warm_up(config), "compiling the simulator's kernels (first run after install/update, "
+                    "about a minute)...", log)
 
     def announce(described: list[str]) -> None:
         mode = "lockstep" if args.lockstep else ("max speed" if math.isinf(args.speed) else f"speed x{args.speed:g}")

@@ -19,6 +19,11 @@ faster than 50 Hz), sends what the frame produced on every link, and then paces:
 
 The lockstep pacing states are a transition table (:data:`LOCKSTEP_STATES`).
 
+Before it serves links, ``python -m sim`` runs :func:`warm_up`: a throwaway copy of the vehicle,
+driven in memory through what a flight asks of it, so that every numba kernel (plant, attitude
+and position controllers, environment) is compiled, or loaded from the cache, before a client
+can arm the vehicle; a kernel compiled in flight would stall the simulator for tens of seconds.
+
 Messages are handled the moment they arrive (between frames), and replies (COMMAND_ACK,
 PARAM_VALUE, ...) are sent at once.  On stop (SIGINT/SIGTERM, or :meth:`SimRunner.stop`) the
 transports are closed and the link counters logged.
@@ -36,7 +41,11 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Callable
 
-from sim.mavlink import MavlinkVehicle
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from sim.mavlink import MavlinkVehicle, SimConfig
 from companion.statemachine import TransitionTable
 from sim.mavlink.transports import LinkUrl, Transport, make_transport
 
@@ -312,6 +321,67 @@ class SimRunner:
             out.flush()
         else:
             log.info("%s", line)
+
+
+def warm_up(config: SimConfig) -> int:
+    """Compile ahead: fly a throwaway vehicle built from ``config`` (same personality, parameters,
+    wind and noise) in memory, as a companion and a pilot would: telemetry at 50 Hz, arming,
+    take-off, the zero-velocity stream, GUIDED/OFFBOARD, attitude setpoints with body rates, hold,
+    return and land.  Nothing goes on any real link.  Returns the frames simulated."""
+    from companion.mavlink_session import MavlinkSession
+
+    sim = MavlinkVehicle(replace(config, lockstep_link=None))
+    link = sim.add_link("warm-up", datagram=True)
+    client = MavlinkSession()
+    px4 = config.personality.name == "px4"
+    frames = 0
+
+    def exchange(data: bytes | None = None) -> None:
+        if data is not None:
+            sim.receive(link, data)
+        for chunk in sim.data_to_send(link):
+            client.receive(chunk)
+        client.take_raw()
+
+    def time_ms() -> int:
+        return int(sim.vehicle.time_s * 1000.0)
+
+    def fly(seconds: float, each_frame: Callable[[int], bytes | None] = lambda k: None) -> None:
+        nonlocal frames
+        for k in range(max(1, int(round(seconds / 0.02)))):
+            sim.step_frame()
+            frames += 1
+            exchange(each_frame(k))
+            if frames % 50 == 0:
+                exchange(client.encode_heartbeat())
+
+    fly(0.1)
+    if client.target_system is None:
+        return frames
+    for mid in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_HEARTBEAT,
+                M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_SYS_STATUS,
+                M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE_TARGET):
+        exchange(client.encode_message_interval(mid, 50.0))
+    exchange(client.encode_request_message(M.MAVLINK_MSG_ID_HOME_POSITION))
+    fly(config.gps_fix_delay_s + 1.0)  # the GPS fix: the vehicle can arm
+    if not px4:
+        exchange(client.encode_set_mode("GUIDED"))
+    exchange(client.encode_arm(True))
+    exchange(client.encode_takeoff(config.home.alt_m + 10.0 if px4 else 10.0))
+    fly(10.0)
+    fly(1.0, lambda k: client.encode_position_hold_velocity(time_ms()))
+    exchange(client.encode_set_mode("OFFBOARD" if px4 else "GUIDED"))
+
+    def setpoint(k: int) -> bytes:
+        roll = 0.1 * math.sin(0.2 * k)
+        quat = (math.cos(roll / 2.0), math.sin(roll / 2.0), 0.0, 0.0)
+        return client.encode_attitude_target(time_ms(), quat, (0.02 * math.cos(0.2 * k), 0.01, -0.01), 0.5)
+
+    fly(2.0, setpoint)
+    for mode, seconds in (("LOITER", 1.0), ("RTL", 2.0), ("LAND", 3.0)):
+        exchange(client.encode_set_mode(mode))
+        fly(seconds)
+    return frames
 
 
 def run_forever(sim: MavlinkVehicle, urls: list[LinkUrl], pacing: Pacing, announce: Callable[[list[str]], None],

@@ -15,7 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import companion.app as app_module
-from companion import frames
+from companion import frames, warmup
 from companion.app import Flight, FlyOptions
 from companion.field import Obstacle
 from companion.mavlink_session import GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, Sample, VehicleStatus
@@ -103,9 +103,10 @@ def preamble(q: asyncio.Queue, east: float = 0.0, north: float = 0.0) -> None:
     q.put_nowait(sample(1000, east, north))
 
 
-async def fly(mission, backend, feed, tmp_path):
+async def fly(mission, backend, feed, tmp_path, **options):
+    warmup.flight_path(mission)  # compiled (or loaded) once per test session, outside the time limit
     flight = Flight(mission, FlyOptions(connect="udpin:127.0.0.1:1", log_dir=tmp_path, status_line=False,
-                                        connect_timeout_s=2.0), backend=backend)
+                                        connect_timeout_s=2.0, **options), backend=backend)
 
     async def script():
         await feed(backend.queue)
@@ -264,3 +265,235 @@ def test_after_a_failsafe_only_the_pilot_hands_control_back(tmp_path):
     # ended by Ctrl-C while stood down; the failsafe of the flight stays on record
     assert report["status"] == "interrupted" and len(report["failsafes"]) == 1
     assert "outside the mission fence" in report["failsafes"][0]
+
+
+# --- a hand-back is the pilot's only after the companion's own command took effect ---------------
+
+
+class LaggingBackend(ScriptedBackend):
+    """As ScriptedBackend, but a commanded mode shows in the heartbeats only when the script says
+    so: the autopilot's heartbeats from before the switch still arrive (delayed, reordered)."""
+
+    async def set_mode(self, name):
+        self.modes.append(name)
+        return True
+
+
+STALE_ORDERS = {
+    # stale GUIDED heartbeats delayed behind the command, then the switch seen, then the pilot
+    "delayed": ["hb GUIDED", "hb GUIDED", "s 1100", "s 1120", "hb LOITER", "s 1140"],
+    # the stale heartbeats reordered behind later samples and other messages
+    "reordered": ["s 1100", "gps", "hb GUIDED", "s 1120", "landed", "hb GUIDED", "s 1140", "hb GUIDED",
+                  "hb LOITER", "s 1160"],
+}
+
+
+@pytest.mark.parametrize("order", sorted(STALE_ORDERS))
+def test_a_stale_guided_heartbeat_after_a_failsafe_does_not_reengage(tmp_path, order):
+    async def feed(q):
+        preamble(q)
+        q.put_nowait(sample(1020))
+        q.put_nowait(sample(1040, east=200.0))  # fence: failsafe, LOITER commanded
+        await asyncio.sleep(0.05)
+        for item in STALE_ORDERS[order]:
+            kind, _, arg = item.partition(" ")
+            if kind == "hb":
+                q.put_nowait(heartbeat(arg))
+            elif kind == "s":
+                q.put_nowait(sample(int(arg)))
+            elif kind == "gps":
+                q.put_nowait(GpsStatus(3, 12))
+            else:
+                q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_IN_AIR))
+            await asyncio.sleep(0.01)
+        await asyncio.sleep(0.1)
+        q.put_nowait(heartbeat("GUIDED"))  # now the pilot hands control back
+        for k in range(3):
+            q.put_nowait(sample(1300 + 20 * k))
+        await asyncio.sleep(0.1)
+        q.put_nowait(heartbeat("LOITER"))
+
+    flight, report = run(fly(circle(), LaggingBackend(), feed, tmp_path))
+    times = [t for t, _, _ in flight.backend.setpoints]
+    assert times[0] == 1020 and not [t for t in times if 1040 <= t < 1300], times  # no stale re-engagement
+    assert {1300, 1320, 1340} <= set(times)  # the pilot's hand-back after the switch engages
+    assert flight.backend.modes == ["LOITER"]
+    assert len(report["failsafes"]) == 1
+
+
+def test_no_hand_back_while_the_commanded_switch_was_never_seen(tmp_path):
+    async def feed(q):
+        preamble(q)
+        q.put_nowait(sample(1020, east=200.0))  # fence: failsafe, LOITER commanded ...
+        for k in range(5):  # ... but every heartbeat still says GUIDED (the switch not seen yet)
+            await asyncio.sleep(0.02)
+            q.put_nowait(heartbeat("GUIDED"))
+            q.put_nowait(sample(1100 + 20 * k))
+
+    flight, report = run(fly(circle(), LaggingBackend(), feed, tmp_path))
+    assert flight.backend.setpoints == [] and report["phase"] == "aborted"  # ended by the interrupt only
+    assert flight.authority.value == "commanded"
+
+
+# --- end conditions ---------------------------------------------------------------------------------
+
+
+def test_stood_down_and_disarmed_ends_the_flight(tmp_path):
+    async def feed(q):
+        preamble(q)
+        q.put_nowait(sample(1020))
+        q.put_nowait(heartbeat("LOITER"))  # the pilot takes over ...
+        await asyncio.sleep(0.05)
+        q.put_nowait(heartbeat("LOITER", armed=False))  # ... lands and disarms
+
+    flight, report = run(fly(circle(), ScriptedBackend(), feed, tmp_path, handback_timeout_s=60.0))
+    assert report["phase"] == "done" and report["status"] == "stood_down"  # ended by itself, not the interrupt
+    assert flight.backend.modes == []
+
+
+def test_failsafe_and_disarmed_ends_the_flight(tmp_path):
+    async def feed(q):
+        preamble(q)
+        q.put_nowait(sample(1020, east=200.0))
+        await asyncio.sleep(0.05)
+        q.put_nowait(heartbeat("LOITER", armed=False))
+
+    flight, report = run(fly(circle(), ScriptedBackend(), feed, tmp_path, handback_timeout_s=60.0))
+    assert report["phase"] == "done" and report["status"] == "failsafe"
+
+
+@pytest.mark.parametrize("takeover", ["pilot", "failsafe"])
+def test_no_hand_back_within_the_timeout_ends_the_flight_leaving_the_mode(tmp_path, takeover):
+    async def feed(q):
+        preamble(q)
+        q.put_nowait(sample(1020, east=200.0) if takeover == "failsafe" else heartbeat("LOITER"))
+        for k in range(40):  # the vehicle keeps holding, armed, for 2 s: longer than the timeout
+            await asyncio.sleep(0.05)
+            q.put_nowait(heartbeat("LOITER"))
+            q.put_nowait(sample(1100 + 20 * k))
+
+    backend = ScriptedBackend()
+    flight, report = run(fly(circle(), backend, feed, tmp_path, handback_timeout_s=0.5))
+    assert report["phase"] == "done", report["phase"]  # by itself, before the script's interrupt
+    assert report["status"] == ("failsafe" if takeover == "failsafe" else "stood_down")
+    assert backend.modes == (["LOITER"] if takeover == "failsafe" else [])  # left in the mode it is in
+    assert backend.status.armed
+
+
+# --- preflight waits until the vehicle is ready ---------------------------------------------------
+
+
+class PartialBackend(ScriptedBackend):
+    """A vehicle that sends heartbeats but only some of what preflight waits for (the rest after
+    ``late_s``, or never)."""
+
+    def __init__(self, missing: str, late_s: float | None = None) -> None:
+        super().__init__()
+        self.missing, self.late_s = missing, late_s
+        self.seen = {"HEARTBEAT": 1}
+
+    def messages_seen(self):
+        return dict(self.seen)
+
+    async def play(self):
+        q = self.queue
+        start = asyncio.get_running_loop().time()
+        k = 0
+        while True:
+            late = self.late_s is not None and asyncio.get_running_loop().time() - start >= self.late_s
+            give = lambda what: self.missing != what or late  # noqa: E731
+            q.put_nowait(heartbeat("STABILIZE", armed=False))
+            if give("home"):
+                q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+            q.put_nowait(GpsStatus(3 if give("gps") else 1, 12))
+            for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"):
+                if give({"ATTITUDE_QUATERNION": "attitude", "LOCAL_POSITION_NED": "position"}[name]):
+                    self.seen[name] = self.seen.get(name, 0) + 1
+            if give("attitude") and give("position"):
+                q.put_nowait(sample(1000 + 20 * k, up=0.0))
+            k += 1
+            await asyncio.sleep(0.05)
+
+
+READY_CASES = {
+    "attitude": "attitude (no ATTITUDE_QUATERNION yet)",
+    "position": "local position (no LOCAL_POSITION_NED yet",
+    "home": "home (no HOME_POSITION yet)",
+    "gps": "GPS fix (fix type 1",
+}
+
+
+@pytest.mark.parametrize("missing", sorted(READY_CASES))
+def test_preflight_refusal_names_exactly_what_is_missing(tmp_path, missing):
+    backend = PartialBackend(missing)
+
+    async def feed(q):
+        player = asyncio.ensure_future(backend.play())
+        await asyncio.sleep(1.5)
+        player.cancel()
+
+    flight, report = run(fly(circle(), backend, feed, tmp_path, ready_timeout_s=1.0))
+    assert report["status"] == "refused", report
+    refused = report["refused"]
+    assert "not ready within 1 s" in refused and READY_CASES[missing] in refused, refused
+    for other, text in READY_CASES.items():  # and nothing else is blamed
+        if other != missing:
+            assert text not in refused, refused
+
+
+def test_preflight_waits_for_a_piece_that_comes_late(tmp_path, caplog):
+    backend = PartialBackend("attitude", late_s=1.5)  # as PX4 SIH's attitude, 34 s after boot
+
+    async def feed(q):
+        player = asyncio.ensure_future(backend.play())
+        await asyncio.sleep(2.5)
+        player.cancel()
+
+    caplog.set_level("INFO", logger="companion.fly")
+    flight, report = run(fly(circle(), backend, feed, tmp_path, ready_timeout_s=10.0))
+    assert report["refused"] is None and flight.config is not None  # preflight passed, then waited for the pilot
+    waiting = [r.getMessage() for r in caplog.records if "still missing" in r.getMessage()]
+    assert waiting and all("attitude (no ATTITUDE_QUATERNION yet)" in m for m in waiting)
+    # once the first messages are in, attitude alone is named
+    assert "local position" not in waiting[-1] and "home" not in waiting[-1] and "GPS" not in waiting[-1]
+    assert any("the vehicle is ready after" in r.getMessage() for r in caplog.records)
+
+
+# --- home distance and rate limits ----------------------------------------------------------------
+
+
+def test_home_distance_is_geodesic():
+    mexico, canberra = frames.GeodeticPoint(19.4326, -99.1332, 2240.0), frames.GeodeticPoint(-35.2809, 149.1300, 580.0)
+    assert frames.geodesic_distance_m(mexico, canberra) == pytest.approx(13_180e3, abs=10e3)
+    assert frames.geodesic_distance_m(canberra, mexico) == pytest.approx(frames.geodesic_distance_m(mexico, canberra))
+    near = frames.GeodeticPoint(19.4326 + 1e-3, -99.1332, 2240.0)  # 110.6 m north
+    assert frames.geodesic_distance_m(mexico, near) == pytest.approx(110.6, abs=0.2)
+    assert frames.geodesic_distance_m(mexico, mexico) == 0.0
+
+
+def test_preflight_refuses_a_mission_homed_on_another_continent(tmp_path):
+    mission = replace(circle(), home=frames.GeodeticPoint(19.4326, -99.1332, 2240.0))
+
+    async def feed(q):
+        q.put_nowait(heartbeat("GUIDED"))
+        q.put_nowait(HomePosition(-35.2809, 149.1300, 580.0, np.zeros(3)))  # the vehicle is at Canberra
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(sample(1000))
+
+    flight, report = run(fly(mission, ScriptedBackend(), feed, tmp_path))
+    assert report["status"] == "refused"
+    distance_m = float(report["refused"].split("the vehicle's home is ")[1].split(" m")[0])
+    assert distance_m == pytest.approx(13_178e3, abs=10e3)
+
+
+def test_preflight_passes_the_vehicle_rate_limits_to_the_law(tmp_path):
+    from companion.control import DEFAULT_RATE_MAX_FRD_RAD_S
+
+    params = {**ARDU, "ATC_RATE_R_MAX": 180.0, "ATC_RATE_P_MAX": 0.0}  # yaw not stated, pitch 0 = no limit
+
+    async def feed(q):
+        preamble(q)
+
+    flight, report = run(fly(circle(), ScriptedBackend(params), feed, tmp_path))
+    assert flight.pre.rate_max_frd_rad_s == (pytest.approx(np.pi), None, None)
+    assert flight.config.rate_max_frd_rad_s == pytest.approx((np.pi, *DEFAULT_RATE_MAX_FRD_RAD_S[1:]))

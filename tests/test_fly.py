@@ -29,6 +29,22 @@ GUIDED, LOITER = 4, 5
 pytestmark = pytest.mark.slow
 
 
+@pytest.fixture(scope="module", autouse=True)
+def kernels_compiled():
+    """Both sides' kernels compiled into the on-disk cache once, here, so that each simulator and
+    companion process below loads them in about a second instead of compiling for a minute within
+    the time limits of the tests (a cold cache after a change of a numba module)."""
+    from companion import warmup
+    from sim.mavlink import SimConfig
+    from sim.personality import PERSONALITIES
+    from sim.runner import warm_up
+
+    for autopilot in ("ardupilot", "px4"):
+        warm_up(SimConfig(personality=PERSONALITIES[autopilot]))
+    for name in ("paper_circle", "paper_obstacles", "paper_experiment"):
+        warmup.flight_path(load_mission(MISSIONS / f"{name}.yaml"))
+
+
 def read_tlog(path: Path) -> list:
     """(wall time, direction, message) for every packet of a tlog; direction "out" for the
     companion's own (source component 191)."""
@@ -105,8 +121,10 @@ TOLERANCE = {
 
 @pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
 def test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity(tmp_path, name):
+    """Flown in lockstep (the simulator waits for each setpoint before its next frame), so the
+    figures compared with the offline flight do not depend on how busy the machine is."""
     port = free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--param", "GUID_OPTIONS=8",
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--param", "GUID_OPTIONS=8",
                    log_path=tmp_path / "sim.out"):
         rc, report, out = fly(MISSIONS / f"{name}.yaml", f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
     assert report.get("status") == "completed", out[-3000:]
@@ -242,3 +260,130 @@ def test_px4_takeoff_streams_setpoints_before_offboard_then_follows(tmp_path):
     stream = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" and t < t_offboard]
     assert len(stream) >= 10 and t_offboard - stream[0] >= 0.5  # >= 2 Hz for a while before the switch
     assert report["t_velocity_converged_s"] is not None and report["final_speed_m_s"] == pytest.approx(2.0, abs=0.02)
+
+
+# --- nothing compiles in flight -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_the_warm_ups_compile_every_kernel_a_flight_calls(tmp_path, autopilot):
+    """The simulator and the companion in one process (so that one numba registry holds both
+    sides' kernels): after their warm-ups, a flight (take-off, following among obstacles, the
+    end action) compiles no new signature of any kernel."""
+    import asyncio
+
+    from companion import warmup
+    from companion.app import Flight, FlyOptions
+    from sim.personality import PERSONALITIES
+    from sim.mavlink import MavlinkVehicle, SimConfig
+    from sim.runner import Pacing, SimRunner, warm_up
+    from sim.mavlink.transports import parse_url
+
+    mission = load_mission(short_mission(tmp_path, MISSIONS / "paper_obstacles.yaml",
+                                         end="end:\n  time_s: 15\n  action: land"))
+    config = SimConfig(personality=PERSONALITIES[autopilot], param_overrides=(("GUID_OPTIONS", 8.0),))
+    warm_up(config)
+    warmup.flight_path(mission)
+    before = warmup.signatures()
+    assert before["companion.control._tick_kernel"]  # the warm-ups compiled (or loaded) the kernels
+
+    async def both() -> dict:
+        port = free_port()
+        runner = SimRunner(MavlinkVehicle(config), [parse_url(f"udpout:127.0.0.1:{port}")], Pacing(speed=4.0))
+        await runner.start()
+        sim_task = asyncio.create_task(runner.run())
+        try:
+            flight = Flight(mission, FlyOptions(connect=f"udpin:127.0.0.1:{port}", arm=True, takeoff=True,
+                                                log_dir=tmp_path / "logs", status_line=False, handback_timeout_s=0.0))
+            return await asyncio.wait_for(flight.run(), 120)
+        finally:
+            runner.stop()
+            await sim_task
+
+    report = asyncio.run(both())
+    assert report["status"] == "completed" and report["ticks"] > 500, report
+    assert warmup.compiled_since(before, warmup.signatures()) == {}
+
+
+# --- every paper mission in both personalities, taken off by the companion or by a pilot ---------
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+def test_px4_paper_missions_with_arm_and_takeoff(tmp_path, name):
+    port = free_port()
+    # lockstep: the simulated PX4's offboard-loss timer (COM_OF_LOSS_T) runs in simulated time, so
+    # at N times speed a busy machine would read as a lost companion
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--autopilot", "px4",
+                   log_path=tmp_path / "sim.out"):
+        rc, report, out = fly(MISSIONS / f"{name}.yaml", f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff",
+                              "--handback-timeout", "0")
+    assert report.get("status") == "completed", out[-3000:]
+    assert rc == 0 and report["failsafes"] == [] and report["collided"] is False
+    assert report["max_tilt_deg"] < 35.0  # the lean limit (30 deg) and the emulated PX4's overshoot
+
+
+def gcs_command(conn, command: int, *params: float, timeout_s: float = 5.0):
+    """COMMAND_LONG from the ground station; its COMMAND_ACK result, or None (what queued up on the
+    ground station's socket before is read away first)."""
+    while conn.recv_match(blocking=False) is not None:
+        pass
+    p = list(params) + [0.0] * (7 - len(params))
+    conn.mav.command_long_send(conn.target_system, conn.target_component, command, 0, *p)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)
+        if ack is not None and ack.command == command:
+            return ack.result
+    return None
+
+
+def pilot_takes_off(conn, autopilot: str, alt_m: float = 10.0, home_alt_m: float = 2240.0) -> None:
+    """What a pilot does from a ground station: ArduCopter: GUIDED, arm, take off; PX4: arm, take
+    off (AUTO.TAKEOFF, altitude above sea level, NaN: here), then OFFBOARD once up."""
+    nan = float("nan")
+    if autopilot == "ardupilot":
+        assert wait_for(lambda: gcs_command(conn, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                            GUIDED) == 0, 15, poll_s=0.5), "GUIDED refused"
+    armed = wait_for(lambda: gcs_command(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0, 30, poll_s=0.5)
+    assert armed, "the vehicle did not arm"
+    if autopilot == "ardupilot":
+        assert gcs_command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m) == 0
+        return
+    assert gcs_command(conn, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, home_alt_m + alt_m) == 0
+    up = wait_for(lambda: (lambda m: m is not None and m.relative_alt > 0.95 * alt_m * 1000)(
+        conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1)), 60)
+    assert up, "the take-off did not climb"
+    assert wait_for(lambda: gcs_command(conn, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                        6, 0) == 0, 10, poll_s=0.5), "OFFBOARD refused"
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+def test_paper_missions_after_a_pilot_takes_off_by_hand(tmp_path, name, autopilot):
+    mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end="end:\n  time_s: 20\n  action: hold")
+    p_companion, p_gcs = free_port(), free_port()
+    out = tmp_path / "companion.out"
+    extra = ("--param", "GUID_OPTIONS=8") if autopilot == "ardupilot" else ()
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+                   "--lockstep", "--lockstep-link", "0", "--autopilot", autopilot, *extra, log_path=tmp_path / "sim.out"):
+        proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--log-dir",
+                         str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", "--handback-timeout", "0",
+                         log_path=out)
+        try:
+            ground = gcs(p_gcs)
+            assert wait_for(lambda: output_has(out, "-> waiting"), 120), out.read_text()
+            pilot_takes_off(ground, autopilot, alt_m=load_mission(mission).altitude_m)  # to the mission's altitude
+            proc.wait(120)
+        finally:
+            stop(proc)
+    text = out.read_text()
+    report = json.loads((tmp_path / "r.json").read_text())
+    control = "GUIDED" if autopilot == "ardupilot" else "OFFBOARD"
+    assert f"waiting -> follow: armed, airborne, {control}" in text, text[-3000:]
+    assert report["status"] == "completed" and report["failsafes"] == [] and report["collided"] is False, text[-3000:]
+    assert proc.returncode == 0
+    # the companion armed nothing, took off nothing and selected no mode before it engaged
+    packets = read_tlog(only_tlog(tmp_path))
+    commands = [m.command for _, d, m in packets if d == "out" and m.get_type() == "COMMAND_LONG"]
+    assert mavlink.MAV_CMD_COMPONENT_ARM_DISARM not in commands and mavlink.MAV_CMD_NAV_TAKEOFF not in commands
+    assert commands.count(mavlink.MAV_CMD_DO_SET_MODE) == 1  # the end action (hold) only

@@ -1,0 +1,55 @@
+"""The first run of a fresh clone: ``companion demo`` in a new copy of the tree with an empty numba
+cache must complete the first time (the kernels compile before the link opens, on both sides,
+and nothing compiles in flight)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from tests.harness import ROOT
+
+pytestmark = pytest.mark.slow
+
+LIMIT_S = 900.0  # two cold compiles side by side on a small machine, then a 15 s flight
+
+
+def _tree_files() -> list[str]:
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("needs the git checkout (git ls-files) to copy the tree")
+    out = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"], cwd=ROOT,
+                         capture_output=True, check=True).stdout
+    return [f for f in out.decode().split("\0") if f]
+
+
+def test_demo_in_a_fresh_copy_with_an_empty_cache_completes(tmp_path):
+    copy = tmp_path / "flowpilot"
+    for name in _tree_files():
+        src = ROOT / name
+        if src.is_file():
+            (copy / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, copy / name)
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(copy), PYTHONUNBUFFERED="1")
+    out_dir = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "companion.cli", "demo", "--out", str(out_dir)], cwd=copy, env=env,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=LIMIT_S)
+    output = proc.stdout
+    report = json.loads((out_dir / "report.json").read_text()) if (out_dir / "report.json").exists() else {}
+    assert report.get("status") == "completed", output[-4000:]
+    assert proc.returncode == 0
+    assert report["failsafes"] == [] and "FAILSAFE" not in output, output[-4000:]
+    assert report["collided"] is False
+    # it compiled, said so, and did it in the copy (the kernels are filed under the copy's folders)
+    assert "compiling the guidance kernels" in output
+    from numba.core.caching import _CacheLocator
+
+    filed = {p.name for p in cache.iterdir()}
+    for package in ("companion", "sim"):
+        assert _CacheLocator.get_suitable_cache_subpath(str(copy / package / "__init__.py")) in filed, filed
