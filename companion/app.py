@@ -540,6 +540,13 @@ class Flight:
             out.append(f"GPS fix (fix type {st.gps_fix}; 3 is a 3D fix)")
         if st.home is None:
             out.append("home (no HOME_POSITION yet)")
+        if self.options.arm and not st.armed:
+            # the companion is to arm: an autopilot whose own checks fail would refuse (PX4 does
+            # for some seconds after its estimate arrives)
+            if not st.sys_status_seen:
+                out.append("pre-arm checks (no SYS_STATUS yet)")
+            elif st.prearm_ok is False:
+                out.append("pre-arm checks (SYS_STATUS reports them failing; the autopilot's messages say why)")
         return out
 
     async def _wait_ready(self) -> bool:

@@ -131,7 +131,22 @@ class LandedState:
         return self.state in (mavlink.MAV_LANDED_STATE_IN_AIR, mavlink.MAV_LANDED_STATE_TAKEOFF)
 
 
-Event = Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState
+@dataclass(frozen=True)
+class PrearmStatus:
+    """SYS_STATUS's pre-arm check (MAV_SYS_STATUS_PREARM_CHECK): ``ok`` True when the autopilot
+    reports its pre-arm checks passing, False when failing, None when it does not report the
+    bit.  ArduPilot and PX4 both report it; PX4 refuses to arm ("Resolve system health failures
+    first") for some seconds after its estimate arrives, while the bit is clear."""
+
+    ok: bool | None
+
+
+def prearm_status(present: int, health: int) -> PrearmStatus:
+    bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    return PrearmStatus(bool(health & bit) if present & bit else None)
+
+
+Event = Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
 
 
 @dataclass
@@ -434,6 +449,9 @@ class MavlinkSession:
     def _on_EXTENDED_SYS_STATE(self, msg) -> Event:
         return LandedState(msg.landed_state)
 
+    def _on_SYS_STATUS(self, msg) -> Event:
+        return prearm_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_health)
+
     # --- output -------------------------------------------------------------------------------
 
     def _pack(self, msg) -> bytes:
@@ -550,6 +568,8 @@ class VehicleStatus:
     armed: bool = False
     in_air: bool | None = None
     gps_fix: int | None = None  # GPS_RAW_INT's fix type; None before one arrives
+    prearm_ok: bool | None = None  # SYS_STATUS's pre-arm check; None where the autopilot does not report it
+    sys_status_seen: bool = False  # whether a SYS_STATUS arrived (so prearm_ok is known)
     home: HomePosition | None = None
     params: dict = field(default_factory=dict)
     texts: list = field(default_factory=list)
@@ -564,6 +584,8 @@ class VehicleStatus:
             self.heartbeats += 1
         elif isinstance(event, Sample):
             self.last_sample = event
+        elif isinstance(event, PrearmStatus):
+            self.prearm_ok, self.sys_status_seen = event.ok, True
         elif isinstance(event, LandedState):
             self.in_air = event.in_air
         elif isinstance(event, GpsStatus):

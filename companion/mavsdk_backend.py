@@ -154,7 +154,7 @@ from companion.link import parse_url
 from companion.backends import EventQueue, mode_streams
 from companion.mavlink_session import (
     COMPANION_COMPONENT, GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, ParamValue,
-    StatusText, StreamPairer, VehicleStatus, current_mode_heartbeat, firmware_of, mode_name,
+    StatusText, StreamPairer, prearm_status, VehicleStatus, current_mode_heartbeat, firmware_of, mode_name,
 )
 
 log = logging.getLogger(__name__)
@@ -385,6 +385,7 @@ class MavsdkBackend:
         t.subscribe_home(lambda d, _: post(self._on_home, d))
         t.subscribe_status_text(lambda d, _: post(self._emit, StatusText(7 - int(d.type), d.text)))
         self._direct.subscribe_message("HEARTBEAT", lambda m, _: post(self._on_heartbeat, m))
+        self._direct.subscribe_message("SYS_STATUS", lambda m, _: post(self._on_sys_status, m))
         try:
             self._direct.subscribe_message("CURRENT_MODE", lambda m, _: post(self._on_current_mode, m))
         except Exception as e:  # noqa: BLE001 - a MAVSDK without the message: heartbeats only
@@ -505,6 +506,13 @@ class MavsdkBackend:
                        system_status=int(f.get("system_status", 0)), custom_mode=custom, base_mode=base)
         self._last_heartbeat = hb
         self._emit(hb)
+
+    def _on_sys_status(self, msg) -> None:
+        if (msg.system_id, msg.component_id) != self._target:
+            return
+        f = json.loads(msg.fields_json)
+        self._emit(prearm_status(int(f.get("onboard_control_sensors_present", 0)),
+                                 int(f.get("onboard_control_sensors_health", 0))))
 
     def _on_current_mode(self, msg) -> None:
         """PX4's CURRENT_MODE (see :mod:`companion.mavlink_session`): a mode change before the
@@ -639,7 +647,8 @@ class MavsdkBackend:
             rate = max(rate_hz * share, 1.0)
             out = await self._mavsdk_call(lambda cb, s=setter, r=rate: s(r, cb), setter.__name__)
             ok = ok and out is not None and out[0] == TelemetryResult.SUCCESS
-        for message_id, share in mode_streams(self._firmware):  # HEARTBEAT on ArduPilot, CURRENT_MODE on PX4
+        # HEARTBEAT on ArduPilot, CURRENT_MODE on PX4; SYS_STATUS for the pre-arm check
+        for message_id, share in (*mode_streams(self._firmware), (mavlink.MAVLINK_MSG_ID_SYS_STATUS, 0.02)):
             rate = max(rate_hz * share, 1.0)
             ok = await self._command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / rate) and ok
         return ok

@@ -18,7 +18,8 @@ import companion.app as app_module
 from companion import frames, warmup
 from companion.app import Flight, FlyOptions
 from companion.field import Obstacle
-from companion.mavlink_session import GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, Sample, VehicleStatus
+from companion.mavlink_session import (GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, PrearmStatus,
+                                       Sample, VehicleStatus)
 from companion.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -458,6 +459,72 @@ def test_preflight_waits_for_a_piece_that_comes_late(tmp_path, caplog):
     assert "local position" not in waiting[-1] and "home" not in waiting[-1] and "GPS" not in waiting[-1]
     assert any("the vehicle is ready after" in r.getMessage() for r in caplog.records)
 
+
+
+class PrearmBackend(PartialBackend):
+    """Everything a flight needs arrives, but the autopilot reports its pre-arm checks failing
+    (as PX4 does for some seconds after its estimate arrives) until ``late_s``, or for ever."""
+
+    def __init__(self, late_s: float | None = None) -> None:
+        super().__init__("nothing", late_s)
+
+    async def play(self):
+        start = asyncio.get_running_loop().time()
+
+        async def health():
+            while True:
+                late = self.late_s is not None and asyncio.get_running_loop().time() - start >= self.late_s
+                self.queue.put_nowait(PrearmStatus(bool(late)))
+                await asyncio.sleep(0.1)
+
+        task = asyncio.ensure_future(health())
+        try:
+            await super().play()
+        finally:
+            task.cancel()
+
+
+def test_a_companion_that_is_to_arm_waits_for_the_autopilots_pre_arm_checks(tmp_path):
+    backend = PrearmBackend()
+
+    async def feed(q):
+        player = asyncio.ensure_future(backend.play())
+        await asyncio.sleep(1.5)
+        player.cancel()
+
+    flight, report = run(fly(circle(), backend, feed, tmp_path, ready_timeout_s=1.0, arm=True, takeoff=True))
+    assert report["status"] == "refused" and "pre-arm checks" in report["refused"], report
+    for text in READY_CASES.values():  # nothing else is blamed
+        assert text not in report["refused"], report["refused"]
+
+
+def test_pre_arm_checks_do_not_hold_a_companion_that_does_not_arm(tmp_path):
+    backend = PrearmBackend()  # the pilot arms: the autopilot's own checks are the pilot's business
+
+    async def feed(q):
+        player = asyncio.ensure_future(backend.play())
+        await asyncio.sleep(1.5)
+        player.cancel()
+
+    flight, report = run(fly(circle(), backend, feed, tmp_path, ready_timeout_s=1.0))
+    assert report["refused"] is None and flight.config is not None
+
+
+def test_arming_waits_until_the_pre_arm_checks_pass(tmp_path, caplog):
+    backend = PrearmBackend(late_s=2.5)
+
+    async def feed(q):
+        player = asyncio.ensure_future(backend.play())
+        await asyncio.sleep(3.5)
+        player.cancel()
+
+    caplog.set_level("INFO", logger="companion.fly")
+    flight, report = run(fly(circle(), backend, feed, tmp_path, ready_timeout_s=10.0, arm=True, takeoff=True))
+    waiting = [r.getMessage() for r in caplog.records if "still missing" in r.getMessage()]
+    assert waiting and all("pre-arm checks" in m for m in waiting), waiting
+    ready = [r.getMessage() for r in caplog.records if "the vehicle is ready after" in r.getMessage()]
+    assert ready and float(ready[0].split("after ")[1].split(" s")[0]) >= 2.0, ready  # not before the checks pass
+    assert flight.config is not None
 
 # --- home distance and rate limits ----------------------------------------------------------------
 

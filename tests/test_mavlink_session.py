@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import all as mavlink  # ardupilotmega + CURRENT_MODE
 
 from companion.link import Endpoint, LinkError, parse_url
-from companion.mavlink_session import CommandAck, Heartbeat, MavlinkSession, Sample, VehicleStatus
+from companion.mavlink_session import CommandAck, Heartbeat, MavlinkSession, PrearmStatus, Sample, VehicleStatus
 from companion.phases import PHASES, Ev, Failsafe, IllegalTransition, Phase, check_position
 
 
@@ -332,6 +332,26 @@ def test_statustext_errors_are_counted_as_alerts():
     assert status.alerts == 1 and status.last_alert == "Takeoff denied"
 
 
+
+def test_sys_status_pre_arm_bit_is_the_pre_arm_status_where_reported():
+    v = peer()
+    s = MavlinkSession()
+    s.receive(heartbeat(v))
+    bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    gyro = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+
+    def sys_status(present, health):
+        msg = v.sys_status_encode(present, present, health, 0, 12000, 0, 100, 0, 0, 0, 0, 0, 0)
+        return s.receive(packed(v, msg))
+
+    status = VehicleStatus()
+    assert not status.sys_status_seen
+    for present, health, expected in ((bit | gyro, gyro, False), (bit | gyro, bit | gyro, True), (gyro, gyro, None)):
+        events = sys_status(present, health)
+        assert events == [PrearmStatus(expected)]
+        status.apply(events[0])
+        assert status.prearm_ok is expected and status.sys_status_seen
+
 # --- the take-off ends at once on a disarm or an error text ---------------------------------------
 
 
@@ -341,10 +361,11 @@ def _takeoff_flight(tmp_path, trouble):
     import asyncio
 
     from tests.test_app import ScriptedBackend, circle, fly, heartbeat as app_heartbeat, sample
-    from companion.mavlink_session import GpsStatus, HomePosition, LandedState
+    from companion.mavlink_session import GpsStatus, HomePosition, LandedState, PrearmStatus
 
     async def feed(q):
         q.put_nowait(app_heartbeat("STABILIZE", armed=False))
+        q.put_nowait(PrearmStatus(True))
         q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
         q.put_nowait(GpsStatus(3, 12))
         q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
