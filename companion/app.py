@@ -84,6 +84,8 @@ LINK_TIMEOUT_S = 3.0
 MAX_STEP_S = 0.1  # the longest step the law integrates at once (5 periods at 50 Hz; stable for its observer)
 MAX_GAP_S = 1.0  # a longer gap between answered samples restarts the law
 TAKEOFF_TIMEOUT_S = 60.0
+ARM_RETRY_WINDOW_S = 30.0  # an arming refusal is retried this long (PX4 refuses while its checks settle)
+ARM_RETRY_S = 1.0
 END_TIMEOUT_S = 180.0
 READY_TIMEOUT_S = 120.0  # ArduCopter SITL: LOCAL_POSITION_NED after ~41 s; PX4 SIH: attitude after ~34 s
 HANDBACK_TIMEOUT_S = 120.0
@@ -833,6 +835,25 @@ class Flight:
         allowed = {"GUIDED"} if self.pre.firmware == "ardupilot" else {"TAKEOFF", "LOITER", "OFFBOARD"}
         return hb.mode not in allowed or not hb.armed and self.backend.status.in_air
 
+    async def _arm(self) -> bool:
+        """Arm, retrying a refusal every ``ARM_RETRY_S`` for ``ARM_RETRY_WINDOW_S``: an autopilot
+        may refuse while its own checks settle although it reports itself ready (PX4 1.15 says
+        "Resolve system health failures first" for a few seconds after its estimate arrives, and
+        reports no pre-arm state in SYS_STATUS).  False when still refused, or when the take-off
+        was ended meanwhile (the pilot took over, Ctrl-C)."""
+        st = self.backend.status
+        deadline = time.monotonic() + ARM_RETRY_WINDOW_S
+        while True:
+            if await self.backend.arm() or st.armed:
+                return True
+            if time.monotonic() >= deadline or self.phase is not Phase.TAKEOFF:
+                return False
+            log.warning("arming refused (%s): retrying for up to %.0f s more",
+                        getattr(self.backend, "last_refusal", "") or "no reason given", deadline - time.monotonic())
+            await self._wait_for(lambda: st.armed, ARM_RETRY_S, "waiting to arm again")
+            if self.phase is not Phase.TAKEOFF:
+                return False
+
     async def _takeoff(self) -> bool:
         fw = self.pre.firmware
         st = self.backend.status
@@ -846,10 +867,12 @@ class Flight:
                 return False
         self._takeoff_mode_set = True
         log.info("arming")
-        if not st.armed and not await self.backend.arm():
-            reason = next((t for t in reversed(st.texts) if "PreArm" in t or "Arm" in t), "no reason given")
-            self._move(Ev.TAKEOFF_FAILED, f"arming refused: {reason}")
-            self.status_reason = f"arming refused: {reason}"
+        if not st.armed and not await self._arm():
+            if self.phase is Phase.TAKEOFF:
+                reason = next((t for t in reversed(st.texts) if "PreArm" in t or "Arm" in t), "") or \
+                    getattr(self.backend, "last_refusal", "") or "no reason given"
+                self._move(Ev.TAKEOFF_FAILED, f"arming refused: {reason}")
+                self.status_reason = f"arming refused for {ARM_RETRY_WINDOW_S:g} s: {reason}"
             return False
         log.info("taking off to %.1f m", alt)
         alerts_before, seen_armed = st.alerts, [st.armed]

@@ -526,6 +526,56 @@ def test_arming_waits_until_the_pre_arm_checks_pass(tmp_path, caplog):
     assert ready and float(ready[0].split("after ")[1].split(" s")[0]) >= 2.0, ready  # not before the checks pass
     assert flight.config is not None
 
+
+class RefusingArmBackend(ScriptedBackend):
+    """Refuses the first ``refusals`` arm commands (as PX4 while its checks settle), then arms."""
+
+    def __init__(self, refusals: int) -> None:
+        super().__init__()
+        self.refusals, self.arm_calls = refusals, 0
+        self.last_refusal = ""
+
+    async def arm(self):
+        self.arm_calls += 1
+        if self.arm_calls <= self.refusals:
+            self.last_refusal = "command 400 refused (MAV_RESULT 1)"
+            return False
+        self.status.armed = True
+        return True
+
+
+def _arm_and_takeoff(tmp_path, backend):
+    async def feed(q):
+        q.put_nowait(heartbeat("STABILIZE", armed=False))
+        q.put_nowait(PrearmStatus(True))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+        q.put_nowait(sample(1000, up=0.0))
+        for k in range(60):
+            await asyncio.sleep(0.05)
+            q.put_nowait(heartbeat("GUIDED", armed=backend.status.armed))
+
+    return run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
+
+
+def test_an_arming_refusal_is_retried_until_the_autopilot_arms(tmp_path, monkeypatch):
+    monkeypatch.setattr(app_module, "ARM_RETRY_S", 0.2)
+    backend = RefusingArmBackend(refusals=3)
+    flight, report = _arm_and_takeoff(tmp_path, backend)
+    assert backend.arm_calls == 4  # refused three times, armed at the fourth
+    assert report["refused"] is None, report
+
+
+def test_arming_refused_for_the_whole_window_ends_the_takeoff_naming_the_refusal(tmp_path, monkeypatch):
+    monkeypatch.setattr(app_module, "ARM_RETRY_S", 0.2)
+    monkeypatch.setattr(app_module, "ARM_RETRY_WINDOW_S", 1.0)
+    backend = RefusingArmBackend(refusals=1000)
+    flight, report = _arm_and_takeoff(tmp_path, backend)
+    assert report["phase"] == "aborted" and "arming refused" in report["refused"], report
+    assert "MAV_RESULT 1" in report["refused"]
+    assert 4 <= backend.arm_calls <= 8  # about one a 0.2 s for 1 s, not a tight loop
+
 # --- home distance and rate limits ----------------------------------------------------------------
 
 
