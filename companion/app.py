@@ -892,9 +892,12 @@ class Flight:
                 return f"the autopilot reported: {st.last_alert}"
             return None
 
+        # the climb is measured from where the vehicle stood: PX4's local z at rest is not home's
+        # (it drifts by a metre or two while the vehicle waits), and the autopilot climbs from there
+        ground_up_m = self._state(st.last_sample).pos_enu_m[2] if st.last_sample is not None else 0.0
         reached = await self._wait_for(
             lambda: takeoff_failed() is not None or (
-                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] > 0.95 * alt),
+                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] - ground_up_m > 0.9 * alt),
             TAKEOFF_TIMEOUT_S, "taking off")
         if self.phase is not Phase.TAKEOFF:
             return False

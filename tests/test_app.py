@@ -576,6 +576,32 @@ def test_arming_refused_for_the_whole_window_ends_the_takeoff_naming_the_refusal
     assert "MAV_RESULT 1" in report["refused"]
     assert 4 <= backend.arm_calls <= 8  # about one a 0.2 s for 1 s, not a tight loop
 
+
+def test_the_takeoff_climb_is_measured_from_where_the_vehicle_stood(tmp_path, caplog):
+    """PX4's local z at rest drifts from home's (+1.2 m here): the take-off to 10 m ends when the
+    vehicle has climbed 10 m from the ground, at 8.8 m above home's z."""
+    backend = RefusingArmBackend(refusals=0)
+
+    async def feed(q):
+        q.put_nowait(heartbeat("STABILIZE", armed=False))
+        q.put_nowait(PrearmStatus(True))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+        q.put_nowait(sample(1000, up=-1.2))
+        for k in range(1, 80):
+            await asyncio.sleep(0.02)
+            if k % 5 == 0:
+                q.put_nowait(heartbeat("GUIDED", armed=backend.status.armed))
+            if backend.status.armed:
+                q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_IN_AIR))
+            q.put_nowait(sample(1000 + 20 * k, up=min(8.8, -1.2 + 0.25 * k) if backend.status.armed else -1.2))
+
+    caplog.set_level("INFO", logger="companion.fly")
+    run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
+    moves = [r.getMessage() for r in caplog.records if "takeoff ->" in r.getMessage()]
+    assert moves and moves[0].startswith("takeoff -> follow"), moves
+
 # --- home distance and rate limits ----------------------------------------------------------------
 
 
