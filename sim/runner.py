@@ -37,12 +37,11 @@ import math
 import signal
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Callable
 
-from dataclasses import replace
-
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sim.mavlink import MavlinkVehicle, SimConfig
@@ -323,63 +322,99 @@ class SimRunner:
             log.info("%s", line)
 
 
+class _WarmUpClient:
+    """The few MAVLink messages the warm-up sends, packed with pymavlink alone (the simulator
+    stands without the companion's MAVLink edge)."""
+
+    def __init__(self, target_system: int, px4: bool) -> None:
+        self.mav = M.MAVLink(None, srcSystem=255, srcComponent=M.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self.target, self.px4 = (target_system, M.MAV_COMP_ID_AUTOPILOT1), px4
+
+    def _pack(self, msg) -> bytes:
+        data = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+    def command(self, command: int, *params: float) -> bytes:
+        p = list(params) + [0.0] * (7 - len(params))
+        return self._pack(self.mav.command_long_encode(*self.target, command, 0, *p))
+
+    def set_mode(self, name: str) -> bytes:
+        if self.px4:
+            return self.command(M.MAV_CMD_DO_SET_MODE, *mavutil.px4_map[name])
+        number = {v: k for k, v in mavutil.mode_mapping_acm.items()}[name]
+        return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number)
+
+    def heartbeat(self) -> bytes:
+        return self._pack(self.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                    M.MAV_STATE_ACTIVE))
+
+    def hold(self, time_ms: int) -> bytes:
+        ignore = 0b110111000111  # velocity only (zero), no position, acceleration or yaw
+        return self._pack(self.mav.set_position_target_local_ned_encode(
+            time_ms, *self.target, M.MAV_FRAME_LOCAL_NED, ignore, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def attitude(self, time_ms: int, quat, rates, thrust: float, type_mask: int) -> bytes:
+        return self._pack(self.mav.set_attitude_target_encode(time_ms, *self.target, type_mask, list(quat), *rates,
+                                                               thrust))
+
+
 def warm_up(config: SimConfig) -> int:
     """Compile ahead: fly a throwaway vehicle built from ``config`` (same personality, parameters,
     wind and noise) in memory, as a companion and a pilot would: telemetry at 50 Hz, arming,
-    take-off, the zero-velocity stream, GUIDED/OFFBOARD, attitude setpoints with body rates, hold,
-    return and land.  Nothing goes on any real link.  Returns the frames simulated."""
-    from companion.mavlink_session import MavlinkSession
-
-    sim = MavlinkVehicle(replace(config, lockstep_link=None))
-    link = sim.add_link("warm-up", datagram=True)
-    client = MavlinkSession()
+    take-off, the zero-velocity stream, GUIDED/OFFBOARD, attitude setpoints with and without body
+    rates, hold, return and land.  Nothing goes on any real link.  Returns the frames simulated."""
+    endpoint = MavlinkVehicle(replace(config, lockstep_link=None))
+    link = endpoint.add_link("warm-up", datagram=True)
     px4 = config.personality.name == "px4"
+    client = _WarmUpClient(endpoint.sysid, px4)
     frames = 0
 
     def exchange(data: bytes | None = None) -> None:
         if data is not None:
-            sim.receive(link, data)
-        for chunk in sim.data_to_send(link):
-            client.receive(chunk)
-        client.take_raw()
+            endpoint.receive(link, data)
+        for _ in endpoint.data_to_send(link):
+            pass  # what the vehicle answers is not needed: only that it ran
 
     def time_ms() -> int:
-        return int(sim.vehicle.time_s * 1000.0)
+        return int(endpoint.vehicle.time_s * 1000.0) & 0xFFFFFFFF
 
     def fly(seconds: float, each_frame: Callable[[int], bytes | None] = lambda k: None) -> None:
         nonlocal frames
         for k in range(max(1, int(round(seconds / 0.02)))):
-            sim.step_frame()
+            endpoint.step_frame()
             frames += 1
             exchange(each_frame(k))
             if frames % 50 == 0:
-                exchange(client.encode_heartbeat())
+                exchange(client.heartbeat())
 
+    exchange(client.heartbeat())
     fly(0.1)
-    if client.target_system is None:
-        return frames
     for mid in (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_HEARTBEAT,
                 M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_SYS_STATUS,
                 M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_ATTITUDE_TARGET):
-        exchange(client.encode_message_interval(mid, 50.0))
-    exchange(client.encode_request_message(M.MAVLINK_MSG_ID_HOME_POSITION))
+        exchange(client.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / 50.0))
+    exchange(client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION))
     fly(config.gps_fix_delay_s + 1.0)  # the GPS fix: the vehicle can arm
     if not px4:
-        exchange(client.encode_set_mode("GUIDED"))
-    exchange(client.encode_arm(True))
-    exchange(client.encode_takeoff(config.home.alt_m + 10.0 if px4 else 10.0))
+        exchange(client.set_mode("GUIDED"))
+    exchange(client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0))
+    nan = float("nan")
+    exchange(client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan if px4 else 0, nan if px4 else 0,
+                            config.home.alt_m + 10.0 if px4 else 10.0))
     fly(10.0)
-    fly(1.0, lambda k: client.encode_position_hold_velocity(time_ms()))
-    exchange(client.encode_set_mode("OFFBOARD" if px4 else "GUIDED"))
+    fly(1.0, lambda k: client.hold(time_ms()))
+    exchange(client.set_mode("OFFBOARD" if px4 else "GUIDED"))
 
     def setpoint(k: int) -> bytes:
         roll = 0.1 * math.sin(0.2 * k)
         quat = (math.cos(roll / 2.0), math.sin(roll / 2.0), 0.0, 0.0)
-        return client.encode_attitude_target(time_ms(), quat, (0.02 * math.cos(0.2 * k), 0.01, -0.01), 0.5)
+        mask = 0 if k % 2 else 0b111  # with body rates and without: each path the setpoint takes
+        return client.attitude(time_ms(), quat, (0.02 * math.cos(0.2 * k), 0.01, -0.01), 0.5, mask)
 
     fly(2.0, setpoint)
     for mode, seconds in (("LOITER", 1.0), ("RTL", 2.0), ("LAND", 3.0)):
-        exchange(client.encode_set_mode(mode))
+        exchange(client.set_mode(mode))
         fly(seconds)
     return frames
 
