@@ -7,7 +7,7 @@ rows with their times, :func:`sim.calibration.replay`) through the emulation bef
 (``AttitudeControllerParams.legacy()`` on the IRIS airframe, the one controller both
 personalities flew) and after it (``arducopter()`` on the IRIS, ``px4()`` on SIH's airframe), and
 prints each response metric beside the recorded one: metric, before, after, reference.  Also the
-RMS of the attitude difference over each whole recording.  Definitions: ``sim.calibration``.
+RMS of the attitude difference over each whole recording.  Definitions: ``sim.autopilot.calibration``.
 
 The recordings are read from ``../shared/reference-flights`` (or ``--reference-dir``); where they
 are absent the section is skipped.  ``run()`` gives the same figures to ``bench/run.py``.
@@ -23,12 +23,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from sim.attitude import AttitudeControllerParams  # noqa: E402
-from sim.calibration import (  # noqa: E402
+from sim.autopilot.attitude import AttitudeControllerParams  # noqa: E402
+from sim.autopilot.calibration import (  # noqa: E402
     Emulation, attitude_difference_deg, hold_acceleration, load_recording, replay, step_metrics, sweep_metrics,
     thrust_metrics,
 )
-from sim.params import QuadParams  # noqa: E402
+from sim.physics.params import QuadParams  # noqa: E402
 
 DEFAULT_DIR = ROOT.parent / "shared" / "reference-flights"
 

@@ -19,9 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from companion.field import FieldOptions  # noqa: E402
+from companion.core.field import FieldOptions  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
-from companion.simulate import SimulationSetup, simulate  # noqa: E402
+from companion.app.simulate import SimulationSetup, simulate  # noqa: E402
 
 FIELDS = {"published": FieldOptions.published(), "default": None}
 

@@ -12,10 +12,10 @@ import time
 
 import numpy as np
 
-from companion.frames import quat_from_euler
-from sim.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget, attitude_control_step
-from sim.params import QuadParams
-from sim.plant import PlantState, RotorCommand, WrenchCommand, step
+from companion.core.frames import quat_from_euler
+from sim.autopilot.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget, attitude_control_step
+from sim.physics.params import QuadParams
+from sim.physics.plant import PlantState, RotorCommand, WrenchCommand, step
 
 DT = 0.0025
 

@@ -5,7 +5,7 @@
 Keys
 ----
 ``tick_us``              median wall time of one control tick (field + its three derivatives +
-                         the law, ``companion.control.control_step``) by obstacle count "0", "3",
+                         the law, ``companion.core.control.control_step``) by obstacle count "0", "3",
                          "10", "100", microseconds.
 ``realtime_factor``      simulated seconds per wall second of ``companion simulate`` on
                          paper_circle, by fidelity ("paper", "autopilot").
@@ -35,10 +35,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from companion.control import ControllerConfig, LawState, VehicleState, control_step  # noqa: E402
-from companion.field import CirclePath, FieldOptions, Obstacle, VelocityField  # noqa: E402
+from companion.core.control import ControllerConfig, LawState, VehicleState, control_step  # noqa: E402
+from companion.core.field import CirclePath, FieldOptions, Obstacle, VelocityField  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
-from companion.simulate import SimulationSetup, simulate  # noqa: E402
+from companion.app.simulate import SimulationSetup, simulate  # noqa: E402
 
 
 def _baseline_us(repeats: int = 31) -> float:

@@ -1,5 +1,5 @@
 """flowpilot companion: velocity-field guidance and nested-saturation tracking for quadrotors."""
 
-from companion import _compiled_cache  # noqa: F401  (sets numba's cache directory first)
+from flowpilot import compiled as _compiled_cache  # noqa: F401  (sets numba's cache directory first)
 
 __version__ = "0.1.0"

@@ -1,3 +1,3 @@
 """flowpilot simulator: a quadrotor plant and an emulated autopilot."""
 
-from companion import _compiled_cache  # noqa: F401  (sets numba's cache directory first)
+from flowpilot import compiled as _compiled_cache  # noqa: F401  (sets numba's cache directory first)

@@ -46,7 +46,7 @@ import logging
 import math
 import sys
 
-from companion.frames import GeodeticPoint
+from companion.core.frames import GeodeticPoint
 
 LOCKSTEP_HELP = (
     "advance simulated time one frame (20 ms, or 10 ms when a link wants > 50 Hz telemetry) at a time: "
@@ -141,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import time
 
-    from sim.environment import SensorNoise, Wind
-    from sim.personality import PERSONALITIES
+    from sim.physics.environment import SensorNoise, Wind
+    from sim.autopilot.personality import PERSONALITIES
     from sim.mavlink import MavlinkVehicle, SimConfig
     from sim.runner import Pacing, run_forever, warm_up
     from sim.mavlink.transports import parse_url
@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         log.error("%s", exc)
         return 2
 
-    from companion.warmup import run_with_notice
+    from flowpilot.compiled import run_with_notice
 
     run_with_notice(lambda: warm_up(config), "compiling the simulator's kernels (first run after install/update, "
                     "about a minute)...", log)

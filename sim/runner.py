@@ -45,7 +45,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sim.mavlink import MavlinkVehicle, SimConfig
-from companion.statemachine import TransitionTable
+from flowpilot.statemachine import TransitionTable
 from sim.mavlink.transports import LinkUrl, Transport, make_transport
 
 log = logging.getLogger(__name__)

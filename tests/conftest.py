@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from companion.mission import Mission, load_mission
-from companion.simulate import SimulationResult, SimulationSetup, simulate
+from companion.app.simulate import SimulationResult, SimulationSetup, simulate
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 

@@ -52,9 +52,9 @@ def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
 
 
 def companion(*args: str, log_path: Path | None = None) -> subprocess.Popen:
-    """``python -m companion.cli ARGS`` started (not waited for)."""
+    """``python -m companion.app.cli ARGS`` started (not waited for)."""
     out = open(log_path, "w") if log_path else subprocess.PIPE
-    return subprocess.Popen([PYTHON, "-m", "companion.cli", *args], cwd=ROOT, env=_env(), stdout=out, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen([PYTHON, "-m", "companion.app.cli", *args], cwd=ROOT, env=_env(), stdout=out, stderr=subprocess.STDOUT, text=True)
 
 
 def fly(mission: Path | str, connect: str, tmp: Path, *extra: str, timeout_s: float = 240.0) -> tuple[int, dict, str]:

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.flightlog import read_flight_log
+from companion.app.flightlog import read_flight_log
 from companion.mission import Mission
 from tests.harness import ROOT, fly, free_port
 

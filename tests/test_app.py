@@ -1,4 +1,4 @@
-"""The Flight of companion/app.py against a scripted backend: preflight refusals and failsafes.
+"""The Flight of companion/app/flight.py against a scripted backend: preflight refusals and failsafes.
 
 The backend here is a stand-in for this one module's unit tests (the end-to-end flights against
 the simulator over UDP are in test_fly.py): it replays vehicle events and records what the
@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-import companion.app as app_module
-from companion import frames, warmup
-from companion.app import Flight, FlyOptions
-from companion.field import Obstacle
-from companion.mavlink_session import (GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, PrearmStatus,
+import companion.app.flight as app_module
+from companion.core import frames
+from companion.app import warmup
+from companion.app.flight import Flight, FlyOptions
+from companion.core.field import Obstacle
+from companion.mavlink.session import (GpsStatus, Heartbeat, HomePosition, LandedState, LinkCounters, PrearmStatus,
                                        Sample, VehicleStatus)
 from companion.mission import load_mission
 
@@ -630,7 +631,7 @@ def test_preflight_refuses_a_mission_homed_on_another_continent(tmp_path):
 
 
 def test_preflight_passes_the_vehicle_rate_limits_to_the_law(tmp_path):
-    from companion.control import DEFAULT_RATE_MAX_FRD_RAD_S
+    from companion.core.control import DEFAULT_RATE_MAX_FRD_RAD_S
 
     params = {**ARDU, "ATC_RATE_R_MAX": 180.0, "ATC_RATE_P_MAX": 0.0}  # yaw not stated, pitch 0 = no limit
 

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from companion.frames import euler_from_quat, quat_from_euler, rotation_from_quat, tilt_rad
-from sim.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget, attitude_control_step
-from sim.attitude import fly as fly_cycles
-from sim.params import QuadParams
-from sim.plant import PlantState, acceleration, step, wrench_for_rotor_speeds
+from companion.core.frames import euler_from_quat, quat_from_euler, rotation_from_quat, tilt_rad
+from sim.autopilot.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget, attitude_control_step
+from sim.autopilot.attitude import fly as fly_cycles
+from sim.physics.params import QuadParams
+from sim.physics.plant import PlantState, acceleration, step, wrench_for_rotor_speeds
 
 IRIS = QuadParams()
 PAPER = QuadParams.paper()

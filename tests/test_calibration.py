@@ -20,12 +20,12 @@ from pathlib import Path
 
 import pytest
 
-from sim.attitude import AttitudeControllerParams
-from sim.calibration import (
+from sim.autopilot.attitude import AttitudeControllerParams
+from sim.autopilot.calibration import (
     Emulation, attitude_difference_deg, load_recording, phase_bounds, replay, step_metrics, sweep_metrics,
     thrust_metrics,
 )
-from sim.params import QuadParams
+from sim.physics.params import QuadParams
 
 DATA = Path(__file__).resolve().parent / "data"
 SHARED = Path(__file__).resolve().parent.parent.parent / "shared" / "reference-flights"

@@ -1,4 +1,4 @@
-"""The nested-saturation law (companion.control): bounds and flags of the saturators, the poles of
+"""The nested-saturation law (companion.core.control): bounds and flags of the saturators, the poles of
 the unsaturated loop, the torque output against the exact rigid body, the attitude output's rates
 and lean limit, thrust normalisation, and the disturbance observer."""
 
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from companion import frames
-from companion.control import (
+from companion.core import frames
+from companion.core.control import (
     G_M_S2,
     ControllerConfig,
     LawState,
@@ -25,10 +25,10 @@ from companion.control import (
     pack_config,
     tilt_and_rate,
 )
-from companion.field import CirclePath, FieldOptions, Obstacle, VelocityField
+from companion.core.field import CirclePath, FieldOptions, Obstacle, VelocityField
 from conftest import shipped_mission
-from sim.params import QuadParams
-from sim.plant import PlantState, WrenchCommand, acceleration, step_many
+from sim.physics.params import QuadParams
+from sim.physics.plant import PlantState, WrenchCommand, acceleration, step_many
 
 PAPER_QUAD = QuadParams.paper()
 DT = 0.02  # s, the missions' 50 Hz control rate
@@ -245,7 +245,7 @@ def tilt_accel_of_body(plant: PlantState, ang_acc_frd: np.ndarray) -> np.ndarray
 
 
 def test_torque_output_gives_the_rigid_body_exactly_the_laws_tilt_acceleration():
-    """Through sim.plant's exact dynamics (eqs. 1-6, Coriolis included): the body's tilt
+    """Through sim.physics.plant's exact dynamics (eqs. 1-6, Coriolis included): the body's tilt
     acceleration is the law's u, its horizontal acceleration is g t (the chain of eqs. 11-12 holds
     exactly at any tilt and heading), its vertical acceleration is the PD law (8), and the yaw
     acceleration about the thrust axis is the PD law (7).  (Without the vehicle's angular-

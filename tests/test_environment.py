@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from companion.frames import quat_from_euler
-from sim.environment import Battery, BatteryState, SensorNoise, Wind, battery_step, measure
-from sim.params import QuadParams
-from sim.plant import PlantState, RotorCommand, step
+from companion.core.frames import quat_from_euler
+from sim.physics.environment import Battery, BatteryState, SensorNoise, Wind, battery_step, measure
+from sim.physics.params import QuadParams
+from sim.physics.plant import PlantState, RotorCommand, step
 
 IRIS = QuadParams()
 

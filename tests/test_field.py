@@ -1,4 +1,4 @@
-"""The velocity field (companion.field): derivatives along the motion against finite differences,
+"""The velocity field (companion.core.field): derivatives along the motion against finite differences,
 the wall condition, the one-sided jet at the path's kink, and finite values at every singular place.
 
 Derivative check
@@ -23,9 +23,9 @@ import math
 import numpy as np
 import pytest
 
-from companion import field as field_mod
-from companion import jets
-from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from companion.core import field as field_mod
+from companion.core import jets
+from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
 from tests.numerics import fd_weights
 from conftest import shipped_mission
 

@@ -38,7 +38,7 @@ def test_demo_in_a_fresh_copy_with_an_empty_cache_completes(tmp_path):
     cache.mkdir()
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(copy), PYTHONUNBUFFERED="1")
     out_dir = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "companion.cli", "demo", "--out", str(out_dir)], cwd=copy, env=env,
+    proc = subprocess.run([sys.executable, "-m", "companion.app.cli", "demo", "--out", str(out_dir)], cwd=copy, env=env,
                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=LIMIT_S)
     output = proc.stdout
     report = json.loads((out_dir / "report.json").read_text()) if (out_dir / "report.json").exists() else {}

@@ -1,4 +1,4 @@
-"""The flight log (companion.flightlog) and the report's figures of merit (companion.report).
+"""The flight log (companion.app.flightlog) and the report's figures of merit (companion.mission.report).
 
 A log written and read back is what was written, also after a crash mid-row; the report's
 definitions hold on synthetic series whose answers are known by construction."""
@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.flightlog import COLUMNS, MAGIC, FlightLogWriter, columns_from_rows, read_flight_log
-from companion.report import Status, first_time_below, flight_report, settled_time
+from companion.app.flightlog import COLUMNS, MAGIC, FlightLogWriter, columns_from_rows, read_flight_log
+from companion.mission.report import Status, first_time_below, flight_report, settled_time
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -116,7 +116,7 @@ def test_a_writer_killed_with_sigkill_leaves_a_readable_log(tmp_path):
     child = textwrap.dedent(f"""
         import sys, time
         sys.path.insert(0, {str(REPO)!r})
-        from companion.flightlog import COLUMNS, FlightLogWriter
+        from companion.app.flightlog import COLUMNS, FlightLogWriter
         w = FlightLogWriter({str(path)!r}, {{"mission": "crash"}}, flush_period_s=0.2)
         i = 0
         while True:

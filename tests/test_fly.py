@@ -18,9 +18,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.flightlog import read_flight_log
+from companion.app.flightlog import read_flight_log
 from companion.mission import load_mission
-from companion.simulate import SimulationSetup, simulate
+from companion.app.simulate import SimulationSetup, simulate
 from tests.harness import ROOT, companion, fly, free_port, short_mission, simulator, stop, wait_for
 
 MISSIONS = ROOT / "missions"
@@ -34,9 +34,9 @@ def kernels_compiled():
     """Both sides' kernels compiled into the on-disk cache once, here, so that each simulator and
     companion process below loads them in about a second instead of compiling for a minute within
     the time limits of the tests (a cold cache after a change of a numba module)."""
-    from companion import warmup
+    from companion.app import warmup
     from sim.mavlink import SimConfig
-    from sim.personality import PERSONALITIES
+    from sim.autopilot.personality import PERSONALITIES
     from sim.runner import warm_up
 
     for autopilot in ("ardupilot", "px4"):
@@ -272,9 +272,9 @@ def test_the_warm_ups_compile_every_kernel_a_flight_calls(tmp_path, autopilot):
     end action) compiles no new signature of any kernel."""
     import asyncio
 
-    from companion import warmup
-    from companion.app import Flight, FlyOptions
-    from sim.personality import PERSONALITIES
+    from companion.app import warmup
+    from companion.app.flight import Flight, FlyOptions
+    from sim.autopilot.personality import PERSONALITIES
     from sim.mavlink import MavlinkVehicle, SimConfig
     from sim.runner import Pacing, SimRunner, warm_up
     from sim.mavlink.transports import parse_url
@@ -285,7 +285,7 @@ def test_the_warm_ups_compile_every_kernel_a_flight_calls(tmp_path, autopilot):
     warm_up(config)
     warmup.flight_path(mission)
     before = warmup.signatures()
-    assert before["companion.control._tick_kernel"]  # the warm-ups compiled (or loaded) the kernels
+    assert before["companion.core.control._tick_kernel"]  # the warm-ups compiled (or loaded) the kernels
 
     async def both() -> dict:
         port = free_port()

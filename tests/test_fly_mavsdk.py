@@ -28,9 +28,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.frames import quat_from_euler
-from companion.mavlink_session import Sample
-from companion.mavsdk_backend import ADMIT_MAX_AGE_S, MavsdkBackend, _Reencoder, mavsdk_url
+from companion.core.frames import quat_from_euler
+from companion.mavlink.session import Sample
+from companion.mavlink.mavsdk_backend import ADMIT_MAX_AGE_S, MavsdkBackend, _Reencoder, mavsdk_url
 from tests.harness import ROOT, companion, free_port, short_mission, simulator, stop, wait_for
 
 SPEED = 5.0

@@ -1,4 +1,4 @@
-"""Frames (companion.frames): every conversion against its inverse on random inputs, and against
+"""Frames (companion.core.frames): every conversion against its inverse on random inputs, and against
 an independent statement of what it means (a named direction, a rotation's action on a vector)."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from companion import frames
-from companion.frames import GeodeticPoint
+from companion.core import frames
+from companion.core.frames import GeodeticPoint
 
 
 

@@ -1,4 +1,4 @@
-"""Taylor-jet arithmetic (companion.jets): every operation gives the Taylor coefficients of the
+"""Taylor-jet arithmetic (companion.core.jets): every operation gives the Taylor coefficients of the
 function of time it stands for, whatever the jet's length.
 
 Two independent references: closed forms (exponentials, tanh of the identity, rotating vectors),
@@ -12,7 +12,7 @@ import zlib
 import numpy as np
 import pytest
 
-from companion import jets
+from companion.core import jets
 from tests.numerics import fd_weights
 
 ORDER = 7  # jet length used below (value + 6 derivatives)

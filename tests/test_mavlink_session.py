@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import all as mavlink  # ardupilotmega + CURRENT_MODE
 
-from companion.link import Endpoint, LinkError, parse_url
-from companion.mavlink_session import CommandAck, Heartbeat, MavlinkSession, PrearmStatus, Sample, VehicleStatus
-from companion.phases import PHASES, Ev, Failsafe, IllegalTransition, Phase, check_position
+from companion.mavlink.link import Endpoint, LinkError, parse_url
+from companion.mavlink.session import CommandAck, Heartbeat, MavlinkSession, PrearmStatus, Sample, VehicleStatus
+from companion.app.phases import PHASES, Ev, Failsafe, IllegalTransition, Phase, check_position
 
 
 def peer(system: int = 1, component: int = 1) -> mavlink.MAVLink:
@@ -361,7 +361,7 @@ def _takeoff_flight(tmp_path, trouble):
     import asyncio
 
     from tests.test_app import ScriptedBackend, circle, fly, heartbeat as app_heartbeat, sample
-    from companion.mavlink_session import GpsStatus, HomePosition, LandedState, PrearmStatus
+    from companion.mavlink.session import GpsStatus, HomePosition, LandedState, PrearmStatus
 
     async def feed(q):
         q.put_nowait(app_heartbeat("STABILIZE", armed=False))
@@ -390,7 +390,7 @@ def test_a_disarm_during_the_takeoff_ends_it_at_once(tmp_path):
 
 
 def test_an_error_text_during_the_takeoff_ends_it_at_once(tmp_path):
-    from companion.mavlink_session import StatusText
+    from companion.mavlink.session import StatusText
 
     flight, report = _takeoff_flight(tmp_path, [StatusText(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied, disarm and re-try")])
     assert "Takeoff denied, disarm and re-try" in report["refused"]

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.control import G_M_S2, HoldGains, ReferenceLimits, SaturationGains
-from companion.field import CirclePath, FieldOptions, LinePath, Obstacle
-from companion.frames import GeodeticPoint, enu_from_ned, ned_from_geodetic
+from companion.core.control import G_M_S2, HoldGains, ReferenceLimits, SaturationGains
+from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
+from companion.core.frames import GeodeticPoint, enu_from_ned, ned_from_geodetic
 from companion.mission import MissionError, MissionProblem, load_mission, load_obstacles
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.frames import euler_from_quat, quat_from_euler, rotation_from_quat
-from sim.params import QuadParams
-from sim.plant import (
+from companion.core.frames import euler_from_quat, quat_from_euler, rotation_from_quat
+from sim.physics.params import QuadParams
+from sim.physics.plant import (
     PlantState,
     RotorCommand,
     WrenchCommand,

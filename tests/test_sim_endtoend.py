@@ -16,8 +16,8 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from companion.frames import quat_from_euler
-from sim.params import QuadParams
+from companion.core.frames import quat_from_euler
+from sim.physics.params import QuadParams
 from sim_support import M, PY, REPO, LockstepPeer, SimProcess, free_port, latest, wait_for
 
 pytestmark = pytest.mark.slow

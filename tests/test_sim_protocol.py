@@ -9,9 +9,9 @@ import struct
 
 import pytest
 
-from companion.frames import GeodeticPoint, geodetic_from_ned, quat_from_euler
-from sim.mavparams import ParamType, decode_value, encode_value, parse_param_file
-from sim.personality import PX4, px4_mode
+from companion.core.frames import GeodeticPoint, geodetic_from_ned, quat_from_euler
+from sim.autopilot.mavparams import ParamType, decode_value, encode_value, parse_param_file
+from sim.autopilot.personality import PX4, px4_mode
 from sim.mavlink import MavlinkVehicle, SimConfig
 from sim_support import M, MemClient, run_frames
 

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from companion.frames import GeodeticPoint, euler_from_quat, quat_from_euler
-from sim.fence import FenceCircle, FenceZones
-from sim.params import QuadParams
-from sim.personality import ARDUPILOT, PX4, Behaviour
-from companion.statemachine import IllegalTransition
-from sim.vehicle import (
+from companion.core.frames import GeodeticPoint, euler_from_quat, quat_from_euler
+from sim.autopilot.fence import FenceCircle, FenceZones
+from sim.physics.params import QuadParams
+from sim.autopilot.personality import ARDUPILOT, PX4, Behaviour
+from flowpilot.statemachine import IllegalTransition
+from sim.autopilot.vehicle import (
     PHASES, AttitudeSetpoint, LandedState, Phase, PhaseEvent, PvaSetpoint, Result, StatusText, Vehicle,
 )
 
@@ -276,7 +276,7 @@ def test_steady_steps_run_as_one_compiled_call_give_the_same_flight_bit_for_bit(
 
 
 def test_loiter_holds_position_and_alt_hold_holds_altitude_in_a_steady_wind():
-    from sim.environment import Wind
+    from sim.physics.environment import Wind
 
     table = ARDUPILOT.default_params()
     v = Vehicle(ARDUPILOT, ARDUPILOT.settings(table, IRIS), HOME, gps_fix_delay_s=1.0,
@@ -315,7 +315,7 @@ def test_battery_drains_in_flight_and_a_terminated_vehicle_falls_to_the_ground_n
 
 
 def test_user_takeoff_in_loiter_and_rc_override_sticks_fly_it():
-    from sim.vehicle import PilotSticks
+    from sim.autopilot.vehicle import PilotSticks
 
     v = make()
     run(v, 1.5)

@@ -1,4 +1,4 @@
-"""Offline flights of the shipped missions (companion.simulate): the paper's figures reproduced,
+"""Offline flights of the shipped missions (companion.app.simulate): the paper's figures reproduced,
 the stagnation hazard of the published field and how the default field avoids it, and the
 ``companion`` command end to end.
 
@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.control import DEFAULT_RATE_MAX_FRD_RAD_S
-from companion.field import FieldOptions, LinePath, Obstacle
-from companion.flightlog import read_flight_log
+from companion.core.control import DEFAULT_RATE_MAX_FRD_RAD_S
+from companion.core.field import FieldOptions, LinePath, Obstacle
+from companion.app.flightlog import read_flight_log
 from companion.mission import EndCondition, Mission
 from conftest import shipped_mission
 
@@ -232,7 +232,7 @@ def test_observer_keeps_the_autopilot_flight_on_the_circle_in_a_steady_wind(flig
 
 
 def companion(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "companion.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=240)
+    return subprocess.run([sys.executable, "-m", "companion.app.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=240)
 
 
 REPORT_KEYS = {

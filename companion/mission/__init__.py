@@ -9,7 +9,7 @@ a bare ``KeyError``/``TypeError`` or a YAML traceback.
 Frames and units
 ----------------
 Positions are local ENU metres relative to the home point (x east, y north), or geodetic WGS-84
-latitude/longitude converted to local ENU through the home point (:mod:`companion.frames`).
+latitude/longitude converted to local ENU through the home point (:mod:`companion.core.frames`).
 Altitudes are metres above home.  Headings and yaw are MAVLink's: degrees clockwise from north.
 
 Mission file

@@ -17,9 +17,9 @@ from typing import Any, Sequence
 
 from yaml.nodes import ScalarNode
 
-from companion.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
-from companion.field import CirclePath, FieldOptions, LinePath, Obstacle
-from companion.frames import GeodeticPoint, heading_enu_from_yaw_ned
+from companion.core.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
+from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
+from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.checks import _Read, _check_mission, _check_overlaps
 from companion.mission.errors import MissionError, MissionProblem
 from companion.mission.model import DEFAULT_OBSERVER_BANDWIDTH_RAD_S, EndCondition, Fence, Limits, Mission

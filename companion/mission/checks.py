@@ -16,8 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
-from companion.control import G_M_S2
-from companion.field import CirclePath, LinePath, Obstacle
+from companion.core.control import G_M_S2
+from companion.core.field import CirclePath, LinePath, Obstacle
 from companion.mission.model import Mission
 from companion.mission.placement import _Placed
 from companion.mission.schema import _ANGLE_MAX_DEG

@@ -2,8 +2,8 @@
 
 :class:`Mission` holds what to fly (path, obstacles, start, altitude, heading), how (field, gains,
 vehicle model, control rate), within what (:class:`Limits`, :class:`Fence`) and until when
-(:class:`EndCondition`); its methods build the :class:`~companion.field.VelocityField` and the
-:class:`~companion.control.ControllerConfig` for it.  Positions are local ENU metres relative to
+(:class:`EndCondition`); its methods build the :class:`~companion.core.field.VelocityField` and the
+:class:`~companion.core.control.ControllerConfig` for it.  Positions are local ENU metres relative to
 home, altitudes metres above home, yaw and headings MAVLink's (degrees clockwise from north).
 Nothing here reads files or checks values: a Mission made in code is taken as given.
 """
@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from companion.control import (
+from companion.core.control import (
     ControllerConfig,
     HoldGains,
     ReferenceLimits,
@@ -23,8 +23,8 @@ from companion.control import (
     VehicleModel,
     rate_limits_frd_rad_s,
 )
-from companion.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
-from companion.frames import GeodeticPoint, heading_enu_from_yaw_ned
+from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 
 
 # The disturbance observer's default bandwidth: simulation against the emulated autopilot shows it
@@ -112,7 +112,7 @@ class Mission:
     ) -> ControllerConfig:
         """The law's configuration for this mission.  ``rate_max_frd_rad_s``: the vehicle's body-rate
         limits (roll, pitch, yaw; rad/s), None (or a None/0 entry) for a limit the vehicle does not
-        state, which then takes :data:`companion.control.DEFAULT_RATE_MAX_FRD_RAD_S`."""
+        state, which then takes :data:`companion.core.control.DEFAULT_RATE_MAX_FRD_RAD_S`."""
         gains = self.gains
         if saturators is not None and saturators != gains.saturators:
             gains = SaturationGains(**{**gains.__dict__, "saturators": saturators})

@@ -2,7 +2,7 @@
 
 A position is written as local ``{east_m, north_m}`` metres or WGS-84 ``{lat_deg, lon_deg}``
 (:class:`_Position`, read by :func:`_position`); a :class:`_Frame` turns it into (east, north)
-metres relative to the target home, through :mod:`companion.frames`.  Obstacles come from an
+metres relative to the target home, through :mod:`companion.core.frames`.  Obstacles come from an
 inline list (:func:`_obstacle_list`) or an obstacle file (:func:`_obstacle_file`), each kept with
 the file, line and field it was written at (:class:`_Placed`) for the messages of the checks.
 Problems are reported to the file's problem list; unusable items are left out.
@@ -17,8 +17,8 @@ from typing import Callable
 import numpy as np
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from companion.field import Obstacle
-from companion.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
+from companion.core.field import Obstacle
+from companion.core.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
 from companion.mission.errors import MissionProblem
 from companion.mission.schema import (
     _GEODETIC_KEYS,

@@ -1,12 +1,12 @@
 """What a mission or obstacle file may hold: the keys of each mapping, in the order messages list
 them, the allowed values of each enumeration with what each maps to, and the ranges shared by the
 readers (:mod:`.build`) and the checks (:mod:`.checks`).  Data only; the defaults are those of the
-dataclasses built (:mod:`.model`, :mod:`companion.control`, :mod:`companion.field`).
+dataclasses built (:mod:`.model`, :mod:`companion.core.control`, :mod:`companion.core.field`).
 """
 
 from __future__ import annotations
 
-from companion.field import FieldOptions
+from companion.core.field import FieldOptions
 
 
 _TOP_KEYS = (

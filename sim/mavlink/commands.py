@@ -6,7 +6,7 @@
   endpoint adds the stream commands of :mod:`sim.mavlink.streams`).  A handler takes
   ``(endpoint, link, msg, params, frame)``, where ``params`` are param1..param7 (x and y of a
   COMMAND_INT as floats, still degrees * 1e7) and ``frame`` is the COMMAND_INT's frame (None for
-  a COMMAND_LONG), and returns the :class:`sim.vehicle.Outcome` to acknowledge.
+  a COMMAND_LONG), and returns the :class:`sim.autopilot.vehicle.Outcome` to acknowledge.
 
 Sources: ArduPilot libraries/GCS_MAVLink/GCS_Common.cpp (SET_MODE ack, UNSUPPORTED for unknown
 commands); ArduCopter/GCS_Mavlink.cpp (NAV_TAKEOFF / LAND / RTL / LOITER_UNLIM); PX4 commander
@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import GeodeticPoint, ned_from_geodetic
+from companion.core.frames import GeodeticPoint, ned_from_geodetic
 from sim.mavlink.setpoints import all_finite
-from sim.personality import Behaviour, px4_mode
-from sim.vehicle import FORCE_MAGIC, Outcome, PvaSetpoint, Result, Severity
+from sim.autopilot.personality import Behaviour, px4_mode
+from sim.autopilot.vehicle import FORCE_MAGIC, Outcome, PvaSetpoint, Result, Severity
 
 if TYPE_CHECKING:
     from sim.mavlink.endpoint import Link

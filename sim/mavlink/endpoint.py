@@ -1,6 +1,6 @@
 """The simulated vehicle's MAVLink 2 endpoint, sans-I/O: bytes in, bytes out, no sockets, no clock.
 
-:class:`MavlinkVehicle` puts a :class:`sim.vehicle.Vehicle` behind any number of links (a
+:class:`MavlinkVehicle` puts a :class:`sim.autopilot.vehicle.Vehicle` behind any number of links (a
 vehicle's TELEM1, TELEM2, USB...).  Each :class:`Link` is its own MAVLink channel with its own
 parser, sequence numbers, stream rates, parameter download and mission transfer.  The caller owns
 the transports and the clock:
@@ -46,9 +46,9 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import GeodeticPoint
-from companion.statemachine import IllegalTransition
-from sim.environment import SensorNoise, Wind
+from companion.core.frames import GeodeticPoint
+from flowpilot.statemachine import IllegalTransition
+from sim.physics.environment import SensorNoise, Wind
 from sim.mavlink.commands import COMMAND_HANDLERS, COMMANDS, CommandsMixin
 from sim.mavlink.framing import LinkCounters, MavlinkFramer
 from sim.mavlink.parameters import PARAM_HANDLERS, ParametersMixin
@@ -56,10 +56,10 @@ from sim.mavlink.setpoints import SETPOINT_HANDLERS, SetpointsMixin
 from sim.mavlink.streams import STREAM_COMMANDS, STREAM_HANDLERS, StreamsMixin
 from sim.mavlink.telemetry import TelemetryMixin
 from sim.mavlink.transfers import MISSION_HANDLERS, MissionItem, MissionState, MissionTransfersMixin
-from sim.mavparams import ParamTable, load_param_file
-from sim.params import QuadParams
-from sim.personality import ARDUPILOT, Personality
-from sim.vehicle import ArmingChanged, HomeChanged, ModeChanged, Outcome, Severity, StatusText, Telemetry, Vehicle
+from sim.autopilot.mavparams import ParamTable, load_param_file
+from sim.physics.params import QuadParams
+from sim.autopilot.personality import ARDUPILOT, Personality
+from sim.autopilot.vehicle import ArmingChanged, HomeChanged, ModeChanged, Outcome, Severity, StatusText, Telemetry, Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -76,11 +76,11 @@ DATAGRAM_MAX = 1400  #: bytes per UDP datagram when a frame's output is split
 class SimConfig:
     """How to build the simulated vehicle.
 
-    personality      :data:`sim.personality.ARDUPILOT` or ``PX4``
+    personality      :data:`sim.autopilot.personality.ARDUPILOT` or ``PX4``
     home             start point (ground level): LOCAL_POSITION_NED's origin
     params_file      MAVProxy .parm file applied over the personality's defaults
     param_overrides  name -> value applied after the file
-    wind, noise, seed   environment (see :mod:`sim.environment`)
+    wind, noise, seed   environment (see :mod:`sim.physics.environment`)
     gps_fix_delay_s  simulated seconds until the GPS fix
     lockstep_link    index of the link that is the lockstep peer from the start (else detected)
     unix_epoch_usec  wall-clock time of the start, for SYSTEM_TIME (0: report 0)

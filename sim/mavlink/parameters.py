@@ -1,6 +1,6 @@
 """Parameters: PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET and the PARAM_VALUE replies.
 
-The table is :attr:`MavlinkVehicle.params` (a :class:`sim.mavparams.ParamTable`, replaced on
+The table is :attr:`MavlinkVehicle.params` (a :class:`sim.autopilot.mavparams.ParamTable`, replaced on
 every change); values go on the wire C-cast (ArduPilot) or bytewise (PX4) as the personality
 says.  A list download is sent :data:`PARAM_BURST` values a frame; a PARAM_SET is answered with
 the new value on every link (the value that stays, on the asking link, when it is refused).  An
@@ -16,8 +16,8 @@ import math
 from typing import TYPE_CHECKING
 
 from sim.mavlink.streams import STREAM_MESSAGES
-from sim.mavparams import decode_value, encode_value
-from sim.vehicle import Outcome, Result, Severity
+from sim.autopilot.mavparams import decode_value, encode_value
+from sim.autopilot.vehicle import Outcome, Result, Severity
 
 if TYPE_CHECKING:
     from sim.mavlink.endpoint import Link

@@ -30,8 +30,8 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import GeodeticPoint, ned_from_geodetic
-from sim.vehicle import AttitudeSetpoint, PilotSticks, PvaSetpoint, Vehicle
+from companion.core.frames import GeodeticPoint, ned_from_geodetic
+from sim.autopilot.vehicle import AttitudeSetpoint, PilotSticks, PvaSetpoint, Vehicle
 
 if TYPE_CHECKING:
     from sim.mavlink.endpoint import Link

@@ -5,7 +5,7 @@
   in which it falls due, so rates up to 100 Hz are exact in simulated time (faster requests get
   100 Hz).  Physics runs at 400 Hz inside.
 * **Streams** (per link, ArduPilot's groups; defaults SRn_* for link n, see
-  :mod:`sim.mavparams`): EXT_STAT SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, EXTENDED_SYS_STATE,
+  :mod:`sim.autopilot.mavparams`): EXT_STAT SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT, EXTENDED_SYS_STATE,
   FENCE_STATUS (fence enabled only); POSITION GLOBAL_POSITION_INT, LOCAL_POSITION_NED; EXTRA1
   ATTITUDE; EXTRA2 VFR_HUD; EXTRA3 SYSTEM_TIME, BATTERY_STATUS, EKF_STATUS_REPORT; RC_CHAN
   SERVO_OUTPUT_RAW, RC_CHANNELS.  REQUEST_DATA_STREAM sets a group on the link (and its SRn_
@@ -31,8 +31,8 @@ from typing import TYPE_CHECKING
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim.mavlink.telemetry import TELEMETRY_BUILDERS
-from sim.mavparams import DEFAULT_STREAM_HZ, N_STREAM_PARAM_LINKS, STREAM_GROUPS
-from sim.vehicle import Outcome, Result, Telemetry
+from sim.autopilot.mavparams import DEFAULT_STREAM_HZ, N_STREAM_PARAM_LINKS, STREAM_GROUPS
+from sim.autopilot.vehicle import Outcome, Result, Telemetry
 
 if TYPE_CHECKING:
     from sim.mavlink.endpoint import Link

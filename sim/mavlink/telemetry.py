@@ -1,14 +1,14 @@
 """Telemetry messages: what each outgoing status message says, built from one snapshot.
 
 * **Time**: every timestamp (time_boot_ms, time_usec) is simulated time since start; all the
-  messages of one frame are built from one :class:`sim.vehicle.Telemetry` snapshot
+  messages of one frame are built from one :class:`sim.autopilot.vehicle.Telemetry` snapshot
   (:meth:`TelemetryMixin.telemetry`), so samples of the same instant carry the same
   time_boot_ms.  SYSTEM_TIME.time_unix_usec is ``SimConfig.unix_epoch_usec`` plus simulated time
   once the GPS has its fix (0 before).
 * **Positions**: LOCAL_POSITION_NED is relative to home (where the vehicle starts, ground level,
   the EKF origin) and is sent only once the GPS has its fix (as ArduPilot, which needs an EKF
   origin).  GLOBAL_POSITION_INT, GPS_RAW_INT, HOME_POSITION, GPS_GLOBAL_ORIGIN come from
-  ``SimConfig.home`` through :mod:`companion.frames` (lat/lon zero before the fix).
+  ``SimConfig.home`` through :mod:`companion.core.frames` (lat/lon zero before the fix).
 * **Builders** take ``(endpoint, link, snapshot)`` and return a message to pack, packed bytes
   (the high-rate ones, :func:`sim.mavlink.packing.pack_v2`) or None (nothing to say yet);
   :data:`TELEMETRY_BUILDERS` maps message ids to them.
@@ -24,11 +24,11 @@ from typing import TYPE_CHECKING, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import GeodeticPoint, geodetic_from_ned, ned_from_geodetic
-from sim.fence import Breach
+from companion.core.frames import GeodeticPoint, geodetic_from_ned, ned_from_geodetic
+from sim.autopilot.fence import Breach
 from sim.mavlink.packing import _ATTITUDE, _ATTITUDE_QUATERNION, _LOCAL_POSITION_NED, pack_v2
-from sim.personality import Behaviour
-from sim.vehicle import Telemetry
+from sim.autopilot.personality import Behaviour
+from sim.autopilot.vehicle import Telemetry
 
 if TYPE_CHECKING:
     from sim.mavlink.endpoint import Link

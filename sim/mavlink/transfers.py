@@ -2,13 +2,13 @@
 MISSION_REQUEST(_INT) downloads, MISSION_ACK, MISSION_CLEAR_ALL.
 
 Each link has its own transfer (:class:`MissionState`), moved by the table
-:data:`MISSION_TRANSFERS`; an illegal move raises :class:`companion.statemachine.IllegalTransition`,
+:data:`MISSION_TRANSFERS`; an illegal move raises :class:`flowpilot.statemachine.IllegalTransition`,
 which the endpoint counts in ``protocol_errors``.  The vehicle holds mission types 0 (mission),
 1 (fence) and 2 (rally); others are answered MAV_MISSION_UNSUPPORTED.  An upload asks again for
 the item it waits for every :data:`MISSION_RETRY_S` and is cancelled after
 :data:`MISSION_TIMEOUT_S` of silence.  A download of the mission gives home as item 0 (as
 ArduPilot).  A fence upload is checked item by item and becomes the vehicle's
-:class:`sim.fence.FenceZones` (:func:`fence_zones_from_items`) when complete.
+:class:`sim.autopilot.fence.FenceZones` (:func:`fence_zones_from_items`) when complete.
 
 Sources: ArduPilot libraries/GCS_MAVLink/MissionItemProtocol*.cpp (mission/fence transfers, 8 s
 upload timeout).
@@ -23,9 +23,9 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import GeodeticPoint, ned_from_geodetic
-from companion.statemachine import TransitionTable
-from sim.fence import (
+from companion.core.frames import GeodeticPoint, ned_from_geodetic
+from flowpilot.statemachine import TransitionTable
+from sim.autopilot.fence import (
     CMD_CIRCLE_EXCLUSION, CMD_CIRCLE_INCLUSION, CMD_POLY_EXCLUSION, CMD_POLY_INCLUSION, CMD_RETURN_POINT,
     FENCE_COMMANDS, FenceCircle, FencePolygon, FenceZones,
 )

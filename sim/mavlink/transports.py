@@ -26,8 +26,8 @@ import termios
 import tty
 from typing import Callable
 
-from companion.link import Endpoint
-from companion.link import parse_url as _parse_url
+from flowpilot.endpoints import Endpoint
+from flowpilot.endpoints import parse_url as _parse_url
 
 log = logging.getLogger(__name__)
 
@@ -35,13 +35,13 @@ OnData = Callable[[bytes], None]
 OnReset = Callable[[], None]
 
 
-# The URLs are parsed by the companion's parser: one syntax, one function (serial devices are the
-# companion's only; the simulator offers a pty instead).
+# The URLs are parsed by the one parser the companion uses too: one syntax, one function (serial
+# devices are the companion's only; the simulator offers a pty instead).
 LinkUrl = Endpoint
 
 
 def parse_url(text: str) -> Endpoint:
-    """A link URL for the simulator (see :func:`companion.link.parse_url`); ValueError otherwise."""
+    """A link URL for the simulator (see :func:`flowpilot.endpoints.parse_url`); ValueError otherwise."""
     url = _parse_url(text)
     if url.kind == "serial":
         raise ValueError(f"link URL {text!r}: the simulator offers a serial link as 'pty', not a device")

@@ -1,0 +1,330 @@
+"""The ``companion`` command."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+
+log = logging.getLogger("companion")
+
+
+def _progress_printer(stream=sys.stderr):
+    """A progress callback drawing one updating line on a terminal, or a line every 10 s
+    of simulated time otherwise."""
+    tty = stream.isatty()
+    start = time.monotonic()
+    last_line = [-10.0]
+
+    def show(t_s: float, total_s: float) -> None:
+        frac = min(1.0, t_s / total_s) if total_s > 0 else 1.0
+        wall = time.monotonic() - start
+        rate = t_s / wall if wall > 0 else 0.0
+        if tty:
+            bar = "#" * int(30 * frac)
+            stream.write(f"\r  [{bar:<30}] t = {t_s:6.1f} / {total_s:.0f} s  ({rate:5.0f}x real time)")
+            stream.flush()
+        elif t_s - last_line[0] >= 10.0:
+            last_line[0] = t_s
+            stream.write(f"  t = {t_s:6.1f} / {total_s:.0f} s ({rate:.0f}x real time)\n")
+            stream.flush()
+
+    def done() -> None:
+        if tty:
+            stream.write("\n")
+            stream.flush()
+
+    show.done = done  # type: ignore[attr-defined]
+    return show
+
+
+_SUMMARY_KEYS = (
+    ("status", "status", ""),
+    ("t_velocity_converged_s", "speed error first < 0.01 m/s", "s"),
+    ("t_velocity_settled_s", "speed error < 0.01 m/s from", "s"),
+    ("max_speed_error_after_settled_m_s", "largest speed error after that", "m/s"),
+    ("t_path_within_0_5m_s", "within 0.5 m of the path from", "s"),
+    ("t_path_settled_s", "within 0.05 m of the path from", "s"),
+    ("final_speed_m_s", "final speed", "m/s"),
+    ("min_clearance_m", "closest approach to an obstacle", "m"),
+    ("collided", "collided", ""),
+    ("max_tilt_deg", "largest tilt", "deg"),
+    ("laps", "laps", ""),
+)
+
+
+def print_summary(report: dict, stream=sys.stdout) -> None:
+    width = max(len(label) for _, label, _ in _SUMMARY_KEYS)
+    for key, label, unit in _SUMMARY_KEYS:
+        if key not in report:
+            continue
+        value = report[key]
+        text = "never" if value is None and key.startswith("t_") else ("-" if value is None else value)
+        stream.write(f"  {label:<{width}}  {text} {unit if value is not None else ''}\n".rstrip() + "\n")
+
+
+def _load(path: str):
+    """The mission, or None with its problems printed (file, line and field of each)."""
+    from companion.mission import MissionError, load_mission
+
+    try:
+        return load_mission(path)
+    except MissionError as e:
+        print(str(e), file=sys.stderr)
+        return None
+
+
+def _write_outputs(log_obj, report: dict, args) -> None:
+    from companion.app import plots
+
+    if args.report:
+        Path(args.report).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.report).write_text(json.dumps(report, indent=2) + "\n")
+        print(f"report: {args.report}")
+    if args.plot and log_obj is not None and len(log_obj):
+        for p in plots.write_figures(log_obj, args.plot):
+            print(f"figure: {p}")
+
+
+def cmd_simulate(args) -> int:
+    from companion.core.field import FieldOptions
+    from companion.app.flightlog import FlightLog, FlightLogWriter
+    from companion.app.simulate import SimulationSetup, simulate
+
+    mission = _load(args.mission)
+    if mission is None:
+        return 2
+    options = {"published": FieldOptions.published(), "default": FieldOptions.default(), None: None}[args.field]
+    setup = SimulationSetup(
+        fidelity=args.fidelity,
+        saturators=args.saturators,
+        duration_s=args.duration,
+        field_options=options,
+        wind_ned_m_s=tuple(args.wind) if args.wind else (0.0, 0.0, 0.0),
+        observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
+    )
+    from flowpilot import compiled as _compiled_cache
+
+    if not _compiled_cache.is_warm():
+        print("compiling the guidance and plant kernels (once after an install or an update, about a minute)")
+    print(f"simulating {mission.name} ({args.fidelity} fidelity, {setup.saturators or mission.gains.saturators} saturators)")
+    show = _progress_printer()
+    started = time.monotonic()
+    result = simulate(mission, setup, progress=show)
+    show.done()
+    wall = time.monotonic() - started
+    report = dict(result.report, wall_time_s=round(wall, 3))
+    log_obj = FlightLog(result.meta, result.columns)
+    if args.log:
+        with FlightLogWriter(args.log, result.meta) as w:
+            for row in result.rows:
+                w.append(row)
+        print(f"log: {args.log}")
+    print_summary(report)
+    _write_outputs(log_obj, report, args)
+    return 0
+
+
+def cmd_check(args) -> int:
+    mission = _load(args.mission)
+    if mission is None:
+        return 2
+    n = len(mission.obstacles)
+    print(f"{args.mission}: ok ({mission.name}: {type(mission.path).__name__}, {n} obstacle{'s' if n != 1 else ''}, "
+          f"speed {mission.speed_m_s} m/s, altitude {mission.altitude_m} m)")
+    if not args.connect:
+        return 0
+    import asyncio
+
+    from companion.app.flight import Flight, FlyOptions
+
+    flight = Flight(mission, FlyOptions(connect=args.connect, backend=args.backend, check_only=True,
+                                        status_line=False, connect_timeout_s=args.timeout,
+                                        ready_timeout_s=args.ready_timeout))
+    report = asyncio.run(flight.run())
+    if report.get("refused"):
+        print(f"{args.connect}: refused: {report['refused']}", file=sys.stderr)
+        return 3
+    print(f"{args.connect}: ok ({flight.pre.firmware}, thrust as {flight.pre.thrust_mode}, "
+          f"hover thrust {flight.pre.hover_thrust_norm:.3f})")
+    return 0
+
+
+def cmd_fly(args) -> int:
+    import asyncio
+
+    from companion.app.flight import Flight, FlyOptions
+    from companion.app.flightlog import read_flight_log
+
+    mission = _load(args.mission)
+    if mission is None:
+        return 2
+    if args.takeoff and not args.arm:
+        print("--takeoff needs --arm: the companion takes off only when it also arms (asked explicitly)", file=sys.stderr)
+        return 2
+    options = FlyOptions(
+        connect=args.connect,
+        backend=args.backend,
+        arm=args.arm,
+        takeoff=args.takeoff,
+        log_dir=Path(args.log_dir),
+        report=Path(args.report) if args.report else None,
+        connect_timeout_s=args.timeout,
+        status_line=not args.quiet,
+        ready_timeout_s=args.ready_timeout,
+        handback_timeout_s=args.handback_timeout,
+    )
+    flight = Flight(mission, options)
+    report = asyncio.run(flight.run())
+    print_summary(report)
+    if flight.csv is not None:
+        print(f"log: {flight.csv_path}\ntlog: {flight.tlog_path}")
+    _write_outputs(read_flight_log(flight.csv_path) if flight.rows else None, report, args)
+    if report.get("refused"):
+        return 3
+    return 0 if report.get("status") in ("completed",) else 1
+
+
+def cmd_plot(args) -> int:
+    from companion.app import plots
+    from companion.app.flightlog import read_flight_log
+    from companion.mission.report import Status, flight_report
+
+    log_obj = read_flight_log(args.log)
+    out = args.out or str(Path(args.log).with_suffix("")) + "_plots"
+    for p in plots.write_figures(log_obj, out):
+        print(f"figure: {p}")
+    if len(log_obj):
+        report = flight_report(log_obj.columns, Status(log_obj.meta.get("status", "incomplete")))
+        if "status" not in log_obj.meta:  # a log does not know how its flight ended
+            report.pop("status")
+        print_summary(report)
+    return 0
+
+
+def cmd_demo(args) -> int:
+    """Start the built-in simulator, fly a mission against it over UDP, show the result."""
+    import socket
+    import subprocess
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sim_cmd = [sys.executable, "-m", "sim", "--listen", f"udpout:127.0.0.1:{port}", "--speed", str(args.speed),
+               "--param", "GUID_OPTIONS=8", "-q"]
+    print(f"starting the simulator: {' '.join(sim_cmd[1:])}")
+    with open(out / "sim.log", "w") as sim_log:
+        sim = subprocess.Popen(sim_cmd, stdout=sim_log, stderr=subprocess.STDOUT)
+        try:
+            # the simulator compiles its kernels before it answers (a minute on a first run), hence the
+            # long wait for its heartbeat; nobody hands control back in a demo, hence no wait for that
+            fly_args = build_parser().parse_args([
+                "fly", args.mission, "--connect", f"udpin:127.0.0.1:{port}", "--arm", "--takeoff",
+                "--log-dir", str(out / "logs"), "--report", str(out / "report.json"), "--plot", str(out),
+                "--timeout", "600", "--handback-timeout", "0",
+            ])
+            print(f"flying {args.mission} against it (simulated time runs {args.speed}x real time)")
+            rc = cmd_fly(fly_args)
+        finally:
+            sim.send_signal(signal.SIGINT)
+            try:
+                sim.wait(10)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+    return rc
+
+
+READY_TIMEOUT_S = 120.0  # companion.app.flight.READY_TIMEOUT_S (not imported: the parser loads no numba)
+HANDBACK_TIMEOUT_S = 120.0  # companion.app.flight.HANDBACK_TIMEOUT_S
+READY_HELP = (f"preflight waits this long (default {READY_TIMEOUT_S:g}) for the vehicle to be ready: heartbeat, "
+              "attitude, local position, GPS fix, home, estimator; the status says what is still missing, and a "
+              "refusal names it")
+
+
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not v >= 0.0:
+        raise argparse.ArgumentTypeError(f"{text!r}: seconds must be >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="companion", description="flowpilot companion: velocity-field guidance over MAVLink")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="fly a mission's follow phase offline against the plant")
+    s.add_argument("mission", help="mission YAML file")
+    s.add_argument("--fidelity", choices=("paper", "autopilot"), default="paper",
+                   help="paper: torques straight into the body; autopilot: attitude setpoints through an emulated ArduCopter attitude loop")
+    s.add_argument("--saturators", type=int, choices=(3, 4), help="override the mission's nested-saturation order")
+    s.add_argument("--duration", type=float, metavar="S", help="fly S seconds instead of the mission's end condition")
+    s.add_argument("--field", choices=("default", "published"), help="override the mission's field options")
+    s.add_argument("--law", choices=("default", "published"),
+                   help="published: the paper's law exactly (no disturbance observer); default: the mission's")
+    s.add_argument("--wind", type=float, nargs=3, metavar=("N", "E", "D"), help="steady wind, NED m/s")
+    s.add_argument("--report", metavar="FILE.json", help="write the JSON report")
+    s.add_argument("--plot", metavar="DIR", help="write the figures into DIR")
+    s.add_argument("--log", metavar="FILE.csv", help="write the controller log")
+    s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("check", help="validate a mission file (and, with --connect, against the vehicle)")
+    c.add_argument("mission")
+    c.add_argument("--connect", metavar="URL", help="also check against the vehicle: home, position, fence, parameters")
+    c.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    c.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
+    c.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
+    c.set_defaults(func=cmd_check)
+
+    f = sub.add_parser("fly", help="fly a mission over MAVLink")
+    f.add_argument("mission", help="mission YAML file")
+    f.add_argument("--connect", required=True, metavar="URL",
+                   help="autopilot connection: udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyAMA0,921600")
+    f.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
+    f.add_argument("--arm", action="store_true", help="arm the vehicle (only with --takeoff; default: the pilot arms)")
+    f.add_argument("--takeoff", action="store_true", help="select GUIDED and take off to the mission altitude")
+    f.add_argument("--log-dir", default="logs", metavar="DIR", help="tlog, CSV log and progress (default logs/)")
+    f.add_argument("--report", metavar="FILE.json", help="write the JSON report (as simulate's)")
+    f.add_argument("--plot", metavar="DIR", help="write the figures of the flight into DIR")
+    f.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot's heartbeat")
+    f.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
+    f.add_argument("--handback-timeout", type=_seconds, default=HANDBACK_TIMEOUT_S, metavar="S",
+                   help="after a stand-down (the pilot took over) or a failsafe, wait this long for the pilot to "
+                        "select GUIDED/OFFBOARD again, then exit leaving the vehicle in the mode it is in "
+                        f"(default {HANDBACK_TIMEOUT_S:g}; 0: exit at once; inf: wait for ever). The companion "
+                        "also exits as soon as the vehicle is disarmed (landed) while it waits")
+    f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
+    f.set_defaults(func=cmd_fly)
+
+    d = sub.add_parser("demo", help="start the simulator and fly a mission against it over UDP")
+    d.add_argument("mission", nargs="?", default="missions/paper_obstacles.yaml")
+    d.add_argument("--speed", type=float, default=4.0, help="simulated time per wall time (default 4)")
+    d.add_argument("--out", default="out/demo", metavar="DIR", help="report, figures, logs (default out/demo)")
+    d.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("plot", help="draw the figures of a flight log")
+    p.add_argument("log", help="a flowpilot CSV log")
+    p.add_argument("--out", metavar="DIR", help="directory for the figures (default: next to the log)")
+    p.set_defaults(func=cmd_plot)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # `companion ... | head` ends quietly
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

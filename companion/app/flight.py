@@ -1,0 +1,994 @@
+"""``companion fly``: the asyncio application that flies a mission over MAVLink.
+
+One :class:`Flight` per run.  Its tasks, in one ``asyncio.TaskGroup``:
+
+* the **flight** itself: the mission phases of :mod:`companion.app.phases`, driven by the vehicle's
+  events; in ``FOLLOWING`` every telemetry sample produces exactly one setpoint (so the same code
+  runs in real time on a vehicle and at N times speed or in lockstep against the simulator), and
+  a sample is never answered twice nor a setpoint resent;
+* the companion's own **heartbeat** at 1 Hz;
+* the **watchdog**: telemetry older than ``limits.telemetry_timeout_s`` while following is the
+  stale-telemetry failsafe; no heartbeat for 3 s is a lost link;
+* the **status line** (and a flush of both logs) twice a second.
+
+Failsafes (each stands down and hands the vehicle to a mode, then waits for the pilot):
+
+========================================  ============================================
+telemetry stale (no sample for the         hold (LOITER): if the link is gone the mode
+``telemetry_timeout_s``)                   request cannot arrive and ArduCopter's own
+                                           GUID_TIMEOUT (3 s) levels the vehicle
+no heartbeat for 3 s                       as above
+position estimate bad (GPS fix < 3D, or     land (there is no position to hold)
+a non-finite position)
+outside the mission fence                   hold
+closer to an obstacle's real wall than      hold
+``limits.min_clearance_m``
+faster than ``limits.speed_max_m_s``        hold
+the setpoint computation failing            hold
+========================================  ============================================
+
+The pilot takes over: any mode change away from GUIDED (ArduCopter) / OFFBOARD (PX4), or a
+disarm, stands the companion down at the sample it is seen (heartbeats are requested at a fifth
+of the control rate, so within 0.1 s at 50 Hz); it never selects that mode again itself and
+engages again only when the pilot selects it.  After the companion itself commanded a mode (a
+failsafe's hold or land, the end action, Ctrl-C's hold), a GUIDED/OFFBOARD heartbeat counts as the
+pilot's hand-back only once a heartbeat in another mode has shown the command's effect
+(:data:`companion.app.phases.AUTHORITY`): heartbeats sent before the switch still say GUIDED.
+Ctrl-C or SIGTERM while flying hands the vehicle to hold (LOITER) and exits.
+
+Before the link is opened every numba kernel of the flight path is compiled (or loaded from the
+cache): :mod:`companion.app.warmup`.  Preflight then waits (``ready_timeout_s``, default 120 s) until
+the vehicle gives everything a flight needs (heartbeat, attitude, local position, a 3D GPS fix,
+home, a valid estimate), saying what is still missing; a refusal names exactly that.
+
+End: after the end action; or, stood down or failed safe, as soon as the vehicle is disarmed
+(landed), or when the pilot has not handed control back within ``handback_timeout_s`` (default
+120 s), leaving the vehicle in the mode it is in; or Ctrl-C / SIGTERM.
+
+Logs (``--log-dir``, default ``logs/``): ``<mission>-<time>.tlog`` (every packet both ways),
+``<mission>-<time>.csv`` (the controller's internals, :mod:`companion.app.flightlog`) and
+``progress.json`` (laps and time flown, so a restarted companion resumes where it stopped); all
+flushed every second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
+from companion.core import frames
+from companion.core.control import LawState, VehicleState, control_step
+from companion.mavlink.backends import make_backend
+from companion.mavlink.session import GpsStatus, Heartbeat, Sample
+from companion.mission import Mission
+from companion.app.phases import (AUTHORITY, CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Authority, Ev,
+                              Failsafe, ModeEv, Phase, check_position)
+from companion.mission.progress import Progress, advance, end_reached
+from companion.mission.report import Status, flight_report
+from companion.mavlink.tlog import TlogWriter
+
+log = logging.getLogger("companion.fly")
+
+LINK_TIMEOUT_S = 3.0
+MAX_STEP_S = 0.1  # the longest step the law integrates at once (5 periods at 50 Hz; stable for its observer)
+MAX_GAP_S = 1.0  # a longer gap between answered samples restarts the law
+TAKEOFF_TIMEOUT_S = 60.0
+ARM_RETRY_WINDOW_S = 30.0  # an arming refusal is retried this long (PX4 refuses while its checks settle)
+ARM_RETRY_S = 1.0
+END_TIMEOUT_S = 180.0
+READY_TIMEOUT_S = 120.0  # ArduCopter SITL: LOCAL_POSITION_NED after ~41 s; PX4 SIH: attitude after ~34 s
+HANDBACK_TIMEOUT_S = 120.0
+_READY_LOG_S = 10.0  # how often the still-missing pieces are logged while preflight waits
+_HOME_REQUEST_S = 5.0
+_ESTIMATOR_MESSAGES = 10  # of each, arrived without a valid sample between them: the estimator's doing
+# body-rate limit parameters (deg/s; 0 = none), roll, pitch, yaw
+RATE_PARAMS = {"ardupilot": ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
+               "px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")}
+
+
+class PreflightError(RuntimeError):
+    """The vehicle does not fit the mission; the message says what and how to fix it."""
+
+
+@dataclass(frozen=True)
+class FlyOptions:
+    connect: str
+    backend: str = "pymavlink"
+    arm: bool = False
+    takeoff: bool = False
+    log_dir: Path = Path("logs")
+    report: Path | None = None
+    connect_timeout_s: float = 30.0
+    status_line: bool = True
+    check_only: bool = False
+    ready_timeout_s: float = READY_TIMEOUT_S  # preflight waits this long for the vehicle to be ready
+    handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
+    warm_up: bool = True  # compile the kernels before the link is opened (companion.app.warmup)
+
+
+@dataclass
+class Preflight:
+    """What preflight learned: thrust semantics, hover thrust, the frame offset."""
+
+    firmware: str = "other"
+    thrust_mode: str = "thrust"  # "thrust" (normalised) or "climb" (ArduCopter climb-rate demand)
+    autopilot_boosts: bool = False  # ArduCopter's angle boost divides the thrust by cos(tilt)
+    hover_thrust_norm: float = 0.5
+    climb_up_m_s: float = 2.5
+    climb_down_m_s: float = 1.5
+    home_offset_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    home_local_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    params: dict = field(default_factory=dict)
+    rate_max_frd_rad_s: tuple = (None, None, None)  # the vehicle's body-rate limits, None where none
+
+
+def _fmt(v: float, nd: int = 2) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.{nd}f}"
+
+
+class Flight:
+    def __init__(self, mission: Mission, options: FlyOptions, backend=None) -> None:
+        self.mission = mission
+        self.options = options
+        self.backend = backend or make_backend(options.backend)
+        self.phase = Phase.CONNECTING
+        self.pre = Preflight()
+        self.rows: list = []
+        self.progress = Progress()
+        self.law: LawState | None = None
+        self.config = None
+        self.failsafe: Failsafe | None = None
+        self.status_reason = ""
+        self.end_status: Status | None = None
+        self._last_sample_wall = time.monotonic()
+        self._last_heartbeat_wall = time.monotonic()
+        self._last_time_ms: int | None = None
+        self._interrupt = asyncio.Event()
+        self._samples_window: list[float] = []
+        self._last_row = None
+        self._takeoff_mode_set = False
+        self._engaged_at = 0.0
+        self._end_deadline = math.inf  # when the end action stops being waited for
+        self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
+        self.authority = Authority.PILOT  # who chose the mode the heartbeats show (phases.AUTHORITY)
+        self.missing: list[str] = []  # preflight: what the vehicle does not give yet
+        self.latencies_s: list[float] = []  # sample received -> its setpoint sent
+        self.lags_ms: list[float] = []  # newest sample's time_boot_ms - the answered one's, when answering
+        self.failsafes: list[str] = []  # every failsafe of the flight, in order
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        base = Path(options.log_dir) / f"{mission.name}-{stamp}"
+        self.tlog_path = base.with_suffix(".tlog")
+        self.csv_path = base.with_suffix(".csv")
+        self.progress_path = Path(options.log_dir) / "progress.json"
+        self.tlog: TlogWriter | None = None
+        self.csv: FlightLogWriter | None = None
+
+    # --- phase bookkeeping -------------------------------------------------------------------
+
+    def _move(self, event: Ev, why: str = "") -> None:
+        new = PHASES.next(self.phase, event)
+        log.info("%s -> %s%s", self.phase.value, new.value, f": {why}" if why else "")
+        self.phase = new
+        if new in (Phase.STOOD_DOWN, Phase.FAILSAFE):
+            self._handback_deadline = time.monotonic() + self.options.handback_timeout_s
+        if new is Phase.STOOD_DOWN:
+            self.end_status = Status.STOOD_DOWN
+
+    def _mode_commanded(self) -> None:
+        """The companion is about to command a mode: heartbeats in GUIDED/OFFBOARD no longer read as
+        the pilot's choice until one in another mode shows the command took effect."""
+        self.authority = AUTHORITY.next(self.authority, ModeEv.COMMANDED)
+
+    def _mode_seen(self, hb: Heartbeat) -> None:
+        control = CONTROL_MODE.get(self.pre.firmware)
+        if control is None:
+            return
+        event = ModeEv.CONTROL_SEEN if hb.mode == control else ModeEv.OTHER_SEEN
+        new = AUTHORITY.next(self.authority, event)
+        if new is not self.authority:
+            log.debug("mode authority: %s -> %s (heartbeat in %s)", self.authority.value, new.value, hb.mode)
+        elif event is ModeEv.CONTROL_SEEN and new is Authority.COMMANDED:
+            log.info("a heartbeat in %s from before the commanded switch took effect: not a hand-back", hb.mode)
+        self.authority = new
+
+    # --- frames -----------------------------------------------------------------------------
+
+    def _state(self, s: Sample) -> VehicleState:
+        """The vehicle in the mission's frame: ENU from the mission's home."""
+        rel_ned = s.pos_ned_m - self.pre.home_local_ned_m
+        state = VehicleState.from_ned(rel_ned, s.vel_ned_m_s, s.quat_ned_frd, s.rate_frd_rad_s)
+        return replace(state, pos_enu_m=state.pos_enu_m + self.pre.home_offset_enu_m)
+
+    # --- the run ------------------------------------------------------------------------------
+
+    async def run(self) -> dict:
+        loop = asyncio.get_running_loop()
+        if self.options.warm_up:
+            # before the link opens and before the signal handlers (Ctrl-C stops a compile at once):
+            # nothing is compiled once the vehicle can be armed (companion.app.warmup says why not later)
+            from companion.app import warmup
+            from flowpilot.compiled import run_with_notice
+
+            run_with_notice(lambda: warmup.flight_path(self.mission), warmup.MESSAGE, warmup.log)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, self._on_signal, sig)
+            except (NotImplementedError, RuntimeError):
+                pass
+        if not self.options.check_only:
+            self.tlog = TlogWriter(self.tlog_path)
+            self.backend.on_packet = self.tlog.write
+        try:
+            try:
+                await self.backend.open(self.options.connect)
+            except (OSError, ValueError) as e:
+                log.error("cannot open %s: %s", self.options.connect, e)
+                self.status_reason = f"cannot open {self.options.connect}: {e}"
+                self._move(Ev.LINK_LOST, "no link")
+                return self.report()
+            async with asyncio.TaskGroup() as tg:
+                main = tg.create_task(self._flight(), name="flight")
+                aux = [
+                    tg.create_task(self._heartbeat(), name="heartbeat"),
+                    tg.create_task(self._watchdog(), name="watchdog"),
+                    tg.create_task(self._status(), name="status"),
+                ]
+                await main  # (which sets _over: the aux loops end by themselves too, since a cancel that
+                for t in aux:  # lands as an awaited acknowledgement arrives is lost in asyncio.wait_for, 3.11)
+                    t.cancel()
+        finally:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                try:
+                    loop.remove_signal_handler(sig)
+                except (NotImplementedError, RuntimeError):
+                    pass
+            await self.backend.close()
+            if self.tlog is not None:
+                self.tlog.close()
+            if self.csv is not None:
+                self.csv.close()
+            if self.options.status_line and sys.stderr.isatty():
+                sys.stderr.write("\n")
+        return self.report()
+
+    def _on_signal(self, sig) -> None:
+        log.warning("%s received", signal.Signals(sig).name)
+        self._interrupt.set()
+
+    _over = False  # the flight task has returned: the auxiliary tasks stop
+
+    async def _heartbeat(self) -> None:
+        while not self._over:
+            self.backend.heartbeat()
+            await asyncio.sleep(1.0)
+
+    async def _watchdog(self) -> None:
+        timeout = self.mission.limits.telemetry_timeout_s
+        while not self._over:
+            await asyncio.sleep(min(0.05, timeout / 4))
+            if self.phase is not Phase.FOLLOWING:
+                continue
+            now = time.monotonic()
+            if now - self._last_heartbeat_wall > LINK_TIMEOUT_S:
+                await self._trip(Failsafe(f"no heartbeat for {LINK_TIMEOUT_S:g} s (link lost)"), Ev.LINK_LOST)
+            elif now - self._last_sample_wall > timeout:
+                await self._trip(Failsafe(f"telemetry stale: no sample for {now - self._last_sample_wall:.2f} s "
+                                          f"(limits.telemetry_timeout_s {timeout:g})"))
+
+    async def _status(self) -> None:
+        tty = sys.stderr.isatty()
+        last_line = 0.0
+        while not self._over:
+            await asyncio.sleep(0.5)
+            if self.tlog is not None:
+                self.tlog.flush()
+            if self.csv is not None:
+                self.csv.flush()
+            self._save_progress()
+            if not self.options.status_line:
+                continue
+            line = self.status_text()
+            if tty:
+                sys.stderr.write("\r" + line[:160].ljust(160))
+                sys.stderr.flush()
+            elif time.monotonic() - last_line >= 5.0:
+                last_line = time.monotonic()
+                log.info("%s", line)
+
+    def status_text(self) -> str:
+        st = self.backend.status
+        now = time.monotonic()
+        self._samples_window = [t for t in self._samples_window if now - t < 1.0]
+        text = f"{self.phase.value:<10} {st.mode or '-':<8} {'armed' if st.armed else 'disarmed'}"
+        if self.phase in (Phase.CONNECTING, Phase.PREFLIGHT) and self.missing:
+            return text + " | waiting for: " + ", ".join(self.missing)
+        if self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and math.isfinite(self._handback_deadline):
+            text += f" | waiting for the pilot to select {CONTROL_MODE.get(self.pre.firmware, '-')}: " \
+                    f"{max(0.0, self._handback_deadline - now):.0f} s left"
+        row = self._last_row
+        if row is not None:
+            text += (f" | E {row[2]:7.2f} N {row[3]:7.2f} U {row[4]:6.2f} | path err {_fmt(row[24])} m"
+                     f" | speed err {_fmt(row[22], 3)} m/s")
+            if self.mission.obstacles:
+                text += f" | obstacle {_fmt(row[47])} m"
+        text += f" | {len(self._samples_window)} Hz | laps {self.progress.laps:.2f}"
+        return text
+
+    # --- the flight ---------------------------------------------------------------------------
+
+    async def _next(self, timeout_s: float | None = None):
+        """The next vehicle event, or "interrupt", or None (link closed / timeout)."""
+        if not self._interrupt.is_set() and getattr(self.backend, "has_event", lambda: False)():
+            # an event already waiting is taken at once: no hop through the event loop, in which
+            # newer telemetry could arrive and make this sample stale before it is answered
+            event = self.backend.next_event_nowait()
+            self._note(event)
+            return event
+        get = asyncio.ensure_future(self.backend.next_event())
+        stop = asyncio.ensure_future(self._interrupt.wait())
+        done, _ = await asyncio.wait({get, stop}, timeout=timeout_s, return_when=asyncio.FIRST_COMPLETED)
+        if get in done:
+            stop.cancel()
+            event = get.result()
+            self._note(event)
+            return event
+        get.cancel()
+        if stop in done:
+            return "interrupt"
+        stop.cancel()
+        return "timeout"
+
+    def _note(self, event) -> None:
+        if event is not None:
+            self.backend.status.apply(event)
+        now = time.monotonic()
+        if isinstance(event, Heartbeat):
+            self._last_heartbeat_wall = now
+            self._mode_seen(event)
+        elif isinstance(event, Sample):
+            self._last_sample_wall = now
+            self._samples_window.append(now)
+
+    async def _flight(self) -> None:
+        try:
+            await self._connect()
+            await self._preflight()
+            if self.options.check_only:
+                return
+            self._open_logs()
+            await self._fly()
+        except PreflightError as e:
+            log.error("refused: %s", e)
+            self.status_reason = str(e)
+            if self.phase is Phase.PREFLIGHT:
+                self._move(Ev.PREFLIGHT_FAILED, "refused")
+            elif self.phase is Phase.CONNECTING:
+                self._move(Ev.LINK_LOST, "no autopilot")
+        finally:
+            self._over = True
+
+    async def _connect(self) -> None:
+        log.info("connecting to %s (%s backend)", self.options.connect, self.backend.name)
+        deadline = time.monotonic() + self.options.connect_timeout_s
+        self.missing = ["heartbeat"]
+        while True:
+            event = await self._next(max(0.0, deadline - time.monotonic()))
+            if event == "interrupt":
+                self._move(Ev.INTERRUPT)
+                raise PreflightError("interrupted while connecting")  # phase is ABORTED already
+            if event in (None, "timeout"):
+                raise PreflightError(
+                    f"no autopilot heartbeat on {self.options.connect} within {self.options.connect_timeout_s:g} s: "
+                    "is the vehicle on, and is the connection string right (udpin: to listen, udpout:/tcp: to reach it)?"
+                )
+            if isinstance(event, Heartbeat):
+                self.pre.firmware = event.firmware
+                log.info("autopilot found: %s, mode %s, %s", event.firmware, event.mode,
+                         "armed" if event.armed else "disarmed")
+                self._move(Ev.CONNECTED)
+                return
+
+    async def _wait_for(self, predicate, timeout_s: float, what: str):
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if predicate():
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return False
+            event = await self._next(left)
+            if event == "interrupt":
+                log.warning("interrupted while %s", what)
+                await self._interrupted()
+                return False
+            if event is None:
+                return False
+            if self.phase is Phase.TAKEOFF and isinstance(event, Heartbeat) and self._takeoff_taken_over(event):
+                log.warning("the pilot took control during take-off (mode %s): standing down", event.mode)
+                self._move(Ev.MODE_LOST, f"mode {event.mode}")
+                return False
+
+    async def _preflight(self) -> None:
+        fw = self.pre.firmware
+        if fw not in CONTROL_MODE:
+            raise PreflightError(f"the autopilot is neither ArduPilot nor PX4 ({fw}); flowpilot flies those two")
+        rate = self.mission.control_rate_hz
+        log.info("requesting telemetry at %g Hz", rate)
+        if not await self.backend.request_streams(rate):
+            log.warning("the autopilot did not accept every SET_MESSAGE_INTERVAL; carrying on with what arrives")
+        names = (
+            ["GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "ATC_ANGLE_BOOST", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+             "FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX"]
+            if fw == "ardupilot" else ["MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T"]
+        ) + list(RATE_PARAMS[fw])
+        params = await self.backend.read_params(names)
+        self.pre.params = params
+        log.info("parameters: %s", ", ".join(f"{k}={_fmt(v, 3) if v is not None else 'missing'}" for k, v in params.items()))
+        st = self.backend.status
+        ready = await self._wait_ready()
+        if self.phase is not Phase.PREFLIGHT:
+            raise PreflightError("interrupted")
+        problems = []
+        if not ready:
+            problems.append(f"the vehicle was not ready within {self.options.ready_timeout_s:g} s (--ready-timeout): "
+                            f"missing {'; '.join(self.missing)}")
+        self.pre.rate_max_frd_rad_s = tuple(
+            math.radians(v) if v is not None and math.isfinite(v) and v > 0 else None
+            for v in (params.get(n) for n in RATE_PARAMS[fw]))
+        lim = self.mission.limits
+        if fw == "ardupilot":
+            guid = params.get("GUID_OPTIONS")
+            angle = params.get("ANGLE_MAX")
+            hover = params.get("MOT_THST_HOVER")
+            if guid is not None and int(guid) & 8:
+                self.pre.thrust_mode = "thrust"
+                if hover is None or not 0.05 <= hover <= 0.95:
+                    problems.append(f"MOT_THST_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
+                else:
+                    self.pre.hover_thrust_norm = float(hover)
+            else:
+                self.pre.thrust_mode = "climb"
+                up, dn = params.get("WPNAV_SPEED_UP"), params.get("WPNAV_SPEED_DN")
+                self.pre.climb_up_m_s = (up or 250.0) / 100.0
+                self.pre.climb_down_m_s = (dn or 150.0) / 100.0
+                log.warning("GUID_OPTIONS bit 3 (8) is not set: ArduCopter reads thrust as a climb rate, so the "
+                            "altitude is held by ArduCopter, not by the paper's thrust law (8); set GUID_OPTIONS "
+                            "to 8 to fly the law as published")
+            if angle is not None and angle / 100.0 + 1e-6 < lim.angle_max_deg:
+                problems.append(f"ANGLE_MAX is {angle / 100:g} deg but the mission's limits.angle_max_deg is "
+                                f"{lim.angle_max_deg:g}: lower the mission's limit or raise ANGLE_MAX")
+            if params.get("FENCE_ENABLE") and params.get("FENCE_RADIUS"):
+                if lim.fence.radius_m > params["FENCE_RADIUS"] + 1e-6:
+                    problems.append(f"the mission fence ({lim.fence.radius_m:g} m) is larger than the vehicle's "
+                                    f"FENCE_RADIUS ({params['FENCE_RADIUS']:g} m): shrink limits.fence.radius_m")
+                if params.get("FENCE_ALT_MAX") and self.mission.altitude_m >= params["FENCE_ALT_MAX"]:
+                    problems.append(f"the mission altitude {self.mission.altitude_m:g} m is at or above FENCE_ALT_MAX "
+                                    f"{params['FENCE_ALT_MAX']:g} m")
+        else:
+            hover = params.get("MPC_THR_HOVER")
+            if hover is None or not 0.05 <= hover <= 0.95:
+                problems.append(f"MPC_THR_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
+            else:
+                self.pre.hover_thrust_norm = float(hover)
+            tilt = params.get("MPC_TILTMAX_AIR")
+            if tilt is not None and tilt + 1e-6 < lim.angle_max_deg:
+                problems.append(f"MPC_TILTMAX_AIR is {tilt:g} deg, below the mission's limits.angle_max_deg "
+                                f"{lim.angle_max_deg:g}")
+        if st.home is not None:
+            self.pre.home_local_ned_m = np.array(st.home.pos_ned_m, dtype=float)
+            if self.mission.home is not None:
+                vehicle_home = frames.GeodeticPoint(st.home.lat_deg, st.home.lon_deg, st.home.alt_m)
+                offset_ned = frames.ned_from_geodetic(vehicle_home, self.mission.home)
+                self.pre.home_offset_enu_m = frames.enu_from_ned(offset_ned)
+                distance = frames.geodesic_distance_m(vehicle_home, self.mission.home)
+                if distance > lim.fence.radius_m:
+                    problems.append(f"the vehicle's home is {distance:.0f} m from the mission's home, outside the "
+                                    f"mission fence ({lim.fence.radius_m:g} m): wrong mission or wrong site?")
+        if st.last_sample is not None and st.home is not None:
+            p = self._state(st.last_sample).pos_enu_m
+            margin = self.mission.field_options.margin_m
+            for o in self.mission.obstacles:
+                c = o.clearance_m(p)
+                if c < margin:
+                    problems.append(f"the vehicle is {c:.2f} m from obstacle {o.name or o.centre_enu_m}'s wall, inside "
+                                    f"the field margin {margin:g} m: move it out before engaging")
+        if problems:
+            raise PreflightError("; ".join(problems))
+        # ArduCopter divides SET_ATTITUDE_TARGET's thrust by the tilt's cosine itself unless
+        # ATC_ANGLE_BOOST is 0 (its default is 1); PX4 does not
+        self.pre.autopilot_boosts = fw == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
+        config = self.mission.controller_config(
+            output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
+            tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
+        self.config = config
+        log.info("preflight ok: %s, thrust as %s", fw,
+                 f"normalised thrust (hover {self.pre.hover_thrust_norm:.3f})" if self.pre.thrust_mode == "thrust"
+                 else "a climb rate")
+        self._move(Ev.PREFLIGHT_OK)
+
+    def _missing(self) -> list[str]:
+        """What the vehicle does not give yet that a flight needs, each named as a user would
+        look for it (empty: ready)."""
+        st = self.backend.status
+        out = []
+        if time.monotonic() - self._last_heartbeat_wall > LINK_TIMEOUT_S:
+            out.append(f"heartbeat (none for more than {LINK_TIMEOUT_S:g} s)")
+        if st.last_sample is None:
+            seen_of = getattr(self.backend, "messages_seen", None)
+            seen = seen_of() if seen_of is not None else None
+            if seen is None:
+                out.append("attitude or local position (no ATTITUDE_QUATERNION with LOCAL_POSITION_NED yet)")
+            else:
+                attitude, position = seen.get("ATTITUDE_QUATERNION", 0), seen.get("LOCAL_POSITION_NED", 0)
+                if not attitude:
+                    out.append("attitude (no ATTITUDE_QUATERNION yet)")
+                if not position:
+                    out.append("local position (no LOCAL_POSITION_NED yet: the estimator has no origin)")
+                if min(attitude, position) >= _ESTIMATOR_MESSAGES:  # (fewer: the first sample may be queued still)
+                    out.append("estimator (LOCAL_POSITION_NED and ATTITUDE_QUATERNION arrive but give no valid sample)")
+        if st.gps_fix is None:
+            out.append("GPS fix (no GPS_RAW_INT yet)")
+        elif st.gps_fix < 3:
+            out.append(f"GPS fix (fix type {st.gps_fix}; 3 is a 3D fix)")
+        if st.home is None:
+            out.append("home (no HOME_POSITION yet)")
+        if self.options.arm and not st.armed:
+            # the companion is to arm: an autopilot whose own checks fail would refuse (PX4 does
+            # for some seconds after its estimate arrives)
+            if not st.sys_status_seen:
+                out.append("pre-arm checks (no SYS_STATUS yet)")
+            elif st.prearm_ok is False:
+                out.append("pre-arm checks (SYS_STATUS reports them failing; the autopilot's messages say why)")
+        return out
+
+    async def _wait_ready(self) -> bool:
+        """Wait (at most ``ready_timeout_s``) until nothing is :meth:`_missing`; the live status and
+        the log (every few seconds, and at each change) say what still is.  False on a timeout or
+        an interrupt."""
+        timeout_s = self.options.ready_timeout_s
+        started = time.monotonic()
+        deadline = started + timeout_s
+        next_log, next_home = started + _READY_LOG_S, started + _HOME_REQUEST_S
+        said: list[str] | None = None
+        await self.backend.request_home()
+        st = self.backend.status
+        while True:
+            self.missing = self._missing()
+            now = time.monotonic()
+            if not self.missing:
+                if said:
+                    log.info("the vehicle is ready after %.1f s", now - started)
+                return True
+            # (the first second only drains what queued up while the parameters were read)
+            if now - started >= 1.0 and (self.missing != said or now >= next_log):
+                log.info("waiting for the vehicle to be ready (%.0f s of %g s): still missing %s", now - started,
+                         timeout_s, "; ".join(self.missing))
+                said, next_log = list(self.missing), now + _READY_LOG_S
+            if now >= deadline:
+                return False
+            if st.home is None and now >= next_home:
+                next_home = now + _HOME_REQUEST_S
+                await self.backend.request_home()  # ArduCopter has a home only once its EKF has an origin
+            event = await self._next(max(0.0, min(1.0, deadline - now)))
+            if event == "interrupt":
+                log.warning("interrupted while waiting for the vehicle to be ready")
+                await self._interrupted()
+                return False
+            if event is None:
+                raise PreflightError("the link closed during preflight")
+
+    def _open_logs(self) -> None:
+        meta = {
+            "mission": self.mission.name,
+            "source": self.mission.source,
+            "mode": "fly",
+            "backend": self.backend.name,
+            "connect": self.options.connect,
+            "firmware": self.pre.firmware,
+            "thrust_mode": self.pre.thrust_mode,
+            "control_rate_hz": self.mission.control_rate_hz,
+            "saturators": self.config.gains.saturators,
+            **field_meta(self.config.field),
+        }
+        self.csv = FlightLogWriter(self.csv_path, meta)
+        log.info("logging to %s and %s", self.tlog_path, self.csv_path)
+        self._load_progress()
+
+    # --- progress kept across restarts --------------------------------------------------------
+
+    def _load_progress(self) -> None:
+        try:
+            data = json.loads(self.progress_path.read_text())
+        except (OSError, ValueError):
+            return
+        if data.get("mission") == self.mission.name and data.get("source") == self.mission.source and not data.get("done"):
+            self.progress = Progress(laps=float(data.get("laps", 0.0)), follow_time_s=float(data.get("follow_time_s", 0.0)))
+            log.info("resuming %s: %.2f laps and %.1f s already flown", self.mission.name, self.progress.laps,
+                     self.progress.follow_time_s)
+
+    def _save_progress(self, done: bool = False) -> None:
+        if self.csv is None:
+            return
+        data = {"mission": self.mission.name, "source": self.mission.source, "laps": self.progress.laps,
+                "follow_time_s": self.progress.follow_time_s, "done": done, "log": str(self.csv_path)}
+        tmp = self.progress_path.with_suffix(".tmp")
+        try:
+            tmp.write_text(json.dumps(data))
+            os.replace(tmp, self.progress_path)
+        except OSError as e:
+            log.debug("progress not saved: %s", e)
+
+    # --- engaged flight -------------------------------------------------------------------------
+
+    def _ready_to_engage(self) -> bool:
+        st = self.backend.status
+        if not (st.armed and st.mode == CONTROL_MODE[self.pre.firmware] and st.last_sample is not None):
+            return False
+        altitude = float(self._state(st.last_sample).pos_enu_m[2])
+        airborne = st.in_air if st.in_air is not None else altitude > 0.5
+        return bool(airborne and altitude > 0.3 * self.mission.altitude_m)
+
+    async def _fly(self) -> None:
+        fw = self.pre.firmware
+        if self._ready_to_engage():
+            self._move(Ev.PILOT_ENGAGED, f"the vehicle is already flying in {CONTROL_MODE[fw]}")
+            self._engage()
+        elif self.options.arm and self.options.takeoff:
+            self._move(Ev.AUTO_TAKEOFF, "--arm --takeoff")
+            if not await self._takeoff():
+                return
+        else:
+            log.info("waiting for the pilot: arm, take off and select %s (the companion commands nothing)", CONTROL_MODE[fw])
+        while self.phase not in (Phase.DONE, Phase.ABORTED):
+            wait_s = 0.5
+            if self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE):
+                left_s = self._handback_deadline - time.monotonic()
+                if left_s <= 0:
+                    self._move(Ev.HANDBACK_TIMEOUT, f"the pilot did not select {CONTROL_MODE[fw]} within "
+                               f"{self.options.handback_timeout_s:g} s (--handback-timeout): leaving the vehicle "
+                               f"in {self.backend.status.mode}")
+                    continue
+                wait_s = min(wait_s, left_s)
+            event = await self._next(wait_s)
+            if event == "interrupt":
+                await self._interrupted()
+                return
+            if event is None:
+                log.error("the link closed")
+                if self.phase is Phase.FOLLOWING:
+                    await self._trip(Failsafe("link closed"), Ev.LINK_LOST)
+                if self.phase not in (Phase.DONE, Phase.ABORTED):
+                    self._move(Ev.LINK_LOST, "link closed")
+                return
+            if event == "timeout":
+                if self.phase is Phase.ENDING:
+                    await self._check_end_done()
+                continue
+            await self._dispatch(event)
+
+    async def _dispatch(self, event) -> None:
+        fw = self.pre.firmware
+        st = self.backend.status
+        control_mode = CONTROL_MODE[fw]
+        if isinstance(event, Heartbeat):
+            if self.phase is Phase.FOLLOWING and (event.mode != control_mode or not event.armed):
+                why = f"mode {event.mode}" if event.mode != control_mode else "disarmed"
+                log.warning("the pilot took control (%s): standing down, no more setpoints", why)
+                self._move(Ev.MODE_LOST, why)
+                await self.backend.stop_setpoints()
+            elif self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and not event.armed:
+                self._move(Ev.DISARMED, f"disarmed in {event.mode}: landed, nothing left to wait for")
+            elif (self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and self.authority is Authority.PILOT
+                  and self._ready_to_engage()):
+                if self.phase is Phase.FAILSAFE and self.failsafe is not None:
+                    log.info("the pilot handed control back after the failsafe (%s)", self.failsafe.reason)
+                self._move(Ev.HANDED_BACK, f"the pilot selected {control_mode}")
+                self._engage()
+            elif self.phase is Phase.WAITING and self._ready_to_engage():
+                self._move(Ev.PILOT_ENGAGED, f"armed, airborne, {control_mode}")
+                self._engage()
+            elif self.phase is Phase.ENDING:
+                await self._check_end_done()
+        elif isinstance(event, GpsStatus):
+            if self.phase is Phase.FOLLOWING and event.fix_type < 3:
+                await self._trip(Failsafe(f"position estimate bad: GPS fix type {event.fix_type}", hand_to="land"))
+        elif isinstance(event, Sample):
+            if self.phase is Phase.FOLLOWING:
+                await self._control(event)
+            elif self.phase is Phase.WAITING and fw == "px4" and st.armed:
+                self.backend.send_hold(event.time_boot_ms)  # PX4 accepts OFFBOARD only with a stream
+            elif self.phase is Phase.WAITING and self._ready_to_engage():
+                self._move(Ev.PILOT_ENGAGED, f"armed, airborne, {control_mode}")
+                self._engage()
+                await self._control(event)
+
+    def _engage(self) -> None:
+        st = self.backend.status
+        s = st.last_sample
+        self.law = LawState.engage(self._state(s))
+        self._last_time_ms = None
+        self._engaged_at = time.perf_counter()  # samples read before this are stale: not answered
+        self._last_sample_wall = time.monotonic()
+        self.failsafe = None
+        self.end_status = None
+        self._handback_deadline = math.inf
+        log.info("engaged at E %.1f N %.1f: following %s", *self._state(s).pos_enu_m[:2], self.mission.name)
+
+    def _thrust(self, out) -> float:
+        if self.pre.thrust_mode == "thrust":
+            return out.thrust_norm
+        climb = out.climb_rate_m_s
+        return 0.5 + 0.5 * (climb / self.pre.climb_up_m_s if climb >= 0 else climb / self.pre.climb_down_m_s)
+
+    async def _control(self, s: Sample) -> None:
+        if s.received_s and s.received_s < self._engaged_at:
+            return  # queued while the companion was busy engaging (take-off, mode change): too old
+        newest_ms = getattr(self.backend, "newest_sample_ms", None)
+        if newest_ms is not None and newest_ms > s.time_boot_ms:
+            # a newer sample arrived between this one leaving the queue and now (a busy loop):
+            # it waits in the queue and is answered instead
+            self.backend.counters.samples_skipped += 1
+            return
+        period = 1.0 / self.mission.control_rate_hz
+        if self._last_time_ms is None:
+            dt = period
+        else:
+            dt = (s.time_boot_ms - self._last_time_ms) / 1000.0
+            if dt <= 0:
+                return  # not a new instant
+            if dt > MAX_GAP_S:  # a gap (the vehicle was elsewhere): start the law afresh
+                self.law = LawState.engage(self._state(s))
+                dt = period
+            # a shorter gap (samples lost, or the companion starved of CPU at a speedup) keeps the
+            # law's state: its observer and reference integrate over at most MAX_STEP_S at once
+            dt = min(dt, MAX_STEP_S)
+        self._last_time_ms = s.time_boot_ms
+        state = self._state(s)
+        # the failsafes a sample can trip are checked before it is answered: no setpoint is sent
+        # from outside the fence, too close to an obstacle or too fast
+        lim = self.mission.limits
+        speed = float(np.hypot(*state.vel_enu_m_s[:2]))
+        clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m)) for o in self.mission.obstacles]
+        tripped = check_position(state.pos_enu_m, speed, lim.fence.radius_m, lim.fence.alt_max_m, lim.speed_max_m_s,
+                                 clearances, lim.min_clearance_m)
+        if tripped is not None:
+            await self._trip(tripped)
+            return
+        try:
+            out, law = control_step(self.config, self.law, state, dt)
+            finite = np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s)) and math.isfinite(out.thrust_norm)
+            if not finite:
+                raise FloatingPointError("non-finite setpoint")
+        except Exception as e:  # noqa: BLE001 - any failure of the computation is a failsafe
+            await self._trip(Failsafe(f"setpoint computation failed: {e!r}"))
+            return
+        self.law = law
+        self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, self._thrust(out))
+        if s.received_s:
+            self.latencies_s.append(time.perf_counter() - s.received_s)
+        newest_ms = getattr(self.backend, "newest_sample_ms", None)
+        if newest_ms is not None:
+            self.lags_ms.append(float(newest_ms - s.time_boot_ms))
+        row = record_row(s.time_boot_ms / 1000.0, "follow", state, out, self.config.field)
+        self._last_row = row
+        self.rows.append(row)
+        if self.csv is not None:
+            self.csv.append(row)
+        self.progress = advance(self.progress, self.mission.path, state.pos_enu_m, dt)
+        if end_reached(self.mission.end, self.progress):
+            await self._end()
+
+    async def _trip(self, failsafe: Failsafe, event: Ev = Ev.FAILSAFE) -> None:
+        if self.phase not in (Phase.FOLLOWING, Phase.TAKEOFF):
+            return
+        self.failsafe = failsafe
+        self.failsafes.append(failsafe.reason)
+        mode = (LAND_MODE if failsafe.hand_to == "land" else HOLD_MODE)[self.pre.firmware]
+        log.error("FAILSAFE: %s: standing down and handing the vehicle to %s", failsafe.reason, mode)
+        self._move(event, failsafe.reason)
+        self.end_status = Status.FAILSAFE
+        await self.backend.stop_setpoints()
+        self._mode_commanded()
+        if not await self.backend.set_mode(mode):
+            log.error("the autopilot did not acknowledge %s; its own failsafes apply", mode)
+
+    async def _end(self) -> None:
+        action = self.mission.end.action
+        mode = END_ACTION_MODE[self.pre.firmware][action]
+        log.info("end of the mission (%.2f laps, %.1f s): %s (%s)", self.progress.laps, self.progress.follow_time_s, action, mode)
+        self._move(Ev.END_REACHED, action)
+        self.end_status = Status.COMPLETED
+        await self.backend.stop_setpoints()
+        self._mode_commanded()
+        if not await self.backend.set_mode(mode):
+            log.error("the autopilot refused %s", mode)
+        self._end_deadline = time.monotonic() + END_TIMEOUT_S
+        await self._check_end_done()
+
+    async def _check_end_done(self) -> None:
+        st = self.backend.status
+        if self.phase is Phase.ENDING:
+            action = self.mission.end.action
+            if action == "hold" and st.mode == END_ACTION_MODE[self.pre.firmware]["hold"]:
+                self._move(Ev.END_DONE, "holding")
+            elif action != "hold" and not st.armed:
+                self._move(Ev.END_DONE, "landed and disarmed")
+            elif time.monotonic() > self._end_deadline:
+                self._move(Ev.END_DONE, "end action still running; the autopilot carries on")
+            if self.phase is Phase.DONE:
+                self._save_progress(done=True)
+
+    def _takeoff_taken_over(self, hb: Heartbeat) -> bool:
+        """A mode during the companion's take-off that the take-off itself did not select."""
+        if not self._takeoff_mode_set:
+            return False
+        allowed = {"GUIDED"} if self.pre.firmware == "ardupilot" else {"TAKEOFF", "LOITER", "OFFBOARD"}
+        return hb.mode not in allowed or not hb.armed and self.backend.status.in_air
+
+    async def _arm(self) -> bool:
+        """Arm, retrying a refusal every ``ARM_RETRY_S`` for ``ARM_RETRY_WINDOW_S``: an autopilot
+        may refuse while its own checks settle although it reports itself ready (PX4 1.15 says
+        "Resolve system health failures first" for a few seconds after its estimate arrives, and
+        reports no pre-arm state in SYS_STATUS).  False when still refused, or when the take-off
+        was ended meanwhile (the pilot took over, Ctrl-C)."""
+        st = self.backend.status
+        deadline = time.monotonic() + ARM_RETRY_WINDOW_S
+        while True:
+            if await self.backend.arm() or st.armed:
+                return True
+            if time.monotonic() >= deadline or self.phase is not Phase.TAKEOFF:
+                return False
+            log.warning("arming refused (%s): retrying for up to %.0f s more",
+                        getattr(self.backend, "last_refusal", "") or "no reason given", deadline - time.monotonic())
+            await self._wait_for(lambda: st.armed, ARM_RETRY_S, "waiting to arm again")
+            if self.phase is not Phase.TAKEOFF:
+                return False
+
+    async def _takeoff(self) -> bool:
+        fw = self.pre.firmware
+        st = self.backend.status
+        alt = self.mission.altitude_m
+        if fw == "ardupilot":
+            log.info("selecting GUIDED")
+            if not await self.backend.set_mode("GUIDED") or not await self._wait_for(
+                    lambda: st.mode == "GUIDED", 5.0, "selecting GUIDED"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
+                return False
+        self._takeoff_mode_set = True
+        log.info("arming")
+        if not st.armed and not await self._arm():
+            if self.phase is Phase.TAKEOFF:
+                reason = next((t for t in reversed(st.texts) if "PreArm" in t or "Arm" in t), "") or \
+                    getattr(self.backend, "last_refusal", "") or "no reason given"
+                self._move(Ev.TAKEOFF_FAILED, f"arming refused: {reason}")
+                self.status_reason = f"arming refused for {ARM_RETRY_WINDOW_S:g} s: {reason}"
+            return False
+        log.info("taking off to %.1f m", alt)
+        alerts_before, seen_armed = st.alerts, [st.armed]
+        if not await self.backend.takeoff(alt):
+            why = "; ".join(x for x in (getattr(self.backend, "last_refusal", ""),
+                                        st.last_alert if st.alerts > alerts_before else "") if x)
+            self.status_reason = f"take-off refused{': ' + why if why else ''}"
+            self._move(Ev.TAKEOFF_FAILED, self.status_reason)
+            return False
+
+        def takeoff_failed() -> str | None:
+            """A disarm or an error text from the autopilot ends the take-off at once."""
+            seen_armed[0] = seen_armed[0] or st.armed
+            if seen_armed[0] and not st.armed:
+                return "the vehicle disarmed during the take-off" + (f" ({st.last_alert})" if st.alerts > alerts_before else "")
+            if st.alerts > alerts_before:
+                return f"the autopilot reported: {st.last_alert}"
+            return None
+
+        # the climb is measured from where the vehicle stood: PX4's local z at rest is not home's
+        # (it drifts by a metre or two while the vehicle waits), and the autopilot climbs from there
+        ground_up_m = self._state(st.last_sample).pos_enu_m[2] if st.last_sample is not None else 0.0
+        reached = await self._wait_for(
+            lambda: takeoff_failed() is not None or (
+                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] - ground_up_m > 0.9 * alt),
+            TAKEOFF_TIMEOUT_S, "taking off")
+        if self.phase is not Phase.TAKEOFF:
+            return False
+        failure = takeoff_failed()
+        if failure is not None:
+            log.error("take-off failed: %s", failure)
+            self.status_reason = f"take-off failed: {failure}"
+            self._move(Ev.TAKEOFF_FAILED, failure)
+            return False
+        if not reached:
+            self._move(Ev.TAKEOFF_FAILED, f"did not reach {alt:g} m in {TAKEOFF_TIMEOUT_S:g} s")
+            return False
+        if fw == "px4":
+            log.info("streaming setpoints, then selecting OFFBOARD")
+            for _ in range(20):
+                self.backend.send_hold(st.last_sample.time_boot_ms)
+                await asyncio.sleep(0.05)
+            if not await self.backend.set_mode("OFFBOARD") or not await self._wait_for(
+                    lambda: st.mode == "OFFBOARD", 2.0, "selecting OFFBOARD"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "OFFBOARD refused")
+                return False
+        self._move(Ev.TAKEOFF_DONE, f"at {self._state(st.last_sample).pos_enu_m[2]:.1f} m")
+        self._engage()
+        return True
+
+    async def _interrupted(self) -> None:
+        if self.phase in (Phase.FOLLOWING, Phase.TAKEOFF):
+            mode = HOLD_MODE[self.pre.firmware]
+            log.warning("interrupted while flying: handing the vehicle to %s (hold position) and exiting", mode)
+            await self.backend.stop_setpoints()
+            self._mode_commanded()
+            if not await self.backend.set_mode(mode):
+                log.error("the autopilot did not acknowledge %s", mode)
+        if self.end_status in (None, Status.STOOD_DOWN):
+            self.end_status = Status.INTERRUPTED
+        if self.phase not in (Phase.DONE, Phase.ABORTED):
+            self._move(Ev.INTERRUPT)
+
+    # --- the report ---------------------------------------------------------------------------
+
+    def latency_ms(self) -> dict | None:
+        """Median, 99th percentile and maximum of sample received -> setpoint sent, milliseconds."""
+        if not self.latencies_s:
+            return None
+        ms = np.array(self.latencies_s) * 1e3
+        return {"median": round(float(np.median(ms)), 4), "p99": round(float(np.percentile(ms, 99)), 4),
+                "max": round(float(np.max(ms)), 4), "samples": len(ms)}
+
+    def sample_age_ms(self) -> dict | None:
+        """How old each answered sample was when its setpoint left, milliseconds (median, p99, max):
+        ``since_received`` from its arrival at the companion (the socket's timestamp on UDP) to
+        its setpoint; ``behind_newest`` the vehicle time (time_boot_ms) between it and the newest
+        sample the companion had received by then (0 when the newest is always the one answered)."""
+        def stats(values) -> dict | None:
+            if not len(values):
+                return None
+            v = np.asarray(values, dtype=float)
+            return {"median": round(float(np.median(v)), 4), "p99": round(float(np.percentile(v, 99)), 4),
+                    "max": round(float(np.max(v)), 4)}
+        if not self.latencies_s and not self.lags_ms:
+            return None
+        return {"since_received": stats(np.array(self.latencies_s) * 1e3), "behind_newest": stats(self.lags_ms),
+                "answered": len(self.latencies_s)}
+
+    def report(self) -> dict:
+        if self.end_status is not None:
+            status = self.end_status
+        elif self.status_reason and not self.rows:
+            status = Status.REFUSED
+        elif self.phase is Phase.STOOD_DOWN:
+            status = Status.STOOD_DOWN
+        else:
+            status = Status.INCOMPLETE
+        extra = {
+            "mission": self.mission.name,
+            "mode": "fly",
+            "backend": self.backend.name,
+            "phase": self.phase.value,
+            "laps": round(self.progress.laps, 3),
+            "failsafe": self.failsafe.reason if self.failsafe else None,
+            "failsafes": list(self.failsafes),
+            "refused": self.status_reason or None,
+            "link": dict(self.backend.counters.__dict__),
+            "latency_ms": self.latency_ms(),
+            "sample_age_ms": self.sample_age_ms(),
+            "samples_skipped": getattr(self.backend.counters, "samples_skipped", 0),
+            "log": str(self.csv_path) if self.csv is not None else None,
+            "tlog": str(self.tlog_path) if self.tlog is not None else None,
+        }
+        if not self.rows:
+            return {"status": status.value, "completed": False, **extra}
+        return flight_report(columns_from_rows(self.rows), status, extra)

@@ -1,0 +1,63 @@
+"""Progress along the path: laps flown and whether the follow phase's end condition is met.
+
+Pure functions of the mission and the measured positions, shared by ``simulate`` and ``fly``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from companion.core.field import CirclePath
+from companion.mission import EndCondition
+
+_ON_PATH_M = 0.5
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Laps flown on the path (counted while within 0.5 m of it, in the path's direction of
+    travel) and the time spent following, seconds."""
+
+    laps: float = 0.0
+    follow_time_s: float = 0.0
+    last_angle_rad: float | None = None
+
+
+def advance(progress: Progress, path, pos_enu_m, dt_s: float) -> Progress:
+    """Progress after one tick at `pos_enu_m` (ENU metres).  Laps are counted on circles only."""
+    new_time = progress.follow_time_s + dt_s
+    if not isinstance(path, CirclePath):
+        return replace(progress, follow_time_s=new_time)
+    dx = float(pos_enu_m[0]) - path.centre_enu_m[0]
+    dy = float(pos_enu_m[1]) - path.centre_enu_m[1]
+    on_path = abs(math.hypot(dx, dy) - path.radius_m) < _ON_PATH_M
+    angle = math.atan2(dy, dx)
+    laps = progress.laps
+    if on_path and progress.last_angle_rad is not None:
+        swept = (angle - progress.last_angle_rad + math.pi) % (2 * math.pi) - math.pi
+        laps += path.direction * swept / (2 * math.pi)
+    return Progress(laps=laps, follow_time_s=new_time, last_angle_rad=angle if on_path else None)
+
+
+def end_reached(end: EndCondition, progress: Progress, duration_s: float | None = None) -> bool:
+    """Whether the follow phase is over: laps or time reached (whichever comes first), or the
+    `duration_s` override (which replaces the mission's time and laps)."""
+    if duration_s is not None:
+        return progress.follow_time_s >= duration_s - 1e-9
+    if end.time_s is not None and progress.follow_time_s >= end.time_s - 1e-9:
+        return True
+    return end.laps is not None and progress.laps >= end.laps
+
+
+def nominal_duration_s(end: EndCondition, path, speed_m_s: float, start_enu_m) -> float:
+    """A duration that surely covers the end condition (for progress display and time-outs)."""
+    if end.time_s is not None:
+        return end.time_s
+    assert end.laps is not None
+    if isinstance(path, CirclePath):
+        approach = float(np.hypot(start_enu_m[0] - path.centre_enu_m[0], start_enu_m[1] - path.centre_enu_m[1]))
+        return (approach + end.laps * 2 * math.pi * path.radius_m) / speed_m_s * 1.5 + 30.0
+    return 120.0
