@@ -36,37 +36,28 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from tests.harness import fly, free_port, short_mission, simulator  # noqa: E402
+from tests.harness import short_mission  # noqa: E402
 from tests.test_load import busy_loop  # noqa: E402
 
 
-def _baseline_us() -> float:
-    spec = importlib.util.spec_from_file_location("bench_run", Path(__file__).resolve().parent / "run.py")
+def _sibling(name: str):
+    """Another script of bench/ as a module (bench/ is a folder of scripts, not a package)."""
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", Path(__file__).resolve().parent / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module._baseline_us()
+    return module
+
+
+_companion_bench = _sibling("companion_bench")
+_follow_wall_s = _companion_bench._follow_wall_s
+
+
+def _baseline_us() -> float:
+    return _sibling("run")._baseline_us()
 
 
 def _flight(mission: Path, sim_args: tuple[str, ...], tmp: Path) -> dict:
-    port = free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--param", "GUID_OPTIONS=8", *sim_args):
-        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp, "--arm", "--takeoff")
-    if report.get("status") != "completed":
-        raise RuntimeError(f"flight did not complete: {report.get('status')}\n{out[-2000:]}")
-    return report
-
-
-def _follow_wall_s(tlog: Path) -> float:
-    from pymavlink import mavutil
-
-    conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    times = []
-    while True:
-        msg = conn.recv_match(type="SET_ATTITUDE_TARGET")
-        if msg is None:
-            break
-        times.append(msg._timestamp)
-    return times[-1] - times[0]
+    return _companion_bench._flight(mission, "pymavlink", sim_args, tmp)
 
 
 def _age(report: dict) -> dict:
