@@ -51,5 +51,5 @@ def test_demo_in_a_fresh_copy_with_an_empty_cache_completes(tmp_path):
     from numba.core.caching import _CacheLocator
 
     filed = {p.name for p in cache.iterdir()}
-    for package in ("companion", "sim"):
+    for package in ("companion/core", "sim/physics", "sim/autopilot"):  # the folders with numba kernels
         assert _CacheLocator.get_suitable_cache_subpath(str(copy / package / "__init__.py")) in filed, filed

@@ -308,14 +308,23 @@ def test_the_warm_ups_compile_every_kernel_a_flight_calls(tmp_path, autopilot):
 # --- every paper mission in both personalities, taken off by the companion or by a pilot ---------
 
 
+SHORT_END = {  # the take-off, OFFBOARD, the approach (past the obstacles) and the arrival on the path
+    "paper_circle": "end:\n  time_s: 20\n  action: hold",
+    "paper_obstacles": "end:\n  time_s: 20\n  action: hold",
+    "paper_experiment": "end:\n  laps: 1\n  action: land",
+}
+
+
 @pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
 def test_px4_paper_missions_with_arm_and_takeoff(tmp_path, name):
+    """Each paper mission, shortened (the whole missions fly against PX4 SITL in test_sitl_px4.py)."""
+    mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end=SHORT_END[name])
     port = free_port()
     # lockstep: the simulated PX4's offboard-loss timer (COM_OF_LOSS_T) runs in simulated time, so
     # at N times speed a busy machine would read as a lost companion
     with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--autopilot", "px4",
                    log_path=tmp_path / "sim.out"):
-        rc, report, out = fly(MISSIONS / f"{name}.yaml", f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff",
+        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff",
                               "--handback-timeout", "0")
     assert report.get("status") == "completed", out[-3000:]
     assert rc == 0 and report["failsafes"] == [] and report["collided"] is False
