@@ -61,13 +61,13 @@ import os
 import signal
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
-from companion.core import frames
+from companion.app.preflight import Preflight, PreflightError, fit_vehicle, parameter_names
 from companion.core.control import LawState, VehicleState, control_step
 from companion.mavlink.backends import make_backend
 from companion.mavlink.session import GpsStatus, Heartbeat, Sample
@@ -92,13 +92,6 @@ HANDBACK_TIMEOUT_S = 120.0
 _READY_LOG_S = 10.0  # how often the still-missing pieces are logged while preflight waits
 _HOME_REQUEST_S = 5.0
 _ESTIMATOR_MESSAGES = 10  # of each, arrived without a valid sample between them: the estimator's doing
-# body-rate limit parameters (deg/s; 0 = none), roll, pitch, yaw
-RATE_PARAMS = {"ardupilot": ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
-               "px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")}
-
-
-class PreflightError(RuntimeError):
-    """The vehicle does not fit the mission; the message says what and how to fix it."""
 
 
 @dataclass(frozen=True)
@@ -115,22 +108,6 @@ class FlyOptions:
     ready_timeout_s: float = READY_TIMEOUT_S  # preflight waits this long for the vehicle to be ready
     handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
     warm_up: bool = True  # compile the kernels before the link is opened (companion.app.warmup)
-
-
-@dataclass
-class Preflight:
-    """What preflight learned: thrust semantics, hover thrust, the frame offset."""
-
-    firmware: str = "other"
-    thrust_mode: str = "thrust"  # "thrust" (normalised) or "climb" (ArduCopter climb-rate demand)
-    autopilot_boosts: bool = False  # ArduCopter's angle boost divides the thrust by cos(tilt)
-    hover_thrust_norm: float = 0.5
-    climb_up_m_s: float = 2.5
-    climb_down_m_s: float = 1.5
-    home_offset_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    home_local_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    params: dict = field(default_factory=dict)
-    rate_max_frd_rad_s: tuple = (None, None, None)  # the vehicle's body-rate limits, None where none
 
 
 def _fmt(v: float, nd: int = 2) -> str:
@@ -427,12 +404,7 @@ class Flight:
         log.info("requesting telemetry at %g Hz", rate)
         if not await self.backend.request_streams(rate):
             log.warning("the autopilot did not accept every SET_MESSAGE_INTERVAL; carrying on with what arrives")
-        names = (
-            ["GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "ATC_ANGLE_BOOST", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
-             "FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX"]
-            if fw == "ardupilot" else ["MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T"]
-        ) + list(RATE_PARAMS[fw])
-        params = await self.backend.read_params(names)
+        params = await self.backend.read_params(parameter_names(fw))
         self.pre.params = params
         log.info("parameters: %s", ", ".join(f"{k}={_fmt(v, 3) if v is not None else 'missing'}" for k, v in params.items()))
         st = self.backend.status
@@ -443,58 +415,7 @@ class Flight:
         if not ready:
             problems.append(f"the vehicle was not ready within {self.options.ready_timeout_s:g} s (--ready-timeout): "
                             f"missing {'; '.join(self.missing)}")
-        self.pre.rate_max_frd_rad_s = tuple(
-            math.radians(v) if v is not None and math.isfinite(v) and v > 0 else None
-            for v in (params.get(n) for n in RATE_PARAMS[fw]))
-        lim = self.mission.limits
-        if fw == "ardupilot":
-            guid = params.get("GUID_OPTIONS")
-            angle = params.get("ANGLE_MAX")
-            hover = params.get("MOT_THST_HOVER")
-            if guid is not None and int(guid) & 8:
-                self.pre.thrust_mode = "thrust"
-                if hover is None or not 0.05 <= hover <= 0.95:
-                    problems.append(f"MOT_THST_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
-                else:
-                    self.pre.hover_thrust_norm = float(hover)
-            else:
-                self.pre.thrust_mode = "climb"
-                up, dn = params.get("WPNAV_SPEED_UP"), params.get("WPNAV_SPEED_DN")
-                self.pre.climb_up_m_s = (up or 250.0) / 100.0
-                self.pre.climb_down_m_s = (dn or 150.0) / 100.0
-                log.warning("GUID_OPTIONS bit 3 (8) is not set: ArduCopter reads thrust as a climb rate, so the "
-                            "altitude is held by ArduCopter, not by the paper's thrust law (8); set GUID_OPTIONS "
-                            "to 8 to fly the law as published")
-            if angle is not None and angle / 100.0 + 1e-6 < lim.angle_max_deg:
-                problems.append(f"ANGLE_MAX is {angle / 100:g} deg but the mission's limits.angle_max_deg is "
-                                f"{lim.angle_max_deg:g}: lower the mission's limit or raise ANGLE_MAX")
-            if params.get("FENCE_ENABLE") and params.get("FENCE_RADIUS"):
-                if lim.fence.radius_m > params["FENCE_RADIUS"] + 1e-6:
-                    problems.append(f"the mission fence ({lim.fence.radius_m:g} m) is larger than the vehicle's "
-                                    f"FENCE_RADIUS ({params['FENCE_RADIUS']:g} m): shrink limits.fence.radius_m")
-                if params.get("FENCE_ALT_MAX") and self.mission.altitude_m >= params["FENCE_ALT_MAX"]:
-                    problems.append(f"the mission altitude {self.mission.altitude_m:g} m is at or above FENCE_ALT_MAX "
-                                    f"{params['FENCE_ALT_MAX']:g} m")
-        else:
-            hover = params.get("MPC_THR_HOVER")
-            if hover is None or not 0.05 <= hover <= 0.95:
-                problems.append(f"MPC_THR_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
-            else:
-                self.pre.hover_thrust_norm = float(hover)
-            tilt = params.get("MPC_TILTMAX_AIR")
-            if tilt is not None and tilt + 1e-6 < lim.angle_max_deg:
-                problems.append(f"MPC_TILTMAX_AIR is {tilt:g} deg, below the mission's limits.angle_max_deg "
-                                f"{lim.angle_max_deg:g}")
-        if st.home is not None:
-            self.pre.home_local_ned_m = np.array(st.home.pos_ned_m, dtype=float)
-            if self.mission.home is not None:
-                vehicle_home = frames.GeodeticPoint(st.home.lat_deg, st.home.lon_deg, st.home.alt_m)
-                offset_ned = frames.ned_from_geodetic(vehicle_home, self.mission.home)
-                self.pre.home_offset_enu_m = frames.enu_from_ned(offset_ned)
-                distance = frames.geodesic_distance_m(vehicle_home, self.mission.home)
-                if distance > lim.fence.radius_m:
-                    problems.append(f"the vehicle's home is {distance:.0f} m from the mission's home, outside the "
-                                    f"mission fence ({lim.fence.radius_m:g} m): wrong mission or wrong site?")
+        problems += fit_vehicle(self.pre, params, self.mission, st.home)
         if st.last_sample is not None and st.home is not None:
             p = self._state(st.last_sample).pos_enu_m
             margin = self.mission.field_options.margin_m
@@ -505,9 +426,6 @@ class Flight:
                                     f"the field margin {margin:g} m: move it out before engaging")
         if problems:
             raise PreflightError("; ".join(problems))
-        # ArduCopter divides SET_ATTITUDE_TARGET's thrust by the tilt's cosine itself unless
-        # ATC_ANGLE_BOOST is 0 (its default is 1); PX4 does not
-        self.pre.autopilot_boosts = fw == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
         config = self.mission.controller_config(
             output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
             tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)

@@ -1,0 +1,119 @@
+"""Preflight: what ``companion fly`` reads of the vehicle and how it decides whether the vehicle
+fits the mission (pure: parameters, the mission and the vehicle's home in, problems out).
+
+:func:`parameter_names` lists the parameters read per firmware; :func:`fit_vehicle` fills a
+:class:`Preflight` (thrust semantics, hover thrust, rate limits, the frame offset from the
+vehicle's home to the mission's) and returns each problem as a sentence that says what to change.
+What the vehicle must *send* before a flight (heartbeat, attitude, position, fix, home, pre-arm)
+is waited for by :class:`companion.app.flight.Flight`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.core import frames
+from companion.mavlink.session import HomePosition
+from companion.mission import Mission
+
+log = logging.getLogger("companion.fly")
+
+# body-rate limit parameters (deg/s; 0 = none), roll, pitch, yaw
+RATE_PARAMS = {"ardupilot": ("ATC_RATE_R_MAX", "ATC_RATE_P_MAX", "ATC_RATE_Y_MAX"),
+               "px4": ("MC_ROLLRATE_MAX", "MC_PITCHRATE_MAX", "MC_YAWRATE_MAX")}
+_PARAMS = {
+    "ardupilot": ("GUID_OPTIONS", "ANGLE_MAX", "MOT_THST_HOVER", "ATC_ANGLE_BOOST", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN",
+                  "FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX"),
+    "px4": ("MPC_THR_HOVER", "MPC_TILTMAX_AIR", "COM_OF_LOSS_T"),
+}
+
+
+class PreflightError(RuntimeError):
+    """The vehicle does not fit the mission; the message says what and how to fix it."""
+
+
+@dataclass
+class Preflight:
+    """What preflight learned: thrust semantics, hover thrust, the frame offset."""
+
+    firmware: str = "other"
+    thrust_mode: str = "thrust"  # "thrust" (normalised) or "climb" (ArduCopter climb-rate demand)
+    autopilot_boosts: bool = False  # ArduCopter's angle boost divides the thrust by cos(tilt)
+    hover_thrust_norm: float = 0.5
+    climb_up_m_s: float = 2.5
+    climb_down_m_s: float = 1.5
+    home_offset_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    home_local_ned_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    params: dict = field(default_factory=dict)
+    rate_max_frd_rad_s: tuple = (None, None, None)  # the vehicle's body-rate limits, None where none
+
+
+def parameter_names(firmware: str) -> list[str]:
+    """The parameters preflight reads on ``firmware`` ("ardupilot" or "px4")."""
+    return list(_PARAMS[firmware]) + list(RATE_PARAMS[firmware])
+
+
+def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePosition | None) -> list[str]:
+    """Fill ``pre`` from the vehicle's parameters (``{name: value or None}``) and home, and return
+    what does not fit ``mission`` (empty: it fits)."""
+    problems: list[str] = []
+    pre.rate_max_frd_rad_s = tuple(
+        math.radians(v) if v is not None and math.isfinite(v) and v > 0 else None
+        for v in (params.get(n) for n in RATE_PARAMS[pre.firmware]))
+    lim = mission.limits
+    if pre.firmware == "ardupilot":
+        guid = params.get("GUID_OPTIONS")
+        angle = params.get("ANGLE_MAX")
+        hover = params.get("MOT_THST_HOVER")
+        if guid is not None and int(guid) & 8:
+            pre.thrust_mode = "thrust"
+            if hover is None or not 0.05 <= hover <= 0.95:
+                problems.append(f"MOT_THST_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
+            else:
+                pre.hover_thrust_norm = float(hover)
+        else:
+            pre.thrust_mode = "climb"
+            up, dn = params.get("WPNAV_SPEED_UP"), params.get("WPNAV_SPEED_DN")
+            pre.climb_up_m_s = (up or 250.0) / 100.0
+            pre.climb_down_m_s = (dn or 150.0) / 100.0
+            log.warning("GUID_OPTIONS bit 3 (8) is not set: ArduCopter reads thrust as a climb rate, so the "
+                        "altitude is held by ArduCopter, not by the paper's thrust law (8); set GUID_OPTIONS "
+                        "to 8 to fly the law as published")
+        if angle is not None and angle / 100.0 + 1e-6 < lim.angle_max_deg:
+            problems.append(f"ANGLE_MAX is {angle / 100:g} deg but the mission's limits.angle_max_deg is "
+                            f"{lim.angle_max_deg:g}: lower the mission's limit or raise ANGLE_MAX")
+        if params.get("FENCE_ENABLE") and params.get("FENCE_RADIUS"):
+            if lim.fence.radius_m > params["FENCE_RADIUS"] + 1e-6:
+                problems.append(f"the mission fence ({lim.fence.radius_m:g} m) is larger than the vehicle's "
+                                f"FENCE_RADIUS ({params['FENCE_RADIUS']:g} m): shrink limits.fence.radius_m")
+            if params.get("FENCE_ALT_MAX") and mission.altitude_m >= params["FENCE_ALT_MAX"]:
+                problems.append(f"the mission altitude {mission.altitude_m:g} m is at or above FENCE_ALT_MAX "
+                                f"{params['FENCE_ALT_MAX']:g} m")
+    else:
+        hover = params.get("MPC_THR_HOVER")
+        if hover is None or not 0.05 <= hover <= 0.95:
+            problems.append(f"MPC_THR_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
+        else:
+            pre.hover_thrust_norm = float(hover)
+        tilt = params.get("MPC_TILTMAX_AIR")
+        if tilt is not None and tilt + 1e-6 < lim.angle_max_deg:
+            problems.append(f"MPC_TILTMAX_AIR is {tilt:g} deg, below the mission's limits.angle_max_deg "
+                            f"{lim.angle_max_deg:g}")
+    if home is not None:
+        pre.home_local_ned_m = np.array(home.pos_ned_m, dtype=float)
+        if mission.home is not None:
+            vehicle_home = frames.GeodeticPoint(home.lat_deg, home.lon_deg, home.alt_m)
+            offset_ned = frames.ned_from_geodetic(vehicle_home, mission.home)
+            pre.home_offset_enu_m = frames.enu_from_ned(offset_ned)
+            distance = frames.geodesic_distance_m(vehicle_home, mission.home)
+            if distance > lim.fence.radius_m:
+                problems.append(f"the vehicle's home is {distance:.0f} m from the mission's home, outside the "
+                                f"mission fence ({lim.fence.radius_m:g} m): wrong mission or wrong site?")
+    # ArduCopter divides SET_ATTITUDE_TARGET's thrust by the tilt's cosine itself unless
+    # ATC_ANGLE_BOOST is 0 (its default is 1); PX4 does not
+    pre.autopilot_boosts = pre.firmware == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
+    return problems
