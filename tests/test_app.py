@@ -15,6 +15,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import companion.app.flight as app_module
+import companion.app.takeoff as takeoff_module
 from companion.core import frames
 from companion.app import warmup
 from companion.app.flight import Flight, FlyOptions
@@ -561,7 +562,7 @@ def _arm_and_takeoff(tmp_path, backend):
 
 
 def test_an_arming_refusal_is_retried_until_the_autopilot_arms(tmp_path, monkeypatch):
-    monkeypatch.setattr(app_module, "ARM_RETRY_S", 0.2)
+    monkeypatch.setattr(takeoff_module, "ARM_RETRY_S", 0.2)
     backend = RefusingArmBackend(refusals=3)
     flight, report = _arm_and_takeoff(tmp_path, backend)
     assert backend.arm_calls == 4  # refused three times, armed at the fourth
@@ -569,8 +570,8 @@ def test_an_arming_refusal_is_retried_until_the_autopilot_arms(tmp_path, monkeyp
 
 
 def test_arming_refused_for_the_whole_window_ends_the_takeoff_naming_the_refusal(tmp_path, monkeypatch):
-    monkeypatch.setattr(app_module, "ARM_RETRY_S", 0.2)
-    monkeypatch.setattr(app_module, "ARM_RETRY_WINDOW_S", 1.0)
+    monkeypatch.setattr(takeoff_module, "ARM_RETRY_S", 0.2)
+    monkeypatch.setattr(takeoff_module, "ARM_RETRY_WINDOW_S", 1.0)
     backend = RefusingArmBackend(refusals=1000)
     flight, report = _arm_and_takeoff(tmp_path, backend)
     assert report["phase"] == "aborted" and "arming refused" in report["refused"], report

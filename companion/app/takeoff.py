@@ -1,0 +1,123 @@
+"""``--arm --takeoff``: the companion selects GUIDED (ArduCopter), arms, takes off to the mission
+altitude and, on PX4, streams a second of setpoints and selects OFFBOARD; then the flight follows.
+
+A mixin of :class:`companion.app.flight.Flight`: it uses the flight's backend, ``pre``
+(firmware), ``mission`` (altitude), ``phase`` and ``_move``, ``_wait_for``, ``_state``,
+``_engage``, and sets ``status_reason`` and ``_takeoff_mode_set``.  Only ever run when the user
+asked for it (``companion fly --arm --takeoff``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+from companion.app.phases import Ev, Phase
+from companion.mavlink.session import Heartbeat
+
+log = logging.getLogger("companion.fly")
+
+TAKEOFF_TIMEOUT_S = 60.0
+ARM_RETRY_WINDOW_S = 30.0  # an arming refusal is retried this long (PX4 refuses while its checks settle)
+ARM_RETRY_S = 1.0
+
+
+class TakeoffMixin:
+    """The take-off of :class:`companion.app.flight.Flight` (see the module docstring)."""
+
+    def _takeoff_taken_over(self, hb: Heartbeat) -> bool:
+        """A mode during the companion's take-off that the take-off itself did not select."""
+        if not self._takeoff_mode_set:
+            return False
+        allowed = {"GUIDED"} if self.pre.firmware == "ardupilot" else {"TAKEOFF", "LOITER", "OFFBOARD"}
+        return hb.mode not in allowed or not hb.armed and self.backend.status.in_air
+
+    async def _arm(self) -> bool:
+        """Arm, retrying a refusal every ``ARM_RETRY_S`` for ``ARM_RETRY_WINDOW_S``: an autopilot
+        may refuse while its own checks settle although it reports itself ready (PX4 1.15 says
+        "Resolve system health failures first" for a few seconds after its estimate arrives, and
+        reports no pre-arm state in SYS_STATUS).  False when still refused, or when the take-off
+        was ended meanwhile (the pilot took over, Ctrl-C)."""
+        st = self.backend.status
+        deadline = time.monotonic() + ARM_RETRY_WINDOW_S
+        while True:
+            if await self.backend.arm() or st.armed:
+                return True
+            if time.monotonic() >= deadline or self.phase is not Phase.TAKEOFF:
+                return False
+            log.warning("arming refused (%s): retrying for up to %.0f s more",
+                        getattr(self.backend, "last_refusal", "") or "no reason given", deadline - time.monotonic())
+            await self._wait_for(lambda: st.armed, ARM_RETRY_S, "waiting to arm again")
+            if self.phase is not Phase.TAKEOFF:
+                return False
+
+    async def _takeoff(self) -> bool:
+        fw = self.pre.firmware
+        st = self.backend.status
+        alt = self.mission.altitude_m
+        if fw == "ardupilot":
+            log.info("selecting GUIDED")
+            if not await self.backend.set_mode("GUIDED") or not await self._wait_for(
+                    lambda: st.mode == "GUIDED", 5.0, "selecting GUIDED"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
+                return False
+        self._takeoff_mode_set = True
+        log.info("arming")
+        if not st.armed and not await self._arm():
+            if self.phase is Phase.TAKEOFF:
+                reason = next((t for t in reversed(st.texts) if "PreArm" in t or "Arm" in t), "") or \
+                    getattr(self.backend, "last_refusal", "") or "no reason given"
+                self._move(Ev.TAKEOFF_FAILED, f"arming refused: {reason}")
+                self.status_reason = f"arming refused for {ARM_RETRY_WINDOW_S:g} s: {reason}"
+            return False
+        log.info("taking off to %.1f m", alt)
+        alerts_before, seen_armed = st.alerts, [st.armed]
+        if not await self.backend.takeoff(alt):
+            why = "; ".join(x for x in (getattr(self.backend, "last_refusal", ""),
+                                        st.last_alert if st.alerts > alerts_before else "") if x)
+            self.status_reason = f"take-off refused{': ' + why if why else ''}"
+            self._move(Ev.TAKEOFF_FAILED, self.status_reason)
+            return False
+
+        def takeoff_failed() -> str | None:
+            """A disarm or an error text from the autopilot ends the take-off at once."""
+            seen_armed[0] = seen_armed[0] or st.armed
+            if seen_armed[0] and not st.armed:
+                return "the vehicle disarmed during the take-off" + (f" ({st.last_alert})" if st.alerts > alerts_before else "")
+            if st.alerts > alerts_before:
+                return f"the autopilot reported: {st.last_alert}"
+            return None
+
+        # the climb is measured from where the vehicle stood: PX4's local z at rest is not home's
+        # (it drifts by a metre or two while the vehicle waits), and the autopilot climbs from there
+        ground_up_m = self._state(st.last_sample).pos_enu_m[2] if st.last_sample is not None else 0.0
+        reached = await self._wait_for(
+            lambda: takeoff_failed() is not None or (
+                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] - ground_up_m > 0.9 * alt),
+            TAKEOFF_TIMEOUT_S, "taking off")
+        if self.phase is not Phase.TAKEOFF:
+            return False
+        failure = takeoff_failed()
+        if failure is not None:
+            log.error("take-off failed: %s", failure)
+            self.status_reason = f"take-off failed: {failure}"
+            self._move(Ev.TAKEOFF_FAILED, failure)
+            return False
+        if not reached:
+            self._move(Ev.TAKEOFF_FAILED, f"did not reach {alt:g} m in {TAKEOFF_TIMEOUT_S:g} s")
+            return False
+        if fw == "px4":
+            log.info("streaming setpoints, then selecting OFFBOARD")
+            for _ in range(20):
+                self.backend.send_hold(st.last_sample.time_boot_ms)
+                await asyncio.sleep(0.05)
+            if not await self.backend.set_mode("OFFBOARD") or not await self._wait_for(
+                    lambda: st.mode == "OFFBOARD", 2.0, "selecting OFFBOARD"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "OFFBOARD refused")
+                return False
+        self._move(Ev.TAKEOFF_DONE, f"at {self._state(st.last_sample).pos_enu_m[2]:.1f} m")
+        self._engage()
+        return True
