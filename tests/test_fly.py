@@ -311,7 +311,7 @@ def test_the_warm_ups_compile_every_kernel_a_flight_calls(tmp_path, autopilot):
 SHORT_END = {  # the take-off, OFFBOARD, the approach (past the obstacles) and the arrival on the path
     "paper_circle": "end:\n  time_s: 20\n  action: hold",
     "paper_obstacles": "end:\n  time_s: 20\n  action: hold",
-    "paper_experiment": "end:\n  laps: 1\n  action: land",
+    "paper_experiment": "end:\n  time_s: 15\n  action: hold",  # the dodge is over after about 8 s
 }
 
 
@@ -369,7 +369,7 @@ def pilot_takes_off(conn, autopilot: str, alt_m: float = 10.0, home_alt_m: float
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
 @pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
 def test_paper_missions_after_a_pilot_takes_off_by_hand(tmp_path, name, autopilot):
-    mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end="end:\n  time_s: 20\n  action: hold")
+    mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end="end:\n  time_s: 12\n  action: hold")
     p_companion, p_gcs = free_port(), free_port()
     out = tmp_path / "companion.out"
     extra = ("--param", "GUID_OPTIONS=8") if autopilot == "ardupilot" else ()

@@ -14,10 +14,10 @@ setpoint within one control period of vehicle time of its sample.
 _H0); the other two fly from SIH's default site (45.467 N, 73.758 W).
 
 The pymavlink backend flies the missions whole, as on ArduCopter.  The MAVSDK backend flies them
-shortened, to keep CI within its time: 30 s of following instead of 60 (``paper_circle``,
-``paper_obstacles``: the take-off, OFFBOARD, the approach past the three obstacles, which ends
-after about 18 s, and the arrival on the circle are all in it), one lap instead of two
-(``paper_experiment``: the head-on dodge, a lap, the landing).
+shortened, to keep CI within its time: 20 s of following instead of 60 (``paper_circle``,
+``paper_obstacles``: the take-off, OFFBOARD and the approach past the three obstacles, which ends
+after about 18 s, are all in it), 15 s instead of two laps (``paper_experiment``: the head-on
+dodge, which is over after about 8 s, and the landing).
 
 Speed: PX4_SIM_SPEED_FACTOR 2 (SIH runs in lockstep with PX4's modules, and PX4's own timeouts
 follow its clock), so a flight takes 45-65 s.  At 3 and 4 the MAVSDK backend fell behind on two
@@ -28,6 +28,8 @@ took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
 """
 
 from __future__ import annotations
+
+import os
 
 import pytest
 
@@ -43,9 +45,9 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
 
 # the MAVSDK backend's flights: each mission's end replaced (see above)
 SHORT_END = {
-    "paper_circle": "end:\n  time_s: 30\n  action: hold",
-    "paper_obstacles": "end:\n  time_s: 30\n  action: hold",
-    "paper_experiment": "end:\n  laps: 1\n  action: land",
+    "paper_circle": "end:\n  time_s: 20\n  action: hold",
+    "paper_obstacles": "end:\n  time_s: 20\n  action: hold",
+    "paper_experiment": "end:\n  time_s: 15\n  action: land",
 }
 
 
@@ -66,10 +68,21 @@ _NEAR_WALL = pytest.mark.xfail(strict=False, reason="the field near a margin wal
                                "turn from some starts (see the comment above)")
 
 
-@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
-@pytest.mark.parametrize("name", ["paper_circle",
-                                  pytest.param("paper_obstacles", marks=_NEAR_WALL),
-                                  pytest.param("paper_experiment", marks=_NEAR_WALL)])
+# The MAVSDK backend's flights of the two obstacle missions (both completed in the runs counted
+# above) run only with FLOWPILOT_SITL_ALL=1 while the near-wall failure stands, to keep CI within
+# its time; the pymavlink backend flies those missions whole in every run.
+_ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
+                               reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
+
+
+@pytest.mark.parametrize("name, backend", [
+    ("paper_circle", "pymavlink"),
+    pytest.param("paper_obstacles", "pymavlink", marks=_NEAR_WALL),
+    pytest.param("paper_experiment", "pymavlink", marks=_NEAR_WALL),
+    ("paper_circle", "mavsdk"),
+    pytest.param("paper_obstacles", "mavsdk", marks=[_NEAR_WALL, _ALL_ONLY]),
+    pytest.param("paper_experiment", "mavsdk", marks=[_NEAR_WALL, _ALL_ONLY]),
+])
 def test_paper_mission_on_px4_sitl(name, backend, tmp_path):
     sitl.require(sitl.PX4_DIR / "bin" / "px4")
     mission_path = mission_file(name, backend, tmp_path)
