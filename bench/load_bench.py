@@ -1,5 +1,6 @@
-"""Sample age under load and the closed-loop lockstep factor: the companion flying against the
-simulator over loopback UDP.
+"""Sample age under load: the companion flying against the simulator over loopback UDP, with and
+without a CPU-bound process beside it (the closed-loop lockstep factor is companion_bench.py's
+``closed_loop_realtime_factor``).
 
     python bench/load_bench.py [--quick]   # prints the JSON section bench/run.py merges
 
@@ -11,15 +12,10 @@ simulator over loopback UDP.
                                 and ``behind_newest`` (vehicle time between the answered sample and
                                 the newest one received), each median / p99 / max in ms, plus
                                 ``samples_skipped`` (samples superseded before they were answered)
-``closed_loop_lockstep_factor`` simulated seconds per wall second while following, in a
-                                ``--lockstep`` flight of paper_circle (the simulator waits for each
-                                setpoint before its next 20 ms frame)
 ``load_ratios``                 the same figures as ratios against baselines run in this process:
                                 ``loaded_vs_idle`` (loaded median and p99 age / idle ones),
-                                ``median_age_per_baseline`` (idle and loaded median age / the
-                                pure-Python workload of bench/run.py, ``baseline_us``) and
-                                ``lockstep_factor_x_baseline`` (lockstep factor x baseline_us / 1000:
-                                comparable across machines of different speed)
+                                and ``median_age_per_baseline`` (idle and loaded median age / the
+                                pure-Python workload of bench/run.py, ``baseline_us``)
 ``baseline_us``                 that workload, timed in this process
 """
 
@@ -49,7 +45,6 @@ def _sibling(name: str):
 
 
 _companion_bench = _sibling("companion_bench")
-_follow_wall_s = _companion_bench._follow_wall_s
 
 
 def _baseline_us() -> float:
@@ -85,12 +80,7 @@ def run(quick: bool = False) -> dict:
                 if hog is not None:
                     hog.kill()
                     hog.wait()
-        lock_dir = tmp / "lockstep"
-        lock_dir.mkdir()
-        report = _flight(mission, ("--lockstep",), lock_dir)
-        factor = report["duration_s"] / _follow_wall_s(Path(report["tlog"]))
-        out["closed_loop_lockstep_factor"] = round(factor, 1)
-    ratios: dict = {"lockstep_factor_x_baseline": round(factor * baseline / 1000.0, 3)}
+    ratios: dict = {}
     ages = out["sample_age_ms"]
     try:
         idle, loaded = ages["idle"]["since_received"], ages["loaded"]["since_received"]

@@ -13,7 +13,7 @@ Keys
                          multiply-adds), so figures from different machines can be compared as
                          ratios; ``tick_vs_baseline`` gives tick_us / baseline_us.
 Later sections (sim, companion, load: sample age with and without a CPU-bound process beside
-the companion, and the closed-loop lockstep factor) add their keys to the same object when their
+the companion) add their keys to the same object when their
 modules exist.
 
 Compilation (numba) happens before timing starts; every figure is a median over repeats.
