@@ -88,12 +88,23 @@ def test_rates_only_mode_follows_a_body_rate():
     assert roll_end == pytest.approx(roll_rate * 0.5, abs=math.radians(1.5))
 
 
+def test_attitude_setpoints_are_not_lean_limited_as_on_the_real_autopilots():
+    """ArduCopter 4.5 GUIDED and PX4 OFFBOARD fly a SET_ATTITUDE_TARGET's tilt as sent (the
+    sender keeps the lean limit): a 45 deg request is flown at 45 deg with ANGLE_MAX 30."""
+    quad = IRIS
+    s0 = PlantState.hovering(quad, (0.0, 0.0, -200.0))
+    target = AttitudeTarget(quat_from_euler(math.radians(45.0), 0.0, 0.0), None, quad.hover_thrust_norm)
+    _, states, ctrls, _ = fly(quad, s0, lambda _t: target, 1.5)
+    assert tilt_rad(rotation_from_quat(ctrls[-1].quat_target_ned_frd)) == pytest.approx(math.radians(45.0), abs=1e-3)
+    assert tilt_rad(rotation_from_quat(states[-1].quat_ned_frd)) == pytest.approx(math.radians(45.0), abs=math.radians(1.5))
+
+
 def test_lean_limit_clips_a_45_degree_request_to_30_keeping_heading():
     quad = IRIS
     yaw = math.radians(20.0)
     s0 = PlantState.hovering(quad, (0.0, 0.0, -200.0), quat_from_euler(0.0, 0.0, yaw))
     target = AttitudeTarget(quat_from_euler(math.radians(45.0), 0.0, yaw), None, quad.hover_thrust_norm)
-    t, states, ctrls, _ = fly(quad, s0, lambda _t: target, 3.0)
+    t, states, ctrls, _ = fly(quad, s0, lambda _t: target, 3.0, params=ATC.replace(setpoint_tilt_limited=True))
     # the controller's own target never leans past ANGLE_MAX
     target_tilts = np.array([tilt_rad(rotation_from_quat(c.quat_target_ned_frd)) for c in ctrls])
     assert target_tilts.max() < math.radians(30.0) + 1e-9

@@ -12,6 +12,10 @@ import pytest
 
 from companion.core import frames
 from companion.core.control import (
+    C_B1,
+    C_B2,
+    C_B3,
+    C_B4,
     G_M_S2,
     ControllerConfig,
     LawState,
@@ -23,6 +27,7 @@ from companion.core.control import (
     limit_tilt_accel,
     nested_saturation,
     pack_config,
+    recovery_bounds,
     tilt_and_rate,
 )
 from companion.core.field import CirclePath, FieldOptions, Obstacle, VelocityField
@@ -80,6 +85,37 @@ def vehicle_state(plant: PlantState) -> VehicleState:
 
 def packed(saturators: int, **gains) -> np.ndarray:
     return pack_config(config(gains=SaturationGains(saturators=saturators, **gains)))
+
+
+@pytest.mark.parametrize("share", [0.0, 0.25, 0.5, 1.0])
+def test_recovery_scales_every_bound_by_one_factor_outside_the_published_region(share):
+    """Inside the published law's region (speed error up to Kv, tilt-rate error up to 0.3 rad/s,
+    tilt error up to 0.1) the bounds are Table 1's; from twice that on they are all multiplied by
+    one factor F (so b_i <= b_(i+1) / 2 still holds and the linear law inside them is unchanged)
+    that gives the saturated velocity loop the share of the lean limit's tilt asked for,
+    F b2 / (k3 k4) = share tan(angle_max) (never below the bounds given); continuous between."""
+    gains = SaturationGains(saturators=4)
+    cfg = config(gains=gains, recovery_tilt_share=share)
+    c = pack_config(cfg)
+    kv = cfg.field.speed_m_s
+    given = np.array([gains.b1_rad_s2, gains.b2_rad_s2, gains.b3_rad_s2, gains.b4_rad_s2])
+    rows = [C_B1, C_B2, C_B3, C_B4]
+    np.testing.assert_array_equal(c[rows], given)
+    zero = np.zeros(2)
+
+    def bounds(e_v=zero, e_t=zero, e_r=zero):
+        return recovery_bounds(c, np.asarray(e_v, float), np.asarray(e_t, float), np.asarray(e_r, float))[rows]
+
+    np.testing.assert_array_equal(bounds(e_v=[0.0, kv], e_t=[0.1, 0.0], e_r=[0.0, 0.3]), given)  # the hover start
+    want = max(1.0, share * math.tan(ANGLE_MAX) * gains.k3_per_s * gains.k4_per_s / gains.b2_rad_s2)
+    for far in (dict(e_v=[2.0 * kv, 0.0]), dict(e_t=[0.0, -0.2]), dict(e_r=[0.6, 0.0]), dict(e_v=[1e6, 1e6])):
+        np.testing.assert_allclose(bounds(**far), want * given, rtol=1e-12)
+    if want > 1.0:
+        assert want * gains.b2_rad_s2 / (gains.k3_per_s * gains.k4_per_s) == pytest.approx(share * math.tan(ANGLE_MAX))
+    scales = [bounds(e_v=[x * kv, 0.0])[1] / given[1] for x in np.linspace(0.0, 3.0, 61)]
+    assert np.all(np.diff(scales) >= 0.0) and max(np.diff(scales)) <= (want - 1.0) / 20.0 + 1e-12  # continuous
+    with pytest.raises(ValueError, match="recovery_tilt_share"):
+        config(recovery_tilt_share=1.5)
 
 
 def random_errors(rng, scale_exp=(-6, 6)):

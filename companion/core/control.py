@@ -41,7 +41,28 @@ Two outputs of the same law
 
 Both respect the lean-angle limit (ArduCopter ANGLE_MAX): the radial part of ``t''`` is limited so
 that the tilt approaches ``angle_max`` critically damped and never passes it, and the reference
-model's tilt is clipped to it.
+model's tilt is clipped to it.  Neither autopilot limits the tilt of an attitude target it is sent
+(ArduCopter 4.5 GUIDED, PX4 OFFBOARD): the lean limit is the law's to keep.
+
+The basin
+---------
+Table 1's bounds give the saturated velocity loop at most ``b2 / (k3 k4)`` = 0.05 rad of tilt
+(0.49 m/s^2) and the tilt loop ``b4`` = 0.8 rad/s^2 of tilt acceleration.  Engaged pitching at
+1 rad/s the vehicle reaches the lean limit before the law has stopped the rate (1.25 s), gains
+15 m/s and takes 30 s to lose them; against drag, where decelerating that gently needs a forward
+tilt beyond the lean limit, it never does.  Teel's nested saturation stabilises the chain of
+integrators globally for any bounds with ``b_i <= b_(i+1) / 2``; multiplying all of them by one
+factor F keeps those ratios and the linear law inside them (its linear region grows by F).  So
+the bounds are scheduled on how far the errors lie outside the *published region*
+``|e_v| <= Kv, |e_t| <= 0.1, |e_t'| <= 0.3 1/s`` (a start from hover, the paper's flights), in units
+of its size: Table 1's inside it, F times them from twice its size on, continuous between
+(:func:`recovery_bounds`).  F makes ``F b2 / (k3 k4)`` = ``recovery_tilt_share`` (0.5) of
+``tan(angle_max)``: 0.29 rad, 2.8 m/s^2, F = 5.8 for Table 1 and 30 deg.  Far out, the law is
+the same nested saturation with wider bounds, removing 5 m/s of speed error in about 2 s and
+stopping 3 rad/s of tilt rate at F b4 = 4.6 rad/s^2 (the lean brake above adds what the lean
+limit needs); once in the published region the published law finishes, as from the paper's start.
+Each law of the schedule is Teel's; the schedule as a whole is checked by flying random states
+(tests/test_law_basin.py).  ``recovery_tilt_share = 0`` is the law exactly as published.
 
 References a vehicle can follow
 -------------------------------
@@ -68,7 +89,7 @@ import numba
 import numpy as np
 
 from companion.core import frames
-from companion.core.field import FieldSample, VelocityField, _field_unit
+from companion.core.field import FieldSample, VelocityField, _field_velocity
 
 G_M_S2 = 9.80665
 G_M_S2 = 9.80665
@@ -193,8 +214,15 @@ class ControllerConfig:
     # thrust_norm must not: False here.
     tilt_compensated_thrust: bool = True
     rate_max_frd_rad_s: tuple[float, float, float] = DEFAULT_RATE_MAX_FRD_RAD_S
+    # Share of the lean limit's tilt (tan angle_max) that the saturated velocity loop may command
+    # far outside the published law's region (see "The basin" in the module docstring): there the
+    # bounds b1..b4 are scaled up by one common factor until b2 / (k3 k4) reaches it.  0: the
+    # bounds as given everywhere (the law exactly as published).
+    recovery_tilt_share: float = 0.5
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.recovery_tilt_share <= 1.0:
+            raise ValueError(f"recovery_tilt_share must be in [0, 1], got {self.recovery_tilt_share}")
         object.__setattr__(self, "rate_max_frd_rad_s", rate_limits_frd_rad_s(self.rate_max_frd_rad_s))
         object.__setattr__(self, "_packed", pack_config(self))
 
@@ -299,7 +327,7 @@ class ControlOutput:
 # packed configuration
 (C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
  C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
- C_HEADING, C_KV, C_AMAX, C_BOOST, C_WMAX, C_SIZE) = (*range(29), 29, 32, 33, 36)
+ C_HEADING, C_KV, C_AMAX, C_BOOST, C_WMAX, C_REC, C_REC_V, C_SIZE) = (*range(29), 29, 32, 33, 36, 37, 38)
 # packed law state
 L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_TF, L_TFD, L_SIZE = (
     0, 2, 4, 6, 9, 12, 15, 16, 18, 20, 22)
@@ -378,6 +406,36 @@ def nested_saturation(c: np.ndarray, e_x, e_v, e_t, e_r, t_ddot_des):
     s3 = _sat(k3 * z[2] + s2, c[C_B3], flags, 2)
     s4 = _sat(k4 * z[3] + s3, c[C_B4], flags, 3)
     return t_ddot_des - s4, z, flags
+
+
+# The published law's region (see "The basin" in the module docstring): speed error up to the
+# field's speed (a start from hover), tilt-rate error up to 0.3 rad/s (the paper's flights ask
+# less), tilt error up to 0.1 rad (b3 / (k3 k4) of Table 1); the bounds grow to F over as much again.
+_REC_RATE_RAD_S = 0.3
+_REC_TILT = 0.1
+
+
+@_jit
+def recovery_bounds(c: np.ndarray, e_v: np.ndarray, e_t: np.ndarray, e_r: np.ndarray) -> np.ndarray:
+    """The packed configuration with b1..b4 scaled by ``1 + (F - 1) clip(rho, 0, 1)``, F =
+    ``c[C_REC]``, rho the furthest that (e_v, e_t, e_r) lie outside the published law's region,
+    each in units of that region's size: the bounds as given inside it, F times them from twice
+    its size on, continuous in between."""
+    if c[C_REC] <= 1.0:
+        return c
+    speed = max(c[C_REC_V], 1e-6)
+    rho = max(
+        (math.hypot(e_v[0], e_v[1]) - speed) / speed,
+        (math.hypot(e_r[0], e_r[1]) - _REC_RATE_RAD_S) / _REC_RATE_RAD_S,
+        (math.hypot(e_t[0], e_t[1]) - _REC_TILT) / _REC_TILT,
+    )
+    if rho <= 0.0:
+        return c
+    f = 1.0 + (c[C_REC] - 1.0) * min(rho, 1.0)
+    out = c.copy()
+    for i in (C_B1, C_B2, C_B3, C_B4):
+        out[i] = c[i] * f
+    return out
 
 
 @_jit
@@ -540,7 +598,7 @@ def _observe(omega, law, vel, model_accel, dt):
 
 
 @_jit
-def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obstacles, vortex, law, pos, vel, r, rate_flu, dt):
+def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     g = G_M_S2
     kv = c[C_KV]
     torque_out = c[C_OUTPUT] == 0.0
@@ -578,7 +636,7 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
     p_jet[:, 1] = vel[:2]
     p_jet[:, 2] = 0.5 * g * t_moving
     p_jet[:, 3] = g * t_dot_moving / 6.0
-    v_jet = _field_unit(field_args_kind, path_params, direction, gamma, smooth, obstacles, vortex, p_jet)
+    v_jet = _field_velocity(field_args, p_jet)
     derivs = np.empty((4, 2))
     for k in range(4):
         fact = 1.0 if k < 2 else (2.0 if k == 2 else 6.0)
@@ -614,7 +672,7 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
     t_ddot_des = (clip_norm(tilt_rate_des + t_ddot_des * dt, rate_f) - tilt_rate_des) / dt
     e_t = t_src - tilt_des
     e_r = t_dot_src - tilt_rate_des
-    u, z, flags = nested_saturation(c, law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
+    u, z, flags = nested_saturation(recovery_bounds(c, e_v, e_t, e_r), law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
     u_law = u
     u = limit_tilt_accel(t_src - offset, t_dot_src - offset_rate, u, t_max)
 
@@ -707,6 +765,16 @@ def _tick_kernel(c, field_args_kind, path_params, direction, gamma, smooth, obst
     return new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist
 
 
+def recovery_scale(config: ControllerConfig) -> float:
+    """The full common factor F (>= 1) on the saturation bounds b1..b4, far outside the published
+    law's region: the smallest that lets the saturated velocity loop command
+    ``recovery_tilt_share`` of the lean limit's tilt, ``F b2 / (k3 k4) >= share * tan(angle_max)``;
+    1 with a share of 0 (the bounds as given)."""
+    g = config.gains
+    want = config.recovery_tilt_share * math.tan(config.angle_max_rad) * g.k3_per_s * g.k4_per_s
+    return max(1.0, want / g.b2_rad_s2)
+
+
 def pack_config(config: ControllerConfig) -> np.ndarray:
     """The configuration as the flat array the compiled tick reads (``C_*`` layout)."""
     if config.output not in OUTPUTS:
@@ -715,6 +783,8 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
     c = np.zeros(C_SIZE)
     c[C_K1], c[C_K2], c[C_K3], c[C_K4] = g.k1_per_s, g.k2_per_s, g.k3_per_s, g.k4_per_s
     c[C_B1], c[C_B2], c[C_B3], c[C_B4] = g.b1_rad_s2, g.b2_rad_s2, g.b3_rad_s2, g.b4_rad_s2
+    c[C_REC] = recovery_scale(config)
+    c[C_REC_V] = config.field.speed_m_s
     c[C_SATS] = g.saturators
     c[C_KPZ], c[C_KVZ], c[C_KPY], c[C_KVY], c[C_CLIMB] = (
         h.kp_z_per_s2, h.kv_z_per_s, h.kp_yaw_per_s2, h.kv_yaw_per_s, h.climb_rate_max_m_s)
@@ -760,7 +830,7 @@ def control_step(
     packed = config._packed if hasattr(config, "_packed") else pack_config(config)
     args = config.field.kernel_args()
     new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist = _tick_kernel(
-        packed, *args, law.packed(), np.asarray(state.pos_enu_m, dtype=float), np.asarray(state.vel_enu_m_s, dtype=float),
+        packed, args, law.packed(), np.asarray(state.pos_enu_m, dtype=float), np.asarray(state.vel_enu_m_s, dtype=float),
         np.ascontiguousarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float), float(dt_s),
     )
     out = ControlOutput(

@@ -4,8 +4,16 @@ the parameters that make it behave as ArduCopter's or as PX4's.
 What it does, per call (ArduCopter AC_AttitudeControl / AC_AttitudeControl_Multi, re-derived):
 
 1. **Input.**  An attitude setpoint (quaternion, optionally with a body-rate feed-forward) or a
-   body-rate setpoint alone.  The setpoint's tilt is clipped to ``angle_max_rad`` keeping its
-   heading (the thrust-vector / heading split ArduCopter builds attitudes from).
+   body-rate setpoint alone, taken as sent: neither autopilot limits the tilt of an attitude
+   target it is given.  ArduCopter 4.5 GUIDED (``ModeGuided::angle_control_run``) hands the
+   SET_ATTITUDE_TARGET quaternion to ``AC_AttitudeControl::input_quaternion`` unchanged (ANGLE_MAX
+   bounds the pilot's and the position controller's lean, and bounded a guided roll/pitch only up
+   to 4.0, which clipped the Euler angles); PX4 1.15 OFFBOARD publishes it as
+   ``vehicle_attitude_setpoint``, which mc_att_control tracks as it is (MPC_TILTMAX_AIR bounds the
+   position controller's output, MPC_MAN_TILT_MAX the sticks).  Keeping the lean limit is the
+   sender's job.  ``setpoint_tilt_limited`` clips the setpoint's tilt to ``angle_max_rad`` keeping
+   its heading (the thrust-vector / heading split ArduCopter builds attitudes from), as the
+   emulation of earlier releases (:meth:`AttitudeControllerParams.legacy`) did.
 2. **Input shaping** (ArduCopter ``input_quaternion`` / ``input_rate_bf_roll_pitch_yaw`` with
    ATC_RATE_FF_ENAB = 1).  A *target* attitude and a *target* body rate move toward the setpoint
    with limited angular acceleration: per axis, the rate that would close the remaining angle
@@ -112,6 +120,8 @@ class AttitudeControllerParams:
     on SIH's airframe, :meth:`legacy` the uncalibrated emulation of earlier releases."""
 
     angle_max_rad: float = 30.0 * _DEG  # ANGLE_MAX 3000 cdeg [IRIS], also ArduCopter's default
+    # clip an attitude setpoint's tilt to angle_max_rad (neither autopilot does: module docstring)
+    setpoint_tilt_limited: bool = False
     input_tc_s: float = 0.15  # ATC_INPUT_TC [ATC] default ("medium")
     angle_p_1_s: tuple[float, float, float] = (4.5, 4.5, 4.5)  # ATC_ANG_RLL_P / PIT_P / YAW_P [ATC]
     accel_max_rad_s2: tuple[float, float, float] = _xyz(1100.0 * _DEG, 270.0 * _DEG)  # ATC_ACCEL_*_MAX [REF]
@@ -201,6 +211,7 @@ class AttitudeControllerParams:
         """The emulation before calibration (ArduCopter's default gains scaled to the IRIS, yaw
         8 / 0.8, accel limits of the IRIS parameter file): kept to compare against."""
         base = dict(
+            setpoint_tilt_limited=True,
             accel_max_rad_s2=_xyz(1080.0 * _DEG, 180.0 * _DEG),
             rate_p_1_s=(0.135 * 101.9, 0.135 * 101.9, 8.0),
             rate_i_1_s2=(0.135 * 101.9, 0.135 * 101.9, 0.8),
@@ -267,6 +278,7 @@ class AttitudeControllerParams:
         a[A_BOOST] = 1.0 if self.angle_boost else 0.0
         a[A_FFW : A_FFW + 3] = self.rate_ff_weight
         a[A_DMEAS] = 1.0 if self.rate_d_on_measurement else 0.0
+        a[A_LIMIT] = 1.0 if self.setpoint_tilt_limited else 0.0
         a.flags.writeable = False
         return a
 
@@ -274,8 +286,8 @@ class AttitudeControllerParams:
 # parameter layout
 A_ANGLE_MAX, A_TC, A_ANGP, A_ACC, A_RMAX, A_FF, A_THR_ERR = 0, 1, 2, 5, 8, 11, 12
 A_SMIN, A_SMAX, A_KP, A_KI, A_KD, A_IMAX, A_FT, A_FE, A_FD = 13, 16, 19, 22, 25, 28, 31, 34, 37
-A_DELAY, A_REPL, A_TSCALE, A_BOOST, A_FFW, A_DMEAS = 40, 41, 42, 43, 44, 47
-A_SIZE = 48
+A_DELAY, A_REPL, A_TSCALE, A_BOOST, A_FFW, A_DMEAS, A_LIMIT = 40, 41, 42, 43, 44, 47, 48
+A_SIZE = 49
 
 # controller-state layout; C_MSG / C_PMSG: the last and the one-before-last setpoint message
 # (mode, quaternion (4), rates (3), thrust), C_AGE: seconds since the last one arrived
@@ -536,7 +548,7 @@ def attitude_kernel(
 
     # 1-2: input and shaping
     if mode == M_QUAT or mode == M_QUAT_RATES:
-        qd = _limit_tilt(q_des, a[A_ANGLE_MAX])
+        qd = _limit_tilt(q_des, a[A_ANGLE_MAX]) if a[A_LIMIT] > 0.5 else q_des.copy()
         if ff_on:
             err = _quat_to_rotvec(_quat_mul(_quat_conj(qt), qd))
             for i in range(3):
@@ -692,7 +704,7 @@ def attitude_control_step(
     ctrl_state   the controller's memory from the previous call (``AttitudeControllerState()`` first)
     plant_state  the measured vehicle state (attitude, body rate, on_ground are used)
     target       the setpoint (see :class:`AttitudeTarget`); a quaternion setpoint's tilt is
-                 clipped to params.angle_max_rad
+                 clipped to params.angle_max_rad only with params.setpoint_tilt_limited
     dt_s         time since the previous call, s (> 0)
     new_message  the target arrives now as a new setpoint message (False: the controller keeps
                  acting on the messages it has, and ``target`` is not used)
