@@ -25,11 +25,15 @@ and a small class, and nothing else changes.
 The attractive field (35) is written without trigonometry (PAPER.md): with F1 = tanh(gamma s / 2),
 ``F1 V_ac = -tanh(gamma s / 2) n`` and ``V_tg = direction * perp(n)``.
 
-Obstacles and the options
--------------------------
-Each obstacle bends the field left by the previous ones (eqs. 40-45), furthest first (Remark 1);
-"furthest" is by clearance to the obstacle's (field) wall at the present position, ties kept in
-the order the obstacles were given.  :class:`FieldOptions` holds the improvements on the published
+Obstacles, bodies and the options
+---------------------------------
+Each body bends the field left by the previous ones (eqs. 40-45), furthest first (Remark 1);
+"furthest" is by clearance to the body's (field) wall at the present position, ties kept in
+the order the obstacles were given.  A body is one obstacle's field disc or, with ``merge_gap_m``,
+the convex hull of a group's field discs (:func:`field_bodies`): on an arc of the hull the field
+is the cylinder flow of that disc, on a straight wall between two arcs the same formula in the
+wall's frame (:func:`_evade_wall`), so the wall condition holds on the whole hull and the field is
+continuous across the joins; inside a hull the members bend the field again.  :class:`FieldOptions` holds the improvements on the published
 field, each a named option; ``FieldOptions.published()`` is the field exactly as published.
 
 ``vortex``     a tangential term ``vortex * sense * (r/rho)^4 * perp(xi)/|xi|`` added to each
@@ -45,6 +49,11 @@ field, each a named option; ``FieldOptions.published()`` is the field exactly as
 ``smooth_blend`` replaces F2 = 1 - tanh(gamma |s| / 2), whose kink at s = 0 makes the second
                derivative of V jump as the vehicle crosses the path, with F2 = 1 - tanh^2(gamma s/2),
                smooth and equal to 1 on the path.
+``merge_gap_m`` obstacles whose field discs overlap or leave a gap narrower than this are flown
+               round as one body (None: never; the published field).
+``brake_gain_per_s`` the desired velocity is ``Kv W``, W = V times a speed factor in (0.1, 1]
+               (:func:`_speed_factor`): the speed at which the obstacles' bending of the field is one
+               the law's velocity loop can follow.  0: W = V (the published field).
 
 Singular places (each has a defined value; none raises, none returns NaN)
 -----------------------------------------------------------------------
@@ -57,15 +66,18 @@ Singular places (each has a defined value; none raises, none returns NaN)
 * Stagnation points (the evasive vector of one obstacle shorter than 1e-9): the field takes the
   wall tangent ``sense * perp(n)`` with zero derivatives there.  Near a stagnation point the
   derivatives are large; the controller's saturations and the lean limit bound the response.
-* Two obstacles swapping places in the furthest-to-closest order: the composed field jumps (the
+* Two bodies swapping places in the furthest-to-closest order: the composed field jumps (the
   composition does not commute); the order is re-evaluated at every call, ties broken by index.
-* Overlapping obstacles are refused when a mission is loaded (:mod:`companion.mission`).
+* Overlapping obstacles: one body with ``merge_gap_m`` set; in the published field each bends the
+  field in turn, and between them the wall condition holds only for the closer one.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Protocol
+
+import math
 
 import numba
 import numpy as np
@@ -206,22 +218,210 @@ class FieldOptions:
     vortex: float = 0.0
     margin_m: float = 0.0
     smooth_blend: bool = False
+    merge_gap_m: float | None = None
+    brake_gain_per_s: float = 0.0
 
     @classmethod
     def published(cls) -> "FieldOptions":
         """The field exactly as published: eqs. (35) and (42)-(45), nothing added."""
-        return cls(vortex=0.0, margin_m=0.0, smooth_blend=False)
+        return cls()
 
     @classmethod
     def default(cls) -> "FieldOptions":
         """flowpilot's default; the README compares it with the published field."""
-        return cls(vortex=1.5, margin_m=0.5, smooth_blend=False)
+        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5)
+
+
+@dataclass(frozen=True)
+class Body:
+    """What the field flies round: one obstacle, or a group of obstacles merged into one.
+
+    One obstacle's body is its field disc (radius + margin).  A group's is the convex hull of its
+    members' field discs: arcs of the discs on the hull (``hull``, counter-clockwise) joined by
+    the straight walls tangent to consecutive ones.  ``centre_enu_m`` and ``radius_m`` are the
+    disc itself, or for a group a circle enclosing the hull (for drawing and quick tests only).
+    ``members`` are the indices of the obstacles it stands for, ``member_radii_m`` their field
+    radii (the same order); ``hull`` the indices (into ``members``) of the discs on the hull."""
+
+    centre_enu_m: tuple[float, float]
+    radius_m: float
+    members: tuple[int, ...]
+    member_radii_m: tuple[float, ...]
+    sense: float
+    member_centres_enu_m: tuple[tuple[float, float], ...] = ()
+    hull: tuple[int, ...] = (0,)
+
+    @property
+    def merged(self) -> bool:
+        return len(self.members) > 1
+
+    def hull_features(self) -> np.ndarray:
+        """The hull as rows (cx, cy, r, nx, ny, ax, ay, bx, by): disc k on the hull and the wall
+        from it to the next, with outward normal n, from a on disc k to b on the next."""
+        centres = [np.array(c, dtype=float) for c in (self.member_centres_enu_m or (self.centre_enu_m,))]
+        radii = list(self.member_radii_m) if self.member_centres_enu_m else [self.radius_m]
+        return _hull_features([(centres[i], radii[i]) for i in self.hull])
+
+    def clearance_m(self, pos_enu_m) -> float:
+        """Signed distance from a point to the body's wall (negative inside)."""
+        return float(self.clearances_m(np.asarray(pos_enu_m, dtype=float)[:2].reshape(1, 2))[0])
+
+    def clearances_m(self, points_enu_m: np.ndarray) -> np.ndarray:
+        """:meth:`clearance_m` of many points (N, 2) at once."""
+        pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
+        return _hull_clearances(self.hull_features(), np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]))
+
+
+def _tangent_normal(a: tuple[np.ndarray, float], b: tuple[np.ndarray, float]) -> np.ndarray | None:
+    """Outward normal of the wall tangent to discs a and b with both on its left going from a to b
+    (None when one disc holds the other)."""
+    (ca, ra), (cb, rb) = a, b
+    d = cb - ca
+    length = float(np.hypot(*d))
+    if length <= abs(ra - rb) + 1e-12:
+        return None
+    u = d / length
+    k = (ra - rb) / length
+    right = np.array([u[1], -u[0]])
+    return k * u + math.sqrt(max(0.0, 1.0 - k * k)) * right
+
+
+def _hull_order(discs: list[tuple[np.ndarray, float]]) -> list[int]:
+    """Indices of the discs on the convex hull of the discs, counter-clockwise."""
+    n = len(discs)
+
+    def holds(j: int, i: int) -> bool:  # disc j holds disc i
+        return float(np.hypot(*(discs[i][0] - discs[j][0]))) + discs[i][1] <= discs[j][1] + 1e-12
+
+    keep = [i for i in range(n) if not any(j != i and holds(j, i) and (not holds(i, j) or j < i) for j in range(n))]
+    if len(keep) == 1:
+        return keep
+    following: dict[int, int] = {}
+    for i in keep:
+        best, best_length = None, -1.0
+        for j in keep:
+            if j == i:
+                continue
+            normal = _tangent_normal(discs[i], discs[j])
+            if normal is None:
+                continue
+            level = float(normal @ discs[i][0]) + discs[i][1]
+            if all(float(normal @ discs[m][0]) + discs[m][1] <= level + 1e-9 for m in keep):
+                length = float(np.hypot(*(discs[j][0] - discs[i][0])))
+                if length > best_length:  # collinear discs: the furthest is the hull's next
+                    best, best_length = j, length
+        if best is not None:
+            following[i] = best
+    start = max(keep, key=lambda i: discs[i][1])
+    order = [start]
+    while len(order) <= len(keep):
+        nxt = following.get(order[-1])
+        if nxt is None or nxt == start:
+            break
+        order.append(nxt)
+    return order
+
+
+def _hull_features(hull_discs: list[tuple[np.ndarray, float]]) -> np.ndarray:
+    rows = np.zeros((len(hull_discs), 9))
+    for k, (c, r) in enumerate(hull_discs):
+        rows[k, 0:3] = c[0], c[1], r
+        if len(hull_discs) > 1:
+            cn, rn = hull_discs[(k + 1) % len(hull_discs)]
+            normal = _tangent_normal((c, r), (cn, rn))
+            rows[k, 3:5] = normal
+            rows[k, 5:7] = c + r * normal
+            rows[k, 7:9] = cn + rn * normal
+    return rows
+
+
+def _enclose_pair(a: tuple[np.ndarray, float], b: tuple[np.ndarray, float]) -> tuple[np.ndarray, float]:
+    """The smallest circle holding discs a and b."""
+    (ca, ra), (cb, rb) = a, b
+    d = float(np.hypot(*(cb - ca)))
+    if d + rb <= ra:
+        return ca, ra
+    if d + ra <= rb:
+        return cb, rb
+    radius = 0.5 * (d + ra + rb)
+    return ca + (radius - ra) / d * (cb - ca), radius
+
+
+def _enclose(discs: list[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
+    """A circle holding every disc (grown disc by disc, largest first)."""
+    ordered = sorted(discs, key=lambda d: -d[1])
+    circle = ordered[0]
+    for _ in range(2):  # a second pass picks up discs an early step left partly outside
+        for disc in ordered:
+            circle = _enclose_pair(circle, disc)
+    return circle
+
+
+def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path_direction: float) -> tuple[Body, ...]:
+    """The bodies the field flies round (see :class:`Body`): each obstacle's field disc (radius +
+    margin); with ``merge_gap_m`` set, discs whose walls are closer than it (0: discs that touch or
+    overlap) join one group, and groups whose hulls come that close join too, until none do, so
+    that obstacles drawn overlapping, or a gap the margins close, are flown round as one."""
+    centres = [np.array(o.centre_enu_m, dtype=float) for o in obstacles]
+    radii = [o.radius_m + options.margin_m for o in obstacles]
+    groups = [[i] for i in range(len(obstacles))]
+
+    def features(group: list[int]) -> np.ndarray:
+        discs = [(centres[i], radii[i]) for i in group]
+        return _hull_features([discs[k] for k in _hull_order(discs)])
+
+    def near(a: list[int], b: list[int], gap: float) -> bool:
+        fb = features(b)
+        for i in a:  # a member disc of a within the gap of b's hull
+            if _hull_clearance(fb, 0, fb.shape[0], centres[i][0], centres[i][1])[2] - radii[i] < gap:
+                return True
+        fa = features(a)
+        for row in fa:  # a wall of a's hull crossing b's hull
+            for t in np.linspace(0.0, 1.0, 9):
+                q = row[5:7] + t * (row[7:9] - row[5:7])
+                if fa.shape[0] > 1 and _hull_clearance(fb, 0, fb.shape[0], q[0], q[1])[2] < gap:
+                    return True
+        return False
+
+    if options.merge_gap_m is not None:
+        merging = True
+        while merging:
+            merging = False
+            for a in range(len(groups)):
+                for b in range(a + 1, len(groups)):
+                    if near(groups[a], groups[b], options.merge_gap_m) or near(groups[b], groups[a], options.merge_gap_m):
+                        groups[a] = sorted(groups[a] + groups[b])
+                        del groups[b]
+                        merging = True
+                        break
+                if merging:
+                    break
+    bodies = []
+    for members in groups:
+        discs = [(centres[i], radii[i]) for i in members]
+        order = _hull_order(discs)
+        centre, radius = discs[order[0]] if len(order) == 1 else _enclose(discs)
+        senses = {obstacles[i].sense for i in members}
+        sense = float(senses.pop()) if len(senses) == 1 and 0 not in senses else path_direction
+        bodies.append(
+            Body(
+                (float(centre[0]), float(centre[1])),
+                float(radius),
+                tuple(members),
+                tuple(radii[i] for i in members),
+                sense,
+                tuple((float(centres[i][0]), float(centres[i][1])) for i in members),
+                tuple(order),
+            )
+        )
+    return tuple(bodies)
 
 
 @dataclass(frozen=True)
 class FieldSample:
-    """V and its first three time derivatives along the motion, ENU, shape (4, 2): row k is the
-    k-th derivative (unit vector, 1/s, 1/s^2, 1/s^3)."""
+    """W (the desired velocity over Kv: V slowed by the braking, V itself without it) and its first
+    three time derivatives along the motion, ENU, shape (4, 2): row k is the k-th derivative
+    (1, 1/s, 1/s^2, 1/s^3)."""
 
     unit_derivs: np.ndarray
 
@@ -282,29 +482,199 @@ def _evade(v, cx, cy, radius, sense, vortex, p):
 
 
 @_jit
-def _field_unit(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, p):
-    """Unit field jet (2, n) at position jet p (2, n).  obstacles: (N, 4) rows cx, cy, radius, sense."""
-    v = _attractive(path_kind, path_params, direction, gamma, smooth, p)
-    count = obstacles.shape[0]
+def _hull_clearance(features, first, count, x, y):
+    """Which part of a hull wall is nearest (x, y): (0, k, d) disc k's arc or (1, k, d) the straight
+    wall from disc k to the next, d the signed distance to the hull (negative inside).  Outside,
+    the regions of the arcs (between the normals of the walls either side) and of the walls (feet
+    within them) tile the plane, so the part is unique and the field continuous across them."""
+    if count == 1:
+        r = features[first]
+        return 0, first, math.hypot(x - r[0], y - r[1]) - r[2]
+    best_kind, best_k, best_d = 0, first, -1e300
+    inside = True
+    for j in range(count):
+        k = first + j
+        r = features[k]
+        ex, ey = r[7] - r[5], r[8] - r[6]
+        length2 = ex * ex + ey * ey
+        d_line = (x - r[5]) * r[3] + (y - r[6]) * r[4]
+        foot = ((x - r[5]) * ex + (y - r[6]) * ey) / length2 if length2 > 0.0 else 0.5
+        if d_line > 0.0:
+            inside = False
+        if 0.0 <= foot <= 1.0 and (d_line > 0.0 or d_line > best_d):
+            if d_line > 0.0:
+                return 1, k, d_line
+            best_kind, best_k, best_d = 1, k, d_line
+    for j in range(count):
+        k = first + j
+        r = features[k]
+        prev = features[first + (j - 1) % count]
+        wx, wy = x - r[0], y - r[1]
+        # within the arc: from the previous wall's normal to this one's, counter-clockwise
+        a0 = math.atan2(prev[4], prev[3])
+        span = (math.atan2(r[4], r[3]) - a0) % (2.0 * math.pi)
+        at = (math.atan2(wy, wx) - a0) % (2.0 * math.pi)
+        d = math.hypot(wx, wy) - r[2]
+        if at <= span:
+            if d >= 0.0:
+                return 0, k, d
+            if inside and d > best_d:
+                best_kind, best_k, best_d = 0, k, d
+    return best_kind, best_k, best_d
+
+
+@_jit
+def _hull_clearances(features, xs, ys):
+    out = np.empty(xs.shape[0])
+    for i in range(xs.shape[0]):
+        out[i] = _hull_clearance(features, 0, features.shape[0], xs[i], ys[i])[2]
+    return out
+
+
+@_jit
+def _evade_wall(v, row, r_next, sense, vortex, p):
+    """Eqs. (42)-(45) written for a straight wall of the hull: with n its outward normal, d the
+    distance to it and R the disc radius interpolated along it (continuous with the arcs at either
+    end), the doublet's weight (r/rho)^2 becomes (R / (R + d))^2 and the field
+    ``(1 - a)(n.V) n + (1 + a)(t.V) t`` (+ the vortex a^2 t), the circle's own formula in the
+    wall's frame; inside, the circle's inside formula with rho/r = 1 + d/R."""
+    n = p.shape[1]
+    nx, ny = row[3], row[4]
+    ex, ey = row[7] - row[5], row[8] - row[6]
+    length2 = ex * ex + ey * ey
+    rel0 = p[0] - jets.constant(row[5], n)
+    rel1 = p[1] - jets.constant(row[6], n)
+    d = rel0 * nx + rel1 * ny
+    foot = (rel0 * ex + rel1 * ey) * (1.0 / length2)
+    radius = jets.constant(row[2], n) + foot * (r_next - row[2])
+    normal = np.zeros_like(p)
+    normal[0, 0] = nx
+    normal[1, 0] = ny
+    tangent = jets.perp2(normal)
+    nv = jets.dot2(normal, v)
+    tv = jets.dot2(tangent, v)
+    if d[0] >= 0.0:
+        q = jets.div(radius, radius + d)
+        a = jets.mul(q, q)
+        vev = jets.scale2(jets.mul(jets.constant(1.0, n) - a, nv), normal) + jets.scale2(jets.mul(jets.constant(1.0, n) + a, tv), tangent)
+        if vortex != 0.0:
+            vev = vev + jets.scale2(jets.mul(a, a) * (vortex * sense), tangent)
+    else:
+        vev = jets.scale2(tv * 2.0, tangent) - jets.scale2(jets.div(d, radius) * 4.0, normal)
+        if vortex != 0.0:
+            vev = vev + tangent * (vortex * sense)
+    if np.sqrt(vev[0, 0] ** 2 + vev[1, 0] ** 2) < _EPS_M:
+        out = np.zeros_like(v)
+        out[0, 0] = sense * tangent[0, 0]
+        out[1, 0] = sense * tangent[1, 0]
+        return out
+    return jets.normalize2(vev)
+
+
+@_jit
+def _evade_body(v, body, hull, sense, vortex, p):
+    """One body's bending of the field: the circle's formula on an arc (or a lone disc), the
+    straight wall's between arcs."""
+    first, count = int(body[6]), int(body[7])
+    kind, k, _ = _hull_clearance(hull, first, count, p[0, 0], p[1, 0])
+    row = hull[k]
+    if kind == 0:
+        return _evade(v, row[0], row[1], row[2], sense, vortex, p)
+    nxt = hull[first + (k - first + 1) % count]
+    return _evade_wall(v, row, nxt[2], sense, vortex, p)
+
+
+_BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for
+_PROBE_M = 0.5  # how far from the position the field's spatial rate of change is measured
+
+
+@_jit
+def _unit(fa, p):
+    """The unit field at a position jet p (2, n): the attractive field bent by each body (furthest
+    first) and, inside a merged body's hull, by its members."""
+    kind, params, direction, gamma, smooth, bodies, members, vortex, hull = (
+        fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[7], fa[10])
+    v = _attractive(kind, params, direction, gamma, smooth, p)
+    count = bodies.shape[0]
     if count == 0:
         return v
     clearance = np.empty(count)
     for i in range(count):
-        clearance[i] = np.hypot(p[0, 0] - obstacles[i, 0], p[1, 0] - obstacles[i, 1]) - obstacles[i, 2]
-    order = np.argsort(-clearance, kind="mergesort")
-    for i in order:
-        v = _evade(v, obstacles[i, 0], obstacles[i, 1], obstacles[i, 2], obstacles[i, 3], vortex, p)
+        clearance[i] = _hull_clearance(hull, int(bodies[i, 6]), int(bodies[i, 7]), p[0, 0], p[1, 0])[2]
+    for i in np.argsort(-clearance, kind="mergesort"):
+        v = _evade_body(v, bodies[i], hull, bodies[i, 3], vortex, p)
+        first, size = int(bodies[i, 4]), int(bodies[i, 5])
+        if size > 1 and clearance[i] < 0.0:
+            # inside a merged body's hull: its outward push, bent round its members
+            inner = np.empty(size)
+            for j in range(size):
+                m = first + j
+                inner[j] = np.hypot(p[0, 0] - members[m, 0], p[1, 0] - members[m, 1]) - members[m, 2]
+            for j in np.argsort(-inner, kind="mergesort"):
+                m = first + j
+                v = _evade(v, members[m, 0], members[m, 1], members[m, 2], members[m, 3], vortex, p)
     return v
 
 
 @_jit
-def _field_grid(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, xs, ys):
+def _speed_factor(fa, p, v):
+    """The braking (a jet in (_BRAKE_FLOOR, 1]): the speed at which the obstacles' bending of the
+    field is one the tracking law can follow.  A vehicle tracking ``Kv W(p)`` has the velocity error
+    dynamics ``e' = -K e - Kv J e`` (J the field's spatial Jacobian): where Kv |J| approaches the
+    law's velocity bandwidth the error no longer decays (beside a stagnation point J is a
+    saddle).  The part of J due to the obstacles is measured by differences over ``_PROBE_M``
+    along and across the field, ``D`` (the attractive field's own change, harmless on the path,
+    left out); with ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f = floor + (1 - floor) /
+    sqrt(1 + x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's own gradient adds about
+    as much).  A smooth function of the position: its time derivatives are exact like the field's."""
+    kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[8], fa[9]
+    n = p.shape[1]
+    h = _PROBE_M
+    a0 = _attractive(kind, params, direction, gamma, smooth, p)
+    demand = jets.constant(0.0, n)
+    for across in (False, True):
+        step = jets.perp2(v) * h if across else v * h
+        q = p + step
+        dv = (_unit(fa, q) - v) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
+        demand = demand + jets.dot2(dv, dv)
+    x2 = demand * (kv / (gain * h)) ** 2
+    return jets.constant(_BRAKE_FLOOR, n) + jets.recip(jets.sqrt(x2 + jets.constant(1.0, n))) * (1.0 - _BRAKE_FLOOR)
+
+
+@_jit
+def _compose(fa, p, scaled):
+    """The composed field at a position jet p (2, n): the unit field, or with ``scaled`` the
+    velocity as a fraction of Kv (the unit field times the braking factor).  ``fa`` is
+    :meth:`VelocityField.kernel_args`: path kind and parameters, direction, gamma, smooth blend,
+    bodies (B, 8: cx, cy, radius, sense, first member, member count, first hull row, hull rows),
+    members (M, 4: cx, cy, radius, sense), vortex, Kv, braking gain (0: none), hull rows (H, 9:
+    :meth:`Body.hull_features`)."""
+    v = _unit(fa, p)
+    if scaled and fa[9] > 0.0:
+        return jets.scale2(_speed_factor(fa, p, v), v)
+    return v
+
+
+@_jit
+def _field_unit(fa, p):
+    """Unit field jet (2, n) at position jet p (2, n)."""
+    return _compose(fa, p, False)
+
+
+@_jit
+def _field_velocity(fa, p):
+    """Desired velocity over Kv, a jet (2, n): the unit field slowed by the braking near walls."""
+    return _compose(fa, p, True)
+
+
+@_jit
+def _field_grid(fa, xs, ys, scaled):
     out = np.empty((xs.shape[0], 2))
     p = np.empty((2, 1))
     for i in range(xs.shape[0]):
         p[0, 0] = xs[i]
         p[1, 0] = ys[i]
-        v = _field_unit(path_kind, path_params, direction, gamma, smooth, obstacles, vortex, p)
+        v = _compose(fa, p, scaled)
         out[i, 0] = v[0, 0]
         out[i, 1] = v[1, 0]
     return out
@@ -322,16 +692,21 @@ class VelocityField:
     options: FieldOptions = field(default_factory=FieldOptions.default)
 
     def __post_init__(self) -> None:
-        rows = [
-            (
-                o.centre_enu_m[0],
-                o.centre_enu_m[1],
-                o.radius_m + self.options.margin_m,
-                float(o.sense if o.sense != 0 else self.path.direction),
+        bodies = field_bodies(self.obstacles, self.options, self.path.direction)
+        body_rows, member_rows, hull_rows = [], [], []
+        for body in bodies:
+            features = body.hull_features()
+            body_rows.append(
+                (*body.centre_enu_m, body.radius_m, body.sense, len(member_rows), len(body.members), len(hull_rows), len(features))
             )
-            for o in self.obstacles
-        ]
-        object.__setattr__(self, "_obstacle_rows", np.array(rows, dtype=float).reshape(-1, 4))
+            hull_rows.extend(features)
+            for i, radius in zip(body.members, body.member_radii_m):
+                o = self.obstacles[i]
+                member_rows.append((*o.centre_enu_m, radius, float(o.sense if o.sense != 0 else body.sense)))
+        object.__setattr__(self, "bodies", bodies)
+        object.__setattr__(self, "_body_rows", np.array(body_rows, dtype=float).reshape(-1, 8))
+        object.__setattr__(self, "_member_rows", np.array(member_rows, dtype=float).reshape(-1, 4))
+        object.__setattr__(self, "_hull_rows", np.array(hull_rows, dtype=float).reshape(-1, 9))
         object.__setattr__(self, "_path_params", self.path.kernel_params())
 
     def kernel_args(self) -> tuple:
@@ -342,34 +717,47 @@ class VelocityField:
             float(self.path.direction),
             float(self.gamma_per_m),
             bool(self.options.smooth_blend),
-            self._obstacle_rows,
+            self._body_rows,
+            self._member_rows,
             float(self.options.vortex),
+            float(self.speed_m_s),
+            float(self.options.brake_gain_per_s),
+            self._hull_rows,
         )
 
     def unit_jet(self, pos_jet: np.ndarray) -> np.ndarray:
         """Unit field as a jet (2, n) for a position jet (2, n) of Taylor coefficients."""
-        return _field_unit(*self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
+        return _field_unit(self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
+
+    def velocity_jet(self, pos_jet: np.ndarray) -> np.ndarray:
+        """W (the desired velocity over Kv) as a jet (2, n) for a position jet (2, n)."""
+        return _field_velocity(self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
 
     def evaluate(self, pos_enu_m, vel_enu_m_s, acc_enu_m_s2, jerk_enu_m_s3) -> FieldSample:
-        """V, V', V'', V''' (ENU, shape (4, 2)) at a horizontal position moving with the given
-        velocity, acceleration and jerk (each a 2-vector, ENU)."""
+        """W and its first three time derivatives (ENU, shape (4, 2)), W the desired velocity over
+        Kv (V where there is no braking), at a horizontal position moving with the given velocity,
+        acceleration and jerk (each a 2-vector, ENU)."""
         p = np.empty((2, 4))
         p[:, 0] = np.asarray(pos_enu_m, dtype=float)[:2]
         p[:, 1] = np.asarray(vel_enu_m_s, dtype=float)[:2]
         p[:, 2] = 0.5 * np.asarray(acc_enu_m_s2, dtype=float)[:2]
         p[:, 3] = np.asarray(jerk_enu_m_s3, dtype=float)[:2] / 6.0
-        v = _field_unit(*self.kernel_args(), p)
-        return FieldSample(jets.derivatives(v).T.copy())
+        return FieldSample(jets.derivatives(_field_velocity(self.kernel_args(), p)).T.copy())
 
     def unit_at(self, pos_enu_m) -> np.ndarray:
         """V at one position (2,)."""
         p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_unit(*self.kernel_args(), p)[:, 0].copy()
+        return _field_unit(self.kernel_args(), p)[:, 0].copy()
+
+    def velocity_at(self, pos_enu_m) -> np.ndarray:
+        """W = the desired velocity over Kv at one position (2,): V slowed by the braking."""
+        p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
+        return _field_velocity(self.kernel_args(), p)[:, 0].copy()
 
     def grid(self, xs_m: np.ndarray, ys_m: np.ndarray) -> np.ndarray:
         """V over the grid xs x ys: array (len(ys), len(xs), 2), for plots (Fig. 2 and 4)."""
         gx, gy = np.meshgrid(np.asarray(xs_m, dtype=float), np.asarray(ys_m, dtype=float))
-        flat = _field_grid(*self.kernel_args(), gx.ravel().copy(), gy.ravel().copy())
+        flat = _field_grid(self.kernel_args(), gx.ravel().copy(), gy.ravel().copy(), False)
         return flat.reshape(gx.shape + (2,))
 
     def nearest_clearance_m(self, pos_enu_m) -> tuple[float, int]:
