@@ -158,7 +158,7 @@ def test_preflight_refuses_a_vehicle_inside_an_obstacle_margin(tmp_path):
 
     # the mission's home is the simulator's default home, so local positions agree
     flight, report = run(fly(mission, ScriptedBackend(), feed, tmp_path))
-    assert report["status"] == "refused" and "inside the field margin 0.5 m" in report["refused"]
+    assert report["status"] == "refused" and "inside the field margin 1 m" in report["refused"]
 
 
 def test_climb_rate_mode_without_guid_options_bit_3(tmp_path):

@@ -3,6 +3,7 @@ kind of bad input is refused with the file, the line and the field named."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import textwrap
@@ -608,15 +609,61 @@ def inline_obstacle(east: float, north: float, radius: float, name: str = "X") -
     return f"obstacles:\n  - {{name: {name}, centre: {{east_m: {east}, north_m: {north}}}, radius_m: {radius}}}\nend:"
 
 
+def inline_obstacles(*items: tuple[str, float, float, float]) -> str:
+    """An inline obstacle list of (name, east, north, radius), followed by ``end:`` (for base_with)."""
+    rows = "".join(
+        f"  - {{name: {n}, centre: {{east_m: {e}, north_m: {no}}}, radius_m: {r}}}\n" for n, e, no, r in items
+    )
+    return "obstacles:\n" + rows + "end:"
+
+
+def near_mission(tmp_path: Path, *obstacles, start=(0, 0), extra: str = "", name: str = "near.yaml"):
+    """A mission for short flights: from ``start`` to the circle of centre (10, 0) m, radius 5 m (its
+    nearest point 5 m east of the origin), flown counter-clockwise at 2 m/s."""
+    text = (
+        f"start: {{east_m: {start[0]}, north_m: {start[1]}}}\naltitude_m: 10\n"
+        "path:\n  circle: {centre: {east_m: 10, north_m: 0}, radius_m: 5}\n" + extra + inline_obstacles(*obstacles)
+        + "\n  time_s: 60\n"
+    )
+    return load_mission(write(tmp_path, text, name))
+
+
+def fly_clear(mission, seconds: float = 20.0) -> np.ndarray:
+    """Fly the mission offline (autopilot fidelity): assert that it never touches an obstacle and
+    comes within 0.5 m of the path; return the path error (m) of every sample."""
+    from companion.app.simulate import SimulationSetup, simulate
+
+    result = simulate(mission, SimulationSetup(fidelity="autopilot", duration_s=seconds))
+    assert not result.report["collided"] and result.report["min_clearance_m"] > 0.0, result.report
+    path_error = np.asarray(result.columns["path_error_m"])
+    assert path_error.min() < 0.5, f"never within 0.5 m of the path: {result.report}"
+    return path_error
+
+
 def test_start_inside_an_obstacle(tmp_path):
     path = base_with(tmp_path, "end:", inline_obstacle(1, 1, 1.5))
     reported(path, line_of(path, "start:"), "start", "inside obstacles[0] 'X'", "1.41 m from its centre")
 
 
-def test_start_inside_an_obstacle_margin(tmp_path):
-    # 2.5 m from the centre: outside the radius 2, inside radius + margin 1.
-    path = base_with(tmp_path, "end:", "  margin_m: 1\n" + inline_obstacle(2.5, 0, 2))
-    reported(path, line_of(path, "start:"), "start", "inside", "field.margin_m", "3 m")
+def test_start_inside_the_failsafe_clearance(tmp_path):
+    # 2.5 m from the centre: outside the radius 2, inside radius + min_clearance_m 1.
+    path = base_with(tmp_path, "end:", "limits: {min_clearance_m: 1}\n" + inline_obstacle(2.5, 0, 2))
+    reported(
+        path,
+        line_of(path, "start:"),
+        "start",
+        f"inside obstacles[0] 'X' ({path}:{line_of(path, 'name: X')})",
+        "radius 2 m + limits.min_clearance_m 1 m = 3 m",
+    )
+
+
+def test_start_inside_the_field_margin_is_flown_out_of(tmp_path):
+    # 2.5 m from the centre: outside the radius 2, inside the field's radius 2 + margin 1.
+    assert load_mission(base_with(tmp_path, "end:", "  margin_m: 1\n" + inline_obstacle(2.5, 0, 2))).obstacles
+    # 0.1 m from the wall, inside the default margin of 0.5 m, the obstacle between the start and the path.
+    mission = near_mission(tmp_path, ("X", 2.1, 0, 2))
+    assert mission.obstacles[0].clearance_m(mission.start_enu_m) == pytest.approx(0.1)
+    fly_clear(mission)
 
 
 def test_start_at_the_circle_centre(tmp_path):
@@ -624,65 +671,57 @@ def test_start_at_the_circle_centre(tmp_path):
     reported(path, line_of(path, "start:"), "start", "circle's centre", "undefined")
 
 
-def test_circle_path_passing_inside_an_obstacle(tmp_path):
-    # The circle (40, 30) r 10 passes 1 m from (40, 19).
-    path = base_with(tmp_path, "end:", inline_obstacle(40, 19, 2))
-    line = line_of(path, "name: X")
-    text = reported(
-        path,
-        line,
-        "obstacles[0]",
-        "circle path",
-        f"{path}:{line_of(path, 'circle:')}",
-        "1 m from this obstacle's centre",
-    )
-    assert "radius 2 m + field.margin_m 0.5 m = 2.5 m" in text  # the default field's margin
+def test_circle_path_through_an_obstacle_is_flown_round(tmp_path):
+    # The circle (40, 30) r 10 passes 1 m from (40, 19), and 0.2 m inside the field margin of (40, 17.8).
+    assert load_mission(base_with(tmp_path, "end:", inline_obstacle(40, 19, 2))).obstacles
+    assert load_mission(base_with(tmp_path, "end:", "  margin_m: 0.5\n" + inline_obstacle(40, 17.8, 2))).obstacles
+    # Half a lap after the nearest point of the circle, an obstacle sits on the path: the vehicle
+    # leaves the path round it (field radius 2.5 m) and rejoins it.
+    mission = near_mission(tmp_path, ("X", 15, 0, 1.5))
+    path_error = fly_clear(mission, seconds=30.0)
+    passing = int(np.argmax(path_error[len(path_error) // 4 :])) + len(path_error) // 4
+    assert path_error[passing] > 1.5
+    assert path_error[passing:].min() < 0.5
 
 
-def test_circle_path_inside_an_obstacle_margin(tmp_path):
-    path = base_with(tmp_path, "end:", "  margin_m: 0.5\n" + inline_obstacle(40, 17.8, 2))
-    reported(
-        path, line_of(path, "name: X"), "obstacles[0]", "circle path", "passes 2.2 m", "field.margin_m 0.5 m = 2.5 m"
-    )
-
-
-def test_line_path_passing_inside_an_obstacle(tmp_path):
+def test_line_path_through_an_obstacle_loads(tmp_path):
     path = base_with(
         tmp_path,
         "  circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}",
         "  line: {point: {east_m: 0, north_m: 10}, heading_deg: 90}",
     )
     path = write(tmp_path, path.read_text().replace("end:", inline_obstacle(20, 11, 2)))
-    reported(path, line_of(path, "name: X"), "obstacles[0]", "line path", "1 m from this obstacle's centre")
+    assert load_mission(path).obstacles[0].centre_enu_m == (20.0, 11.0)
 
 
-def test_min_clearance_widens_the_keep_out(tmp_path):
+def test_min_clearance_keeps_the_start_not_the_path_away(tmp_path):
+    # The path passes 2 m from the centre, inside radius 1 + min_clearance_m 1.5: flown round.
     path = base_with(tmp_path, "end:", "limits: {min_clearance_m: 1.5}\n" + inline_obstacle(40, 18, 1))
-    reported(path, line_of(path, "name: X"), "obstacles[0]", "limits.min_clearance_m", "passes 2 m")
+    assert load_mission(path).limits.min_clearance_m == 1.5
 
 
-def test_overlapping_obstacles(tmp_path):
-    path = base_with(
-        tmp_path,
-        "end:",
-        "obstacles:\n  - {name: A, centre: {east_m: 10, north_m: 0}, radius_m: 2}\n"
-        "  - {name: B, centre: {east_m: 13, north_m: 0}, radius_m: 1.5}\nend:",
+def test_overlapping_obstacles_are_one_body(tmp_path):
+    mission = load_mission(
+        base_with(
+            tmp_path, "end:", inline_obstacles(("A", 10, 0, 2), ("B", 13, 0, 1.5), ("C", 30, 5, 1))
+        )
     )
-    # radii 2 + 1.5 and the default field's margin of 0.5 m on each
-    reported(path, line_of(path, "name: B"), "obstacles[1]", "overlaps obstacles[0] 'A'", "3 m apart", "4.5 m")
+    assert [b.members for b in mission.velocity_field().bodies] == [(0, 1), (2,)]
+    # Two overlapping obstacles on the approach, flown round as one.
+    mission = near_mission(tmp_path, ("A", 3, 0.5, 1), ("B", 4, -0.5, 1))
+    assert [b.members for b in mission.velocity_field().bodies] == [(0, 1)]
+    fly_clear(mission)
 
 
-def test_obstacles_overlapping_only_through_the_margin(tmp_path):
-    obstacles = (
-        "obstacles:\n  - {name: A, centre: {east_m: 10, north_m: 0}, radius_m: 1.5}\n"
-        "  - {name: B, centre: {east_m: 13.5, north_m: 0}, radius_m: 1.5}\nend:"
-    )
+def test_obstacles_overlapping_only_through_the_margin_load(tmp_path):
+    # 0.5 m apart: their field discs overlap with a margin of 0.3 m, and are one body.
+    obstacles = inline_obstacles(("A", 10, 0, 1.5), ("B", 13.5, 0, 1.5))
     assert load_mission(base_with(tmp_path, "end:", "  margin_m: 0\n" + obstacles, "apart.yaml")).obstacles
-    path = base_with(tmp_path, "end:", "  margin_m: 0.3\n" + obstacles)
-    reported(path, line_of(path, "name: B"), "obstacles[1]", "overlaps", "field.margin_m")
+    mission = load_mission(base_with(tmp_path, "end:", "  margin_m: 0.3\n" + obstacles))
+    assert [b.members for b in mission.velocity_field().bodies] == [(0, 1)]
 
 
-def test_overlapping_obstacles_in_an_obstacle_file_alone(tmp_path):
+def test_overlapping_obstacles_in_an_obstacle_file_alone_load(tmp_path):
     obstacles = write(
         tmp_path,
         """\
@@ -692,7 +731,88 @@ def test_overlapping_obstacles_in_an_obstacle_file_alone(tmp_path):
         """,
         "obs.yaml",
     )
-    reported(obstacles, 3, "obstacles[1]", "overlaps obstacles[0] 'A'", loader=load_obstacles)
+    assert [o.name for o in load_obstacles(obstacles)] == ["A", "B"]
+
+
+def test_circle_wholly_inside_an_obstacle(tmp_path):
+    path = base_with(tmp_path, "end:", inline_obstacle(40, 30, 12))
+    reported(
+        path,
+        line_of(path, "circle:"),
+        "path.circle",
+        "lies wholly inside obstacles",
+        f"obstacles[0] 'X' ({path}:{line_of(path, 'name: X')})",
+    )
+
+
+def test_circle_wholly_inside_two_obstacles(tmp_path):
+    # Each of the two covers half of the circle of radius 2; together they cover all of it.
+    path = write(
+        tmp_path,
+        BASE.replace("radius_m: 10", "radius_m: 2").replace("  speed_m_s: 2\n", "  speed_m_s: 2\n  margin_m: 0.5\n").replace(
+            "end:", inline_obstacles(("A", 39, 30, 2.5), ("B", 41, 30, 2.5), ("C", 20, 0, 1))
+        ),
+    )
+    text = reported(path, line_of(path, "circle:"), "path.circle", "wholly inside obstacles")
+    assert f"obstacles[0] 'A' ({path}:{line_of(path, 'name: A')})" in text
+    assert f"obstacles[1] 'B' ({path}:{line_of(path, 'name: B')})" in text and "'C'" not in text
+    # With B moved off, part of the circle is free: flown round A.
+    moved = path.read_text().replace("east_m: 41, north_m: 30", "east_m: 41, north_m: 10")
+    assert load_mission(write(tmp_path, moved, "ok.yaml"))
+
+
+def test_line_flown_wholly_inside_an_obstacle(tmp_path):
+    # 5 s at 2 m/s from the foot of the start (0, 10): the stretch from (0, 10) to (10, 10).
+    path = base_with(
+        tmp_path,
+        "  circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}",
+        "  line: {point: {east_m: 0, north_m: 10}, heading_deg: 90}",
+    )
+    text = path.read_text().replace("time_s: 60", "time_s: 5").replace("end:", inline_obstacle(5, 10, 6))
+    path = write(tmp_path, text)
+    reported(path, line_of(path, "line:"), "path.line", "wholly inside obstacles", "flown in end.time_s (5 s)")
+
+
+def test_circle_wholly_inside_a_merged_body(tmp_path):
+    # A and B, 0.8 m apart, their field discs (radius 3 m) overlapping, are flown round as one: the
+    # convex hull of the two discs; the circle path lies inside it, clear of both obstacles.
+    circle = BASE.replace("{east_m: 40, north_m: 30}, radius_m: 10", "{east_m: 40, north_m: 31.5}, radius_m: 0.8")
+    path = write(
+        tmp_path,
+        circle.replace("speed_m_s: 2", "speed_m_s: 1.4").replace(
+            "end:", inline_obstacles(("A", 37.6, 30, 2), ("B", 42.4, 30, 2))
+        ),
+    )
+    text = reported(path, line_of(path, "circle:"), "path.circle", "wholly inside the body of", "flown round as one")
+    a, b = line_of(path, "name: A"), line_of(path, "name: B")
+    assert f"obstacles[0] 'A' ({path}:{a}) and obstacles[1] 'B' ({path}:{b})" in text
+    assert "the convex hull of their field discs" in text and "wholly inside obstacles" not in text
+    # raised 1 m, the circle leaves the hull (its top is 3 m above the centres): accepted
+    assert load_mission(write(tmp_path, path.read_text().replace("north_m: 31.5", "north_m: 32.5"), "ok.yaml"))
+
+
+def test_circle_wholly_inside_an_obstacle_field_disc(tmp_path):
+    # Radius 1.2 m + margin 0.5 m = 1.7 m round the centre of a circle of radius 1.45 m.
+    path = write(
+        tmp_path,
+        BASE.replace("radius_m: 10", "radius_m: 1.45").replace("  speed_m_s: 2\n", "  speed_m_s: 2\n  margin_m: 0.5\n").replace(
+            "end:", inline_obstacle(40, 30, 1.2)
+        ),
+    )
+    reported(path, line_of(path, "circle:"), "path.circle", "wholly inside the field disc of obstacles[0] 'X'", "1.7 m")
+    # The published field has no margin: the circle is clear of the obstacle's disc.
+    text = path.read_text().replace("  margin_m: 0.5\n", "  variant: published\n")
+    published = write(tmp_path, text, "p.yaml")
+    assert load_mission(published).obstacles
+
+
+def test_start_inside_a_merged_body_is_flown_out_of(tmp_path):
+    # A and B, 0.8 m apart, their field discs (radius 1.5 m) overlapping, are one body, a circle of
+    # radius 2.9 m about the origin; the start is inside it, west of the gap, outside both discs.
+    mission = near_mission(tmp_path, ("A", 0, 1.4, 1), ("B", 0, -1.4, 1), start=(-2.0, 0))
+    (body,) = mission.velocity_field().bodies
+    assert body.members == (0, 1) and math.dist(body.centre_enu_m, mission.start_enu_m) < body.radius_m
+    fly_clear(mission)
 
 
 def test_speed_above_the_speed_limit(tmp_path):
@@ -716,13 +836,29 @@ def test_circle_too_tight_for_the_lean_limit(tmp_path):
     assert "radius_m >= 3.18" in text and "limits.angle_max_deg" in text
 
 
-def test_obstacle_too_tight_for_the_lean_limit(tmp_path):
-    # 2^2 / (0.5 + 0.5) = 4 m/s^2 > 2.83 m/s^2; at 1.5 m it would be 2.67, feasible.
-    path = base_with(tmp_path, "end:", "  margin_m: 0.5\n" + inline_obstacle(20, 5, 0.5))
-    reported(
-        path, line_of(path, "name: X"), "obstacles[0].radius_m", "Kv^2/R = 2^2/1 = 4 m/s^2", "radius_m + field.margin_m"
-    )
-    assert load_mission(base_with(tmp_path, "end:", inline_obstacle(20, 5, 1.5), "ok.yaml")).obstacles
+def test_small_obstacles_load(tmp_path):
+    # 2^2 / (0.5 + 0.5) = 4 m/s^2 > 0.5 g tan(30 deg) = 2.83 m/s^2: tighter than the lean limit
+    # allows at 2 m/s; the field adapts (describe_layout says how).
+    assert load_mission(base_with(tmp_path, "end:", "  margin_m: 0.5\n" + inline_obstacle(20, 5, 0.5))).obstacles
+    pole = load_mission(base_with(tmp_path, "end:", inline_obstacle(20, 5, 0.1), "pole.yaml"))
+    assert pole.obstacles[0].radius_m == 0.1
+    for radius in (0.05, 0):
+        path = base_with(tmp_path, "end:", inline_obstacle(20, 5, radius), "thin.yaml")
+        reported(path, line_of(path, "name: X"), "obstacles[0].radius_m", ">= 0.1")
+    # A pole of radius 0.2 m head on across the approach.
+    fly_clear(near_mission(tmp_path, ("P", 2.5, 0, 0.2)))
+
+
+def test_published_variant_accepts_the_same_layouts(tmp_path):
+    obstacles = inline_obstacles(("A", 10, 0, 2), ("B", 13, 0, 1.5), ("P", 20, 5, 0.1), ("X", 40, 19, 2))
+    mission = load_mission(base_with(tmp_path, "end:", "  variant: published\n" + obstacles))
+    bodies = mission.velocity_field().bodies
+    assert [b.members for b in bodies] == [(0,), (1,), (2,), (3,)]
+    assert [b.radius_m for b in bodies] == [2.0, 1.5, 0.1, 2.0]  # exactly as published: no margin, no floor
+    # The circle itself must still be flyable at the lean limit: 3^2 / 2 = 4.5 m/s^2 > 2.83 m/s^2.
+    tight = BASE.replace("radius_m: 10", "radius_m: 2").replace("speed_m_s: 2", "speed_m_s: 3\n  variant: published")
+    path = write(tmp_path, tight, "tight.yaml")
+    reported(path, line_of(path, "radius_m"), "path.circle.radius_m", "too tight for the lean limit")
 
 
 def test_a_larger_lean_limit_allows_the_tighter_turn(tmp_path):
@@ -856,3 +992,63 @@ def test_vehicle_inertia_must_be_three_numbers(tmp_path):
     text = str(e.value)
     assert "m.yaml:5: vehicle.inertia_kg_m2: expected a list of 3 numbers" in text
     assert "m.yaml:6: vehicle.drag_per_s" in text
+
+
+# --- what the field does with the layout ----------------------------------------------------------
+
+
+def test_describe_layout_names_bodies_tight_obstacles_braking_and_the_path(tmp_path):
+    from companion.mission.layout import describe_layout
+
+    # A and B overlap on the approach; P, a pole, stands on the circle; Q is clear of everything.
+    mission = near_mission(tmp_path, ("A", 3, 0.5, 1), ("B", 4, -0.5, 1), ("P", 15, 0, 0.2), ("Q", 10, 12, 2))
+    mission = dataclasses.replace(mission, field_options=FieldOptions(vortex=1.5, margin_m=0.5, merge_gap_m=0.0, brake_gain_per_s=0.7))
+    lines = describe_layout(mission)
+    text = "\n".join(lines)
+    assert lines[0].startswith("field: adapted to the layout") and "field.brake_gain_per_s = 0.7 1/s" in lines[0]
+    assert "body 1: obstacles[0] 'A' and obstacles[1] 'B', flown round as one" in text
+    assert "body 2: obstacles[2] 'P', field radius 0.7 m centred (15, 0)" in text
+    assert "body 3: obstacles[3] 'Q', field radius 2.5 m centred (10, 12)" in text
+    tight = [line for line in lines if "tighter than a turn" in line]
+    assert [line.split(":")[0] for line in tight] == ["obstacles[2] 'P'"]
+    assert tight[0].startswith("obstacles[2] 'P': field radius 0.2 + field.margin_m 0.5 = 0.7 m, tighter than a turn at 2 m/s allows (Kv^2/R = 5.71 m/s^2 > a = 2.83 m/s^2")
+    assert tight[0].endswith("the speed slows round it, to about sqrt(a R) = 1.41 m/s")
+    on_path = [line for line in lines if line.startswith("on the path")]
+    assert [line.split(":")[1].strip().split(" (")[0] for line in on_path] == ["body 1", "body 2"]
+    assert on_path[1].endswith(
+        "passes 0 m from its centre, inside its field radius 0.7 m; the vehicle leaves the path round it and rejoins it"
+    )
+
+
+def test_describe_layout_of_the_published_field_and_of_no_obstacles(tmp_path):
+    from companion.mission.layout import describe_layout
+
+    mission = near_mission(tmp_path, ("P", 15, 0, 0.2), ("Q", 10, 12, 2), extra="field: {variant: published}\n")
+    lines = describe_layout(mission)
+    assert lines[0].startswith("field: the published variant, not adapted")
+    assert [line.split(":")[0] for line in lines if "tighter than a turn" in line] == ["obstacles[0] 'P'"]
+    assert not any("slows round it" in line for line in lines)
+    assert "on the path: body 1 (obstacles[0] 'P')" in "\n".join(lines)
+    assert describe_layout(load_mission(MISSIONS / "paper_circle.yaml"))[1:] == ["obstacles: none"]
+    shipped = describe_layout(load_mission(MISSIONS / "paper_obstacles.yaml"))
+    assert shipped[-1] == "on the path: nothing (the path is clear of every body's field disc)"
+    # The default variant's field as it stands: one line per body it flies round.
+    mission = near_mission(tmp_path, ("A", 3, 0.5, 1), ("B", 4, -0.5, 1), ("P", 15, 0, 0.2), name="d.yaml")
+    bodies = mission.velocity_field().bodies
+    assert [b.members for b in bodies][0] == (0, 1)  # overlapping: one body in any case
+    lines = describe_layout(mission)
+    assert len([line for line in lines if line.startswith("body ")]) == len(bodies)
+    assert f"on the path: body {len(bodies)} (obstacles[2] 'P')" in "\n".join(lines)
+
+
+def test_check_command_prints_the_layout(tmp_path, capsys):
+    from companion.app.cli import main
+
+    from companion.mission.layout import describe_layout
+
+    mission = near_mission(tmp_path, ("A", 3, 0.5, 1), ("B", 4, -0.5, 1), ("P", 15, 0, 0.2))
+    assert main(["check", str(tmp_path / "near.yaml")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith(f"{tmp_path / 'near.yaml'}: ok")
+    assert out[1:] == ["  " + line for line in describe_layout(mission)]
+    assert out[2].startswith("  body 1: obstacles[0] 'A' and obstacles[1] 'B', flown round as one")

@@ -31,7 +31,10 @@ import pytest
 from companion.core.control import DEFAULT_RATE_MAX_FRD_RAD_S
 from companion.core.field import FieldOptions, LinePath, Obstacle
 from companion.app.flightlog import read_flight_log
-from companion.mission import EndCondition, Mission
+from companion.app.simulate import SimulationSetup, simulate, time_cap_s
+from companion.core.field import CirclePath
+from companion.mission import EndCondition, Mission, MissionError, load_mission
+from companion.mission.model import Fence, Limits
 from conftest import shipped_mission
 
 REPO = Path(__file__).resolve().parent.parent
@@ -95,10 +98,18 @@ def test_paper_obstacles_reproduces_section_6_2(flights):
     rep = flights("paper_obstacles").report
     assert rep["completed"] and not rep["collided"]
     assert rep["t_velocity_converged_s"] is not None and rep["t_velocity_converged_s"] <= 7.0
-    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 26.0
-    assert rep["max_speed_error_after_settled_m_s"] <= 0.05
-    assert rep["min_clearance_m"] > 1.0  # 2.07 m from the nearest real wall
+    # 28.4 s: the default field's braking beside the obstacles and its 1 m margin cost 2.6 s
+    # against the published field's 25.4 s (the paper's ~25 s; README, Sec. 6.2 table)
+    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 30.0
+    # humps of 0.11 m/s where the braking changes the speed beside the obstacles
+    assert rep["max_speed_error_after_settled_m_s"] <= 0.15
+    assert rep["min_clearance_m"] > 1.0
     assert rep["final_speed_m_s"] == pytest.approx(2.0, abs=0.01)
+    # the published field gives the paper's figures: on the circle at ~25 s, humps <= 0.03 m/s
+    published = flights("paper_obstacles", field_options=FieldOptions.published()).report
+    assert published["completed"] and not published["collided"]
+    assert published["t_path_within_0_5m_s"] is not None and published["t_path_within_0_5m_s"] <= 26.0
+    assert published["max_speed_error_after_settled_m_s"] <= 0.03
 
 
 @pytest.mark.parametrize("fidelity", ["paper", "autopilot"])
@@ -109,7 +120,7 @@ def test_paper_experiment_gets_round_the_head_on_obstacle(flights, fidelity):
     assert rep["completed"] and rep["status"] == "completed"
     assert not rep["collided"] and rep["min_clearance_m"] > 0.5  # 0.83 m in both fidelities
     assert rep["laps"] >= 2.0
-    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 14.0  # 12.4 / 12.5 s
+    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 20.0  # 18.5 s (braking round it)
     assert rep["max_tilt_deg"] <= ANGLE_MAX_DEG
 
 
@@ -190,7 +201,7 @@ def test_head_on_approach_with_the_default_field_goes_round_and_reaches_the_path
     rep = flights(m).report
     assert rep["completed"] and not rep["collided"]
     assert rep["min_clearance_m"] > 0.5  # 0.93 m
-    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 40.0  # 36.3 s
+    assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 45.0  # 40.5 s
     assert rep["final_path_error_m"] < 0.05 and rep["final_speed_m_s"] == pytest.approx(2.0, abs=0.01)
     assert rep["max_tilt_deg"] <= ANGLE_MAX_DEG  # 10.9 deg
 
@@ -244,18 +255,18 @@ FIGURES = {"field.png", "trajectory.png", "errors.png", "control.png"}
 
 def test_cli_simulate_report_figures_log_and_plot(tmp_path):
     mission = REPO / "missions" / "paper_circle.yaml"
-    done = companion("simulate", str(mission), "--duration", "20", "--report", "r.json", "--plot", "d", "--log", "l.csv",
+    done = companion("simulate", str(mission), "--duration", "30", "--report", "r.json", "--plot", "d", "--log", "l.csv",
                      cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "r.json").read_text())
     assert REPORT_KEYS <= set(report)
-    assert report["completed"] is True and report["duration_s"] == pytest.approx(20.0)
+    assert report["completed"] is True and report["duration_s"] == pytest.approx(30.0)  # the path reached at 25 s
     assert report["final_speed_m_s"] == pytest.approx(2.0, abs=0.05)
     figures = {p.name for p in (tmp_path / "d").glob("*.png")}
     assert FIGURES <= figures
     assert all((tmp_path / "d" / f).stat().st_size > 10_000 for f in FIGURES)
     log = read_flight_log(tmp_path / "l.csv")
-    assert len(log) == 1001 and log.meta["mission"] == "paper_circle"
+    assert len(log) == 1501 and log.meta["mission"] == "paper_circle"
     assert "final speed" in done.stdout  # the summary
     replot = companion("plot", "l.csv", "--out", "d2", cwd=tmp_path)
     assert replot.returncode == 0, replot.stderr
@@ -270,3 +281,157 @@ def test_cli_check_accepts_the_shipped_missions_and_refuses_a_bad_one(tmp_path):
     bad.write_text("start: {east_m: 0, north_m: 0}\naltitude_m: -3\npath:\n  circle: {centre: {east_m: 1, north_m: 1}, radius_m: 5}\n")
     done = companion("check", str(bad), cwd=tmp_path)
     assert done.returncode == 2 and "altitude_m" in done.stderr
+
+
+# --- simulate tells the truth: the time cap, never reached, laps not flown ----------------------------
+
+
+def headwind_mission(start_enu_m: tuple[float, float]) -> Mission:
+    """Two laps of a circle of radius 5 m about (0, 20) with a lean limit of 5 deg: in autopilot
+    fidelity an 8 m/s wind from the north (toward the south) is more than the IRIS can fly against
+    at 5 deg of tilt, whatever the field (no obstacle), so it is blown away from the circle."""
+    return Mission(
+        name="headwind", source="<test_simulate>", path=CirclePath((0.0, 20.0), 5.0), obstacles=(),
+        start_enu_m=start_enu_m, altitude_m=10.0, end=EndCondition(laps=2, time_s=None),
+        limits=Limits(angle_max_deg=5.0, fence=Fence(radius_m=2000.0, alt_max_m=60.0)),
+    )
+
+
+HEADWIND = dict(fidelity="autopilot", wind_ned_m_s=(-8.0, 0.0, 0.0))
+
+
+def test_a_vehicle_that_cannot_reach_the_circle_stops_at_the_time_cap_as_never_reached():
+    """Measured: never within 0.5 m of the circle, 0 laps, stopped at 107.84 s, the cap
+    2 x (15 m + 2 laps of 31.4 m) / 2 m/s + 30 s = 107.83 s (before: it flew for ever)."""
+    m = headwind_mission((0.0, 0.0))
+    cap = time_cap_s(m)
+    assert cap == pytest.approx(2.0 * (15.0 + 2 * 2 * np.pi * 5.0) / 2.0 + 30.0)
+    latest = [0.0]
+
+    def watch(t_s: float, total_s: float) -> None:
+        latest[0] = t_s
+        assert t_s <= cap + 1.0, "the flight ran past its time cap"
+
+    rep = simulate(m, SimulationSetup(**HEADWIND), progress=watch).report
+    assert rep["status"] == "never_reached" and rep["completed"] is False
+    assert rep["t_path_reached_s"] is None and rep["laps"] < 2
+    assert rep["time_cap_s"] == pytest.approx(cap, abs=1e-3)
+    assert cap - 0.1 <= rep["duration_s"] <= cap + 0.05
+
+
+def test_a_vehicle_on_the_circle_that_cannot_fly_its_laps_is_laps_not_flown():
+    """Started on the circle (reached at 0 s), the headwind keeps it from going round: 0.0 laps of 2
+    when the cap (92.8 s) stops it; before, this flight never ended."""
+    m = headwind_mission((0.0, 15.0))
+    rep = simulate(m, SimulationSetup(**HEADWIND, record_rows=False)).report
+    assert rep["status"] == "laps_not_flown" and rep["completed"] is False
+    assert rep["t_path_reached_s"] == 0.0 and rep["laps"] < rep["laps_asked"] == 2
+    assert rep["duration_s"] == pytest.approx(time_cap_s(m), abs=0.05)
+
+
+def test_a_duration_flight_that_never_reached_the_path_is_not_completed():
+    """paper_circle first comes within 0.5 m of its circle at about 24 s: a --duration flight that
+    ends 3 s before that never reached the path (before: "completed", 0 laps), one 3 s after did."""
+    m = shipped_mission("paper_circle")
+    reached = simulate(m, SimulationSetup(duration_s=40.0, record_rows=False)).report["t_path_reached_s"]
+    assert reached is not None and reached > 10.0
+    short = simulate(m, SimulationSetup(duration_s=reached - 3.0, record_rows=False)).report
+    assert short["status"] == "never_reached" and short["completed"] is False and short["t_path_reached_s"] is None
+    long = simulate(m, SimulationSetup(duration_s=reached + 3.0, record_rows=False)).report
+    assert long["status"] == "completed" and long["completed"] is True and long["t_path_reached_s"] == reached
+
+
+def test_log_rows_or_not_the_report_is_the_same():
+    m = shipped_mission("paper_experiment")
+    setup = dict(fidelity="autopilot", duration_s=12.0, gust_std_m_s=0.5, sensor_noise=(0.02, 0.02, 0.002, 0.01), seed=4)
+    with_rows = simulate(m, SimulationSetup(**setup))
+    without = simulate(m, SimulationSetup(**setup, record_rows=False))
+    assert len(with_rows.rows) == with_rows.report["ticks"] and without.rows == []
+    assert with_rows.report == without.report
+
+
+# --- gusts and sensor noise --------------------------------------------------------------------
+
+
+def test_gusts_and_sensor_noise_are_seeded_and_change_the_flight():
+    """paper_experiment, 12 s in autopilot fidelity: gusts of 1 m/s and sensor noise change the
+    flight; the same seed flies the same flight, another seed another."""
+    m = shipped_mission("paper_experiment")
+    calm = simulate(m, SimulationSetup(fidelity="autopilot", duration_s=12.0, record_rows=False))
+    world = dict(fidelity="autopilot", duration_s=12.0, wind_ned_m_s=(1.0, 0.0, 0.0), gust_std_m_s=1.0,
+                 sensor_noise=(0.05, 0.05, 0.005, 0.02), record_rows=False)
+    a = simulate(m, SimulationSetup(**world, seed=1))
+    again = simulate(m, SimulationSetup(**world, seed=1))
+    other = simulate(m, SimulationSetup(**world, seed=2))
+    assert np.array_equal(a.flown["east_m"], again.flown["east_m"]) and a.report == again.report
+    assert not np.allclose(a.flown["east_m"], other.flown["east_m"], atol=1e-3)
+    assert not np.allclose(a.flown["east_m"], calm.flown["east_m"], atol=1e-2)
+    assert a.report["gust_std_m_s"] == 1.0 and a.report["sensor_noise"] == [0.05, 0.05, 0.005, 0.02]
+    # the noise alone: the law sees it, the report measures the true state
+    noisy = simulate(m, SimulationSetup(fidelity="autopilot", duration_s=12.0, sensor_noise=(0.05, 0.0, 0.0, 0.0),
+                                        record_rows=False))
+    assert not np.allclose(noisy.flown["east_m"], calm.flown["east_m"], atol=1e-4)
+    with pytest.raises(ValueError):
+        SimulationSetup(sensor_noise=(-1.0, 0.0, 0.0, 0.0))
+
+
+def test_the_flight_s_gusts_are_flowpilot_sim_s_wind():
+    """simulate evaluates the gusts once for the whole flight; they are Wind.at of each tick."""
+    from companion.app.simulate import _gusts
+    from sim.physics.environment import Wind
+
+    wind = Wind((1.0, -2.0, 0.0), gust_std_m_s=0.8, gust_time_constant_s=2.0, seed=9)
+    t = np.arange(0.0, 30.0, 0.02)
+    assert np.allclose(_gusts(wind, t), np.array([wind.at(x) for x in t]), rtol=0.0, atol=1e-12)
+
+
+# --- the mission's simulation: section ----------------------------------------------------------
+
+
+SIMULATION_SECTION = """
+simulation:
+  fidelity: autopilot
+  autopilot: px4
+  wind_ned_m_s: [1.0, -0.5, 0]
+  gust_std_m_s: 0.4
+  gust_time_constant_s: 2.5
+  sensor_noise: {pos_std_m: 0.01, rate_std_rad_s: 0.02}
+  seed: 11
+"""
+
+
+def test_the_simulation_section_is_read_and_a_bad_one_named_with_its_line(tmp_path):
+    text = (REPO / "missions" / "paper_experiment.yaml").read_text()
+    good = tmp_path / "m.yaml"
+    good.write_text(text + SIMULATION_SECTION)
+    env = load_mission(good).simulation
+    assert (env.fidelity, env.autopilot, env.wind_ned_m_s, env.gust_std_m_s, env.gust_time_constant_s, env.seed) == (
+        "autopilot", "px4", (1.0, -0.5, 0.0), 0.4, 2.5, 11)
+    assert env.sensor_noise == (0.01, 0.0, 0.0, 0.02)
+    assert load_mission(REPO / "missions" / "paper_experiment.yaml").simulation is None
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text + SIMULATION_SECTION.replace("px4", "inav").replace("seed: 11", "seed: 1.5"))
+    with pytest.raises(MissionError) as err:
+        load_mission(bad)
+    lines = text.count("\n")
+    message = str(err.value)
+    assert f"bad.yaml:{lines + 4}: simulation.autopilot" in message and "simulation.seed" in message
+
+
+def test_cli_simulate_flies_the_file_s_simulation_section_and_its_flags_override_it(tmp_path, capsys):
+    from companion.app.cli import main
+
+    mission = tmp_path / "m.yaml"
+    mission.write_text((REPO / "missions" / "paper_experiment.yaml").read_text() + SIMULATION_SECTION)
+    assert main(["simulate", str(mission), "--duration", "8", "--report", str(tmp_path / "a.json")]) == 0
+    a = json.loads((tmp_path / "a.json").read_text())
+    assert (a["fidelity"], a["autopilot"], a["seed"], a["gust_std_m_s"]) == ("autopilot", "px4", 11, 0.4)
+    assert a["wind_ned_m_s"] == [1.0, -0.5, 0.0] and a["sensor_noise"] == [0.01, 0.0, 0.0, 0.02]
+    direct = simulate(load_mission(mission), SimulationSetup.from_mission(load_mission(mission), duration_s=8.0))
+    assert {k: a[k] for k in ("min_clearance_m", "max_tilt_deg", "laps")} == {
+        k: direct.report[k] for k in ("min_clearance_m", "max_tilt_deg", "laps")}
+    assert main(["simulate", str(mission), "--duration", "8", "--fidelity", "paper", "--wind", "0,0,0,0.2",
+                 "--sensor-noise", "0,0,0,0", "--seed", "5", "--report", str(tmp_path / "b.json")]) == 0
+    b = json.loads((tmp_path / "b.json").read_text())
+    assert (b["fidelity"], b["seed"], b["gust_std_m_s"], b["sensor_noise"]) == ("paper", 5, 0.2, [0.0] * 4)
+    assert "gusts 0.2 m/s" in capsys.readouterr().out

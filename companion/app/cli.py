@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import signal
 import sys
 import time
@@ -13,9 +14,10 @@ from pathlib import Path
 log = logging.getLogger("companion")
 
 
-def _progress_printer(stream=sys.stderr):
+def _progress_printer(stream=None):
     """A progress callback drawing one updating line on a terminal, or a line every 10 s
-    of simulated time otherwise."""
+    of simulated time otherwise (on stderr unless told)."""
+    stream = sys.stderr if stream is None else stream
     tty = stream.isatty()
     start = time.monotonic()
     last_line = [-10.0]
@@ -57,7 +59,8 @@ _SUMMARY_KEYS = (
 )
 
 
-def print_summary(report: dict, stream=sys.stdout) -> None:
+def print_summary(report: dict, stream=None) -> None:
+    stream = sys.stdout if stream is None else stream
     width = max(len(label) for _, label, _ in _SUMMARY_KEYS)
     for key, label, unit in _SUMMARY_KEYS:
         if key not in report:
@@ -99,19 +102,46 @@ def cmd_simulate(args) -> int:
     if mission is None:
         return 2
     options = {"published": FieldOptions.published(), "default": FieldOptions.default(), None: None}[args.field]
-    setup = SimulationSetup(
-        fidelity=args.fidelity,
-        saturators=args.saturators,
-        duration_s=args.duration,
-        field_options=options,
-        wind_ned_m_s=tuple(args.wind) if args.wind else (0.0, 0.0, 0.0),
-        observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
-    )
+    # the mission file's simulation: section gives the defaults, the flags override them
+    overrides = dict(saturators=args.saturators, duration_s=args.duration, field_options=options,
+                     observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
+                     recovery_tilt_share=0.0 if args.law == "published" else None)
+    if args.fidelity is not None:
+        overrides["fidelity"] = args.fidelity
+    if args.autopilot is not None:
+        overrides["autopilot"] = args.autopilot
+    if args.wind is not None:
+        wind = [x for part in args.wind for x in part]
+        if len(wind) not in (3, 4):
+            print(f"simulate: --wind takes N,E,D[,GUST_STD] (or N E D), got {len(wind)} numbers", file=sys.stderr)
+            return 2
+        overrides["wind_ned_m_s"] = tuple(wind[:3])
+        if len(wind) > 3:
+            overrides["gust_std_m_s"] = wind[3]
+    if args.gust_std is not None:
+        overrides["gust_std_m_s"] = args.gust_std
+    if args.gust_time_constant is not None:
+        overrides["gust_time_constant_s"] = args.gust_time_constant
+    if args.sensor_noise is not None:
+        overrides["sensor_noise"] = tuple(args.sensor_noise)
+    if args.seed is not None:
+        overrides["seed"] = args.seed
+    try:
+        setup = SimulationSetup.from_mission(mission, **overrides)
+    except ValueError as exc:
+        print(f"simulate: {exc}", file=sys.stderr)
+        return 2
     from flowpilot import compiled as _compiled_cache
 
     if not _compiled_cache.is_warm():
         print("compiling the guidance and plant kernels (once after an install or an update, about a minute)")
-    print(f"simulating {mission.name} ({args.fidelity} fidelity, {setup.saturators or mission.gains.saturators} saturators)")
+    world = ""
+    if any(setup.wind_ned_m_s) or setup.gust_std_m_s or any(setup.sensor_noise):
+        world = (f", wind {' '.join(f'{x:g}' for x in setup.wind_ned_m_s)} m/s NED, gusts {setup.gust_std_m_s:g} m/s, "
+                 f"noise {','.join(f'{x:g}' for x in setup.sensor_noise)}, seed {setup.seed}")
+    autopilot = f" ({setup.autopilot})" if setup.fidelity == "autopilot" else ""
+    print(f"simulating {mission.name} ({setup.fidelity} fidelity{autopilot}, "
+          f"{setup.saturators or mission.gains.saturators} saturators{world})")
     show = _progress_printer()
     started = time.monotonic()
     result = simulate(mission, setup, progress=show)
@@ -129,13 +159,71 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_campaign(args) -> int:
+    from companion.app.campaign import CampaignSpecError, format_table, load_spec, run_campaign, summarize
+    from companion.mission import MissionError
+
+    try:
+        spec = load_spec(args.spec)
+    except CampaignSpecError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    if args.flights is not None or args.seed is not None:
+        from dataclasses import replace
+
+        spec = replace(spec, flights=args.flights or spec.flights, seed=spec.seed if args.seed is None else args.seed)
+    where = f"the Dask cluster at {args.scheduler}" if args.scheduler else f"{args.workers or 'all'} local workers"
+    print(f"campaign {args.spec}: {spec.flights} flights, seed {spec.seed}, on {where}, into {args.out}/")
+    started = time.monotonic()
+    try:
+        records = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet)
+    except MissionError as exc:  # the site's own mission does not load
+        print(str(exc), file=sys.stderr)
+        return 2
+    wall = time.monotonic() - started
+    sys.stdout.write(format_table(summarize(records)))
+    print(f"  {'wall time':<27}  {wall:.1f} s ({len(records) / wall:.1f} flights/s)")
+    out = Path(args.out)
+    for name in ("flights.jsonl", "summary.txt", "clearance.png", "failures.png"):
+        print(f"{name.split('.')[0]}: {out / name}")
+    failed = sum(1 for r in records if r["status"] != "completed")
+    if failed:
+        print(f"failures: {failed} mission files in {out / 'failures'} (replay one: companion simulate FILE)")
+    return 0 if failed == 0 else 1
+
+
+def _wind_arg(text: str) -> list[float]:
+    """--wind N,E,D[,GUST_STD] (flowpilot-sim's form) or one number of --wind N E D."""
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--wind: {text!r} is not comma-separated numbers") from None
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"--wind: {text!r} is not finite")
+    return values
+
+
+def _noise_arg(text: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not all(math.isfinite(v) and v >= 0.0 for v in values):
+        raise argparse.ArgumentTypeError(f"--sensor-noise POS,VEL,ATT,RATE: expected 4 numbers >= 0, got {text!r}")
+    return values
+
+
 def cmd_check(args) -> int:
+    from companion.mission.layout import describe_layout
+
     mission = _load(args.mission)
     if mission is None:
         return 2
     n = len(mission.obstacles)
     print(f"{args.mission}: ok ({mission.name}: {type(mission.path).__name__}, {n} obstacle{'s' if n != 1 else ''}, "
           f"speed {mission.speed_m_s} m/s, altitude {mission.altitude_m} m)")
+    for line in describe_layout(mission):
+        print(f"  {line}")
     if not args.connect:
         return 0
     import asyncio
@@ -264,18 +352,41 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="fly a mission's follow phase offline against the plant")
     s.add_argument("mission", help="mission YAML file")
-    s.add_argument("--fidelity", choices=("paper", "autopilot"), default="paper",
-                   help="paper: torques straight into the body; autopilot: attitude setpoints through an emulated ArduCopter attitude loop")
+    s.add_argument("--fidelity", choices=("paper", "autopilot"),
+                   help="paper (default): torques straight into the body; autopilot: attitude setpoints through an "
+                        "emulated ArduCopter (or PX4) attitude loop; default: the mission's simulation: section, else paper")
+    s.add_argument("--autopilot", choices=("ardupilot", "px4", "legacy"),
+                   help="the emulated autopilot in autopilot fidelity (default: the mission's, else ardupilot)")
     s.add_argument("--saturators", type=int, choices=(3, 4), help="override the mission's nested-saturation order")
-    s.add_argument("--duration", type=float, metavar="S", help="fly S seconds instead of the mission's end condition")
+    s.add_argument("--duration", type=float, metavar="S",
+                   help="fly S seconds instead of the mission's end condition (without it a flight stops at its time "
+                        "cap, 2 x the nominal duration + 30 s)")
     s.add_argument("--field", choices=("default", "published"), help="override the mission's field options")
     s.add_argument("--law", choices=("default", "published"),
                    help="published: the paper's law exactly (no disturbance observer); default: the mission's")
-    s.add_argument("--wind", type=float, nargs=3, metavar=("N", "E", "D"), help="steady wind, NED m/s")
+    s.add_argument("--wind", type=_wind_arg, nargs="+", metavar="N,E,D[,GUST_STD]",
+                   help="steady wind NED m/s (toward), optional gust standard deviation m/s, as flowpilot-sim's "
+                        "(N E D also accepted)")
+    s.add_argument("--gust-std", type=float, metavar="M_S", help="gust standard deviation per axis, m/s")
+    s.add_argument("--gust-time-constant", type=float, metavar="S", help="gust correlation time, s (default 3)")
+    s.add_argument("--sensor-noise", type=_noise_arg, metavar="POS,VEL,ATT,RATE",
+                   help="measurement noise std: m, m/s, rad, rad/s (default none)")
+    s.add_argument("--seed", type=int, help="seed of the gusts and the sensor noise (default: the mission's, else 0)")
     s.add_argument("--report", metavar="FILE.json", help="write the JSON report")
     s.add_argument("--plot", metavar="DIR", help="write the figures into DIR")
     s.add_argument("--log", metavar="FILE.csv", help="write the controller log")
     s.set_defaults(func=cmd_simulate)
+
+    k = sub.add_parser("campaign", help="fly many randomized offline flights of a spec (layouts or your site)")
+    k.add_argument("spec", help="campaign spec YAML (see missions/campaign_random.yaml, missions/campaign_site.yaml)")
+    k.add_argument("--out", default="out/campaign", metavar="DIR",
+                   help="JSONL, summary, plots, failures/ (default out/campaign)")
+    k.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: all cores)")
+    k.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask cluster at ADDRESS (tcp://host:8786)")
+    k.add_argument("--flights", type=int, metavar="N", help="override the spec's number of flights")
+    k.add_argument("--seed", type=int, metavar="N", help="override the spec's seed")
+    k.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    k.set_defaults(func=cmd_campaign)
 
     c = sub.add_parser("check", help="validate a mission file (and, with --connect, against the vehicle)")
     c.add_argument("mission")

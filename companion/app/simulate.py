@@ -1,8 +1,11 @@
 """Offline flight of a mission's follow phase: the guidance core closing the loop on the plant.
 
-The loop owns time.  At the mission's control rate it measures the plant (optionally with seeded
-sensor noise), runs :func:`companion.core.control.control_step`, and holds the command while the plant
-integrates at ``plant_rate_hz``:
+The loop owns time.  At the mission's control rate it measures the plant (with seeded sensor noise
+when asked: :func:`sim.physics.environment.measure`, the noise ``flowpilot-sim --sensor-noise``
+adds), runs :func:`companion.core.control.control_step`, and holds the command while the plant
+integrates at ``plant_rate_hz`` in the wind of that tick (steady plus seeded gusts,
+:class:`sim.physics.environment.Wind`, held over the tick: the gusts' fastest component,
+30 / tau rad/s, is slow against the 50 Hz tick):
 
 ``paper``      the law's torque and thrust go straight into the rigid body
                (:class:`sim.physics.plant.WrenchCommand`), as in the paper's simulations; drag-free
@@ -17,38 +20,65 @@ integrates at ``plant_rate_hz``:
 The vehicle starts hovering at the mission's start point and altitude, level, at the mission's
 heading; the follow phase is engaged from the first tick.  End actions (hold, land, return) need
 an autopilot's flight modes and are flown by ``companion fly`` against the MAVLink simulator.
+
+Every flight ends: at the end condition (laps or time, or ``duration_s``), when it diverges (left
+the fence, hit the ground, a non-finite command), or at the time cap, :func:`time_cap_s`:
+``TIME_CAP_FACTOR`` x the nominal duration + ``TIME_CAP_MARGIN_S``, the nominal duration being
+the distance from the start to the path plus the laps' length, flown at the mission's speed (a
+flight with ``end.time_s`` or ``duration_s`` ends at that time first).  The status says what
+happened (:func:`companion.mission.report.end_status`): ``completed``, ``never_reached`` (never
+within 0.5 m of the path), ``laps_not_flown`` (the cap came before the laps), ``collided``,
+``diverged``.
+
+The report is computed from the true state of each tick (position, velocity, tilt, clearance: a
+noisy measurement does not hide a collision) and the speed error the law computed; the same
+whether or not the per-tick log rows are kept (``record_rows``: a campaign keeps none).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field as dataclass_field, replace
 from typing import Callable
 
 import numpy as np
 
 from companion.core import frames
 from companion.core.control import LawState, VehicleModel, VehicleState, control_step
-from companion.core.field import FieldOptions
+from companion.core.field import CirclePath, FieldOptions
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
 from companion.mission import Mission
-from companion.mission.progress import Progress, advance, end_reached, nominal_duration_s
-from companion.mission.report import Status, flight_report
-from sim.autopilot.attitude import AttitudeControllerParams, AttitudeControllerState, AttitudeTarget
-from sim.autopilot.attitude import fly as fly_attitude
+from companion.mission.progress import Progress, advance, end_reached
+from companion.mission.report import PATH_NEAR_M, end_status, flight_report
+from sim.autopilot.attitude import M_QUAT_RATES, AttitudeControllerParams, AttitudeControllerState
+from sim.autopilot.attitude import _fly_kernel
+from sim.physics.environment import SensorNoise, Wind
 from sim.physics.params import QuadParams
-from sim.physics.plant import PlantState, WrenchCommand, step_many
+from sim.physics.plant import PlantState, WrenchCommand, _quat_from_rotvec, _quat_mul, step_many
 
 FIDELITIES = ("paper", "autopilot")
 AUTOPILOTS = ("ardupilot", "px4", "legacy")
+TIME_CAP_FACTOR = 2.0
+TIME_CAP_MARGIN_S = 30.0
+# compact per-tick record behind the report (columns of SimulationResult.flown)
+FLOWN_COLUMNS = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "speed_error_m_s", "path_error_m",
+                 "clearance_m", "tilt_deg")
 
 
 @dataclass(frozen=True)
 class SimulationSetup:
     """How to fly a mission offline.  ``duration_s`` replaces the mission's end condition;
-    ``saturators``, ``field_options`` and ``observer_bandwidth_rad_s`` (0: the law as published)
+    ``saturators``, ``field_options``, ``observer_bandwidth_rad_s`` and ``recovery_tilt_share`` (0 both: the law as published)
     override the mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start
-    point, as when a pilot takes off by hand and hands over somewhere else."""
+    point, as when a pilot takes off by hand and hands over somewhere else.
+
+    The world: ``wind_ned_m_s`` steady wind (NED m/s, toward), ``gust_std_m_s`` and
+    ``gust_time_constant_s`` its gusts, ``sensor_noise`` the standard deviations (position m,
+    velocity m/s, attitude rad, body rate rad/s) of the noise on what the law measures, ``seed``
+    the gusts' and the noise's realisation (as ``flowpilot-sim --seed``).  ``time_cap_s`` replaces
+    the cap :func:`time_cap_s` derives; ``record_rows`` False keeps no per-tick log rows (the
+    report is the same).  :meth:`from_mission` starts from a mission file's ``simulation:``
+    section."""
 
     fidelity: str = "paper"
     autopilot: str = "ardupilot"  # autopilot fidelity: the emulated "ardupilot", "px4" or "legacy"
@@ -60,24 +90,74 @@ class SimulationSetup:
     attitude: AttitudeControllerParams | None = None
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     observer_bandwidth_rad_s: float | None = None
+    recovery_tilt_share: float | None = None
     start_enu_m: tuple[float, float] | None = None
+    gust_std_m_s: float = 0.0
+    gust_time_constant_s: float = 3.0
+    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    seed: int = 0
+    time_cap_s: float | None = None
+    record_rows: bool = True
 
     def __post_init__(self) -> None:
         if self.fidelity not in FIDELITIES:
             raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
         if self.autopilot not in AUTOPILOTS:
             raise ValueError(f"autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
+        SensorNoise(*self.sensor_noise)  # validates
+        Wind(tuple(self.wind_ned_m_s), self.gust_std_m_s, self.gust_time_constant_s, n_components=1)
+        if self.time_cap_s is not None and not self.time_cap_s > 0.0:
+            raise ValueError(f"time_cap_s must be > 0, got {self.time_cap_s}")
+
+    @classmethod
+    def from_mission(cls, mission: Mission, **overrides) -> "SimulationSetup":
+        """The setup a mission file's ``simulation:`` section describes (the defaults without one),
+        with ``overrides`` (any field of this class) applied."""
+        env = mission.simulation
+        base = {}
+        if env is not None:
+            base = dict(fidelity=env.fidelity, autopilot=env.autopilot, wind_ned_m_s=tuple(env.wind_ned_m_s),
+                        gust_std_m_s=env.gust_std_m_s, gust_time_constant_s=env.gust_time_constant_s,
+                        sensor_noise=tuple(env.sensor_noise), seed=env.seed)
+        return cls(**{**base, **overrides})
 
 
 @dataclass(frozen=True)
 class SimulationResult:
+    """``meta`` (what was flown), ``rows`` (log rows, empty without ``record_rows``), ``report``
+    (:func:`companion.mission.report.flight_report`) and ``flown``: the compact per-tick record
+    the report is computed from (``FLOWN_COLUMNS``, numpy arrays, true state)."""
+
     meta: dict
     rows: list
     report: dict
+    flown: dict = dataclass_field(default_factory=dict, repr=False)
 
     @property
     def columns(self) -> dict:
         return columns_from_rows(self.rows)
+
+
+def nominal_duration_s(mission: Mission, start_enu_m: tuple[float, float] | None = None) -> float:
+    """How long the follow phase takes if all goes to plan, s: ``end.time_s`` when given alone;
+    for laps, the distance from the start to the circle plus the laps' length at the mission's
+    speed (the smaller of the two when both are given)."""
+    end = mission.end
+    start = mission.start_enu_m if start_enu_m is None else start_enu_m
+    laps_s = math.inf
+    if end.laps is not None and isinstance(mission.path, CirclePath):
+        path = mission.path
+        approach = abs(math.dist(start, path.centre_enu_m) - path.radius_m)
+        laps_s = (approach + end.laps * 2.0 * math.pi * path.radius_m) / mission.speed_m_s
+    time_s = end.time_s if end.time_s is not None else math.inf
+    nominal = min(laps_s, time_s)
+    return nominal if math.isfinite(nominal) else 60.0
+
+
+def time_cap_s(mission: Mission, start_enu_m: tuple[float, float] | None = None) -> float:
+    """The longest an offline flight of the mission runs, s: ``TIME_CAP_FACTOR`` (2) x
+    :func:`nominal_duration_s` + ``TIME_CAP_MARGIN_S`` (30 s)."""
+    return TIME_CAP_FACTOR * nominal_duration_s(mission, start_enu_m) + TIME_CAP_MARGIN_S
 
 
 def _airframe(setup: SimulationSetup) -> QuadParams:
@@ -96,11 +176,58 @@ def initial_state(mission: Mission, quad: QuadParams, start_enu_m: tuple[float, 
     return PlantState.hovering(quad, pos_ned, quat)
 
 
+# what the loop records a tick; the report's columns (FLOWN_COLUMNS) are computed from it at the end
+_TICK = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "e_east", "e_north", "qw", "qx", "qy", "qz")
+
+
+def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
+    """FLOWN_COLUMNS from the per-tick record (rows of ``_TICK``), vectorised: the speed error
+    |e| the law computed, the distance to the path (closed form for a circle), the clearance to the
+    nearest real wall (NaN without obstacles), the tilt of the body z axis."""
+    c = {name: ticks[:, i] for i, name in enumerate(_TICK)}
+    east, north = c["east_m"], c["north_m"]
+    if isinstance(path, CirclePath):
+        path_error = np.abs(np.hypot(east - path.centre_enu_m[0], north - path.centre_enu_m[1]) - path.radius_m)
+    else:
+        path_error = np.array([abs(path.signed_distance_m((x, y))) for x, y in zip(east, north)])
+    clearance = np.full(len(east), np.nan)
+    for o in obstacles:
+        clearance = np.fmin(clearance, np.hypot(east - o.centre_enu_m[0], north - o.centre_enu_m[1]) - o.radius_m)
+    qw, qx, qy, qz = c["qw"], c["qx"], c["qy"], c["qz"]
+    tilt_cos = 1.0 - 2.0 * (qx * qx + qy * qy) / (qw * qw + qx * qx + qy * qy + qz * qz)
+    return {
+        "t_s": c["t_s"], "east_m": east, "north_m": north, "vel_east_m_s": c["vel_east_m_s"],
+        "vel_north_m_s": c["vel_north_m_s"], "speed_error_m_s": np.hypot(c["e_east"], c["e_north"]),
+        "path_error_m": path_error, "clearance_m": clearance,
+        "tilt_deg": np.degrees(np.arccos(np.clip(tilt_cos, -1.0, 1.0))),
+    }
+
+
+def _gusts(wind: Wind, t_s: np.ndarray) -> np.ndarray:
+    """``wind.at(t)`` for every t of ``t_s`` (n,), as an (n, 3) array: the same sum of sinusoids,
+    evaluated once for the whole flight instead of once a tick."""
+    out = np.empty((len(t_s), 3))
+    for axis in range(3):
+        out[:, axis] = wind._steady[axis] + np.cos(np.outer(t_s, wind._omega[axis]) + wind._phase[axis]) @ wind._amp[axis]
+    return out
+
+
+def _measured(plant: PlantState, noise: SensorNoise, z: np.ndarray) -> VehicleState:
+    """What the law measures: :func:`sim.physics.environment.measure`'s noise from its 12 normals
+    ``z`` (drawn for the whole flight at once: the same stream, in the same order, as 12 a tick, so
+    the same seed gives flowpilot-sim's noise), without building a validated PlantState."""
+    q = plant.quat_ned_frd
+    if noise.att_std_rad > 0.0:
+        q = _quat_mul(np.ascontiguousarray(q), _quat_from_rotvec(noise.att_std_rad * z[6:9]))
+    return VehicleState.from_ned(plant.pos_ned_m + noise.pos_std_m * z[0:3], plant.vel_ned_m_s + noise.vel_std_m_s * z[3:6],
+                                 q, plant.rate_frd_rad_s + noise.rate_std_rad_s * z[9:12])
+
+
 def simulate(
     mission: Mission, setup: SimulationSetup = SimulationSetup(), progress: Callable[[float, float], None] | None = None
 ) -> SimulationResult:
-    """Fly the mission's follow phase offline; `progress(t_s, total_s)` is called about once a
-    simulated second."""
+    """Fly the mission's follow phase offline (see the module docstring); `progress(t_s, total_s)` is
+    called about once a simulated second."""
     quad = _airframe(setup)
     output = "torque" if setup.fidelity == "paper" else "attitude"
     # The torque output needs the plant's own mass and inertia; the drag model is the mission's,
@@ -124,54 +251,90 @@ def simulate(
     )
     if setup.observer_bandwidth_rad_s is not None:
         config = replace(config, observer_bandwidth_rad_s=setup.observer_bandwidth_rad_s)
+    if setup.recovery_tilt_share is not None:
+        config = replace(config, recovery_tilt_share=setup.recovery_tilt_share)
     field = config.field
     ctrl_dt = 1.0 / mission.control_rate_hz
     n_sub = max(1, int(round(setup.plant_rate_hz * ctrl_dt)))
     plant_dt = ctrl_dt / n_sub
-    att_state = AttitudeControllerState()
-    wind = np.asarray(setup.wind_ned_m_s, dtype=float)
     start = mission.start_enu_m if setup.start_enu_m is None else setup.start_enu_m
-    total = setup.duration_s or nominal_duration_s(mission.end, mission.path, mission.speed_m_s, start)
+    if setup.duration_s is not None:
+        cap = setup.duration_s
+    else:
+        cap = setup.time_cap_s if setup.time_cap_s is not None else time_cap_s(mission, start)
+    total = min(cap, setup.duration_s or nominal_duration_s(mission, start))
     fence = mission.limits.fence
+    wind = Wind(tuple(setup.wind_ned_m_s), setup.gust_std_m_s, setup.gust_time_constant_s, seed=setup.seed)
+    n_ticks = int(math.ceil(cap / ctrl_dt)) + 2
+    gusts = _gusts(wind, np.arange(n_ticks) * ctrl_dt) if setup.gust_std_m_s > 0.0 else None
+    wind_now = np.array(setup.wind_ned_m_s, dtype=float)
+    noise = SensorNoise(*setup.sensor_noise)
+    noisy = any(x > 0.0 for x in setup.sensor_noise)
+    normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
+    att_packed, quad_packed = att_params.packed, quad.packed
+    att_state = AttitudeControllerState().packed
 
     plant = initial_state(mission, quad, setup.start_enu_m)
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
     law = LawState.engage(state)
     prog = Progress()
     rows: list = []
-    status = Status.INCOMPLETE
+    ticks = np.full((n_ticks, len(_TICK)), np.nan)
+    met = diverged = False
     k = 0
     next_progress = 0.0
     while True:
         t = k * ctrl_dt
-        state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
+        pn, vn, q = plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd
+        p, v = (float(pn[1]), float(pn[0]), -float(pn[2])), (float(vn[1]), float(vn[0]), -float(vn[2]))  # ENU
+        truth = None
+        if noisy:
+            state = _measured(plant, noise, normals[k])
+        else:
+            state = truth = VehicleState.from_ned(pn, vn, q, plant.rate_frd_rad_s)
         out, law = control_step(config, law, state, ctrl_dt)
-        rows.append(record_row(t, "follow", state, out, field))
+        e = out.vel_error_enu_m_s
+        ticks[k] = (t, p[0], p[1], v[0], v[1], e[0], e[1], q[0], q[1], q[2], q[3])
+        if setup.record_rows:
+            if truth is None:
+                truth = VehicleState.from_ned(pn, vn, q, plant.rate_frd_rad_s)
+            rows.append(record_row(t, "follow", truth, out, field))
         if progress is not None and t >= next_progress:
             progress(t, total)
             next_progress += 1.0
         if end_reached(mission.end, prog, setup.duration_s):
-            status = Status.COMPLETED
+            met = True
             break
-        p = state.pos_enu_m
-        command_finite = np.all(np.isfinite(out.torque_flu_n_m)) and np.all(np.isfinite(out.quat_ned_frd))
-        if (
-            not command_finite
-            or not np.all(np.isfinite(p))
-            or math.hypot(p[0], p[1]) > fence.radius_m
-            or p[2] > fence.alt_max_m
-            or p[2] < 0.0
-        ):
-            status = Status.DIVERGED  # left the fence, hit the ground, or the command stopped being finite
+        if t >= cap - 1e-9:
+            break  # the time cap: the end condition was not met
+        tq, tr = out.torque_flu_n_m, out.quat_ned_frd
+        # a NaN or an infinity anywhere makes the sum non-finite
+        finite = math.isfinite(tq[0] + tq[1] + tq[2] + tr[0] + tr[1] + tr[2] + tr[3] + p[0] + p[1] + p[2])
+        if not finite or math.hypot(p[0], p[1]) > fence.radius_m or p[2] > fence.alt_max_m or p[2] < 0.0:
+            diverged = True  # left the fence, hit the ground, or the command stopped being finite
             break
+        if gusts is not None:
+            wind_now = gusts[k]
         if setup.fidelity == "paper":
             cmd = WrenchCommand(out.thrust_n, frames.frd_from_flu(out.torque_flu_n_m))
-            plant = step_many(quad, plant, cmd, plant_dt, n_sub, wind)
+            plant = step_many(quad, plant, cmd, plant_dt, n_sub, wind_now)
         else:
-            target = AttitudeTarget(out.quat_ned_frd, out.rate_frd_rad_s, out.thrust_norm)
-            plant, att_state = fly_attitude(att_params, quad, att_state, plant, target, plant_dt, n_sub, wind)
-        prog = advance(prog, mission.path, plant_pos_enu(plant), ctrl_dt)
+            # sim.autopilot.attitude.fly's kernel, called on the packed states: one setpoint message
+            # (quaternion normalised as AttitudeTarget does) and n_sub fast-loop cycles
+            quat = np.asarray(out.quat_ned_frd, dtype=np.float64)
+            quat = quat / math.sqrt(float(quat @ quat))
+            ps, att_state = _fly_kernel(
+                att_packed, quad_packed, att_state, plant.packed, True, M_QUAT_RATES, quat,
+                np.asarray(out.rate_frd_rad_s, dtype=np.float64), min(1.0, max(0.0, float(out.thrust_norm))),
+                plant_dt, n_sub, wind_now,
+            )
+            plant = PlantState.from_packed(ps)
+        pn = plant.pos_ned_m
+        prog = advance(prog, mission.path, (pn[1], pn[0]), ctrl_dt)
         k += 1
+    columns = _flown_columns(ticks[: k + 1], mission.path, field.obstacles)
+    reached = bool(np.any(columns["path_error_m"] < PATH_NEAR_M))
+    status = end_status(met, reached, diverged)
     meta = {
         "mission": mission.name,
         "source": mission.source,
@@ -185,12 +348,19 @@ def simulate(
     extra = {
         "mission": mission.name,
         "fidelity": setup.fidelity,
+        "autopilot": setup.autopilot if setup.fidelity == "autopilot" else None,
         "saturators": config.gains.saturators,
         "field_options": meta["options"],
         "laps": round(prog.laps, 3),
+        "laps_asked": mission.end.laps if setup.duration_s is None else None,
+        "time_cap_s": round(cap, 3),
+        "wind_ned_m_s": [float(x) for x in setup.wind_ned_m_s],
+        "gust_std_m_s": setup.gust_std_m_s,
+        "sensor_noise": list(setup.sensor_noise),
+        "seed": setup.seed,
     }
-    report = flight_report(columns_from_rows(rows), status, extra)
-    return SimulationResult(meta, rows, report)
+    report = flight_report(columns, status, extra)
+    return SimulationResult(meta, rows, report, columns)
 
 
 def plant_pos_enu(plant: PlantState) -> np.ndarray:

@@ -39,13 +39,15 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       variant: default              # default (FieldOptions.default()) | published
                                     # (FieldOptions.published(), the field exactly as in the paper)
       vortex: 1.5                   # overrides of the variant's options (values shown: those of
-      margin_m: 0.5                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
-      smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false
+      margin_m: 1.0                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
+      smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false;
+      brake_gain_per_s: 0.5         #   >= 0, 0 = no braking (see companion.core.field)
     obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
     # obstacles:
     #   - {name: A, centre: POSITION, radius_m: 2, sense: counter-clockwise}
-    #                               # name optional (unique when given); radius_m > 0; sense
+    #                               # name optional (unique when given); radius_m >= 0.1; sense
     #                               # optional: counter-clockwise | clockwise, default: the path's
+    #                               # obstacles may stand on or across the path and may overlap
     control:                        # defaults: SaturationGains (Table 1), HoldGains, ReferenceLimits
       saturators: 3                 # 3 | 4
       k1_per_s: 2                   # k1..k4 > 0 (1/s); k1, b1 used with 4 saturators only
@@ -64,6 +66,7 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       tilt_rate_max_rad_s: 10       # feed-forward guards (ReferenceLimits), > 0
       tilt_accel_max_rad_s2: 100
       observer_bandwidth_rad_s: 3   # disturbance observer, >= 0; 0 = the law exactly as published
+      recovery_tilt_share: 0.5      # 0..1: bounds grown outside the published region; 0 = as published
       rate_hz: 50                   # control rate, 5..400
     vehicle:                        # what the law knows of the vehicle (VehicleModel)
       mass_kg: 1.5                  # > 0; with inertia_kg_m2, used by the torque output only
@@ -81,6 +84,9 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       time_s: 60                    # seconds of following, > 0; at least one of the two, and
                                     # with both the first reached ends the mission
       action: hold                  # hold (default) | land | return
+    simulation:                     # optional: the world `companion simulate` flies the mission in
+      fidelity: paper               # (and replays a campaign's failure exactly); its keys and
+      seed: 0                       #   defaults: companion.mission.simulation
 
 ``POSITION`` is ``{east_m: .., north_m: ..}`` (local ENU metres relative to home) or
 ``{lat_deg: .., lon_deg: ..}`` (WGS-84 degrees, lat in [-90, 90], lon in [-180, 180]; needs
@@ -95,7 +101,7 @@ Obstacle file
     home: {lat_deg: .., lon_deg: ..}   # optional; the frame of its local positions and the home
                                     # of its geodetic ones when loaded alone
     obstacles:
-      - {name: A, centre: POSITION, radius_m: 2}
+      - {name: A, centre: POSITION, radius_m: 2}   # radius_m >= 0.1; obstacles may overlap
 
 Loaded from a mission, geodetic obstacle positions are converted through the mission's home; local
 ones are relative to the obstacle file's home when it has one (re-expressed through WGS-84 when the
@@ -104,22 +110,35 @@ two homes differ, which needs the mission to have a home too), else to the missi
 Checks made when loading
 ------------------------
 Syntax, types, ranges and enumerations of every field, unknown keys (with the closest known key
-suggested) and duplicate keys; then, on the whole mission, with ``keep-out = radius_m +
-max(field.margin_m, limits.min_clearance_m)``:
+suggested) and duplicate keys; then, on the whole mission, only what cannot be flown:
 
-* the start lies outside every obstacle's keep-out and not at the circle's centre;
-* the path passes no closer than the keep-out to any obstacle centre;
-* no two obstacles' field discs (``radius_m + field.margin_m``) intersect;
+* the start lies outside every obstacle by ``limits.min_clearance_m`` (``distance >= radius_m +
+  min_clearance_m``) and not at the circle's centre; a start inside an obstacle's field margin or
+  inside a group the field flies round as one is accepted (the field leads the vehicle out);
+* the path is not wholly inside obstacles: some point of the circle (or of the stretch of line
+  flown in ``end.time_s``) lies outside every obstacle;
+* nor wholly inside what the field flies round (below): the field pushes the vehicle out of an
+  obstacle's field disc and of a merged group's circle, so such a path could never be reached
+  (the message names the group's obstacles);
 * ``field.speed_m_s <= limits.speed_max_m_s``;
-* the lean limit leaves room to turn: ``Kv^2 / R <= 0.5 g tan(angle_max)`` for R the circle's
-  radius and each obstacle's ``radius_m + margin_m`` (half the lateral acceleration the lean limit
-  allows, the other half left for correcting tracking errors);
+* the circle leaves room to turn at the lean limit: ``Kv^2 / R <= 0.5 g tan(angle_max)`` for R the
+  circle's radius (half the lateral acceleration the lean limit allows, the other half left for
+  correcting tracking errors), with either variant;
 * the start, the circle (or the stretch of line flown in ``end.time_s``) and every obstacle lie
   inside the fence, and the altitude below its ceiling;
 * ``end`` gives ``laps`` or ``time_s``, and ``laps`` only with a circle.
 
 Each problem is reported where a user would edit: a cross-check at the item to change (the start,
-the obstacle, ``field.speed_m_s``), naming the other item's file and line in the message.
+the path, ``field.speed_m_s``), naming the other item's file and line in the message.
+
+Any other layout is accepted, the default variant's field adapting to it
+(:mod:`companion.core.field`): an obstacle on or across the path is flown round and the path
+rejoined; obstacles whose field discs (``radius_m + margin_m``) touch or overlap are flown round as
+one body; and the speed slows where the obstacles bend the field faster than the law can follow
+(``brake_gain_per_s``), so an obstacle of any radius from 0.1 m is flown round, slower where it is
+tighter than a turn at the mission's speed allows.  The published variant (the field exactly as
+published) accepts the same layouts and adapts nothing.  ``companion check MISSION``
+prints what the field does with a layout (:func:`companion.mission.layout.describe_layout`).
 
 Modules
 -------
@@ -137,6 +156,7 @@ underscore are shared between its modules only.
 ``placement``   positions, frames and home, obstacles inline or from an obstacle file
 ``build``       load_mission and load_obstacles: the reader of each section, assembling a Mission
 ``checks``      the whole-mission checks listed above
+``layout``      describe_layout: what the field does with a mission's obstacles, in words
 =============== ===================================================================================
 """
 

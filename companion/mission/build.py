@@ -10,6 +10,7 @@ them by file, in the order the files were first reported, then by line).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from pathlib import Path
@@ -20,10 +21,18 @@ from yaml.nodes import ScalarNode
 from companion.core.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
 from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
-from companion.mission.checks import _Read, _check_mission, _check_overlaps
+from companion.mission.checks import _Read, _check_mission
 from companion.mission.errors import MissionError, MissionProblem
-from companion.mission.model import DEFAULT_OBSERVER_BANDWIDTH_RAD_S, EndCondition, Fence, Limits, Mission
+from companion.mission.model import (
+    DEFAULT_OBSERVER_BANDWIDTH_RAD_S,
+    DEFAULT_RECOVERY_TILT_SHARE,
+    EndCondition,
+    Fence,
+    Limits,
+    Mission,
+)
 from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _position_at
+from companion.mission.simulation import _read_simulation
 from companion.mission.schema import (
     _ACTIONS,
     _ANGLE_MAX_DEG,
@@ -56,11 +65,9 @@ def _display(path: str | os.PathLike) -> str:
 def load_obstacles(path: str | os.PathLike) -> tuple[Obstacle, ...]:
     """The obstacles of an obstacle file (a mapping ``{obstacles: [...]}``, optionally with its own
     ``home:`` for geodetic positions).  Positions are ENU metres relative to that home.  Checks each
-    obstacle and that no two of them intersect.  Raises :class:`MissionError`."""
+    obstacle; obstacles may overlap (the field flies round them as one).  Raises :class:`MissionError`."""
     problems: list[MissionProblem] = []
     placed = _obstacle_file(Path(path), _display(path), problems, None, from_mission=False)
-    if not problems:
-        _check_overlaps(placed, 0.0)
     if problems:
         raise MissionError(problems)
     return tuple(p.obstacle for p in placed)
@@ -129,9 +136,10 @@ def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | No
     )
     margin = fm.number("margin_m", base.margin_m, unit="m", lo=0.0)
     smooth = fm.boolean("smooth_blend", base.smooth_blend)
-    if None in (variant, vortex, margin, smooth):
+    brake = fm.number("brake_gain_per_s", base.brake_gain_per_s, unit="1/s", lo=0.0)
+    if None in (variant, vortex, margin, smooth, brake):
         return gamma, speed, None
-    return gamma, speed, FieldOptions(vortex=vortex, margin_m=margin, smooth_blend=smooth)
+    return gamma, speed, dataclasses.replace(base, vortex=vortex, margin_m=margin, smooth_blend=smooth, brake_gain_per_s=brake)
 
 
 def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | None]:
@@ -140,7 +148,7 @@ def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | 
 
 def _read_control(
     cm: _Map,
-) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None]:
+) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None, float | None]:
     saturation = _positive(cm, _SATURATION_KEYS, SaturationGains())
     saturation["saturators"] = cm.choice("saturators", _SATURATORS, SaturationGains().saturators)
     hold = _positive(cm, _HOLD_KEYS, HoldGains())
@@ -149,12 +157,16 @@ def _read_control(
         "observer_bandwidth_rad_s", DEFAULT_OBSERVER_BANDWIDTH_RAD_S, unit="rad/s (0 = off)", lo=0.0, hi=20.0
     )
     rate = cm.number("rate_hz", 50.0, unit="Hz", lo=5.0, hi=400.0)
+    recovery = cm.number(
+        "recovery_tilt_share", DEFAULT_RECOVERY_TILT_SHARE, unit="of the lean limit's tilt (0 = off)", lo=0.0, hi=1.0
+    )
     return (
         None if None in saturation.values() else SaturationGains(**saturation),
         None if None in hold.values() else HoldGains(**hold),
         None if None in reference.values() else ReferenceLimits(**reference),
         observer,
         rate,
+        recovery,
     )
 
 
@@ -256,13 +268,14 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     fm = read.field_map = top.section("field", _FIELD_KEYS)
     gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
     cm = top.section("control", _CONTROL_KEYS)
-    gains, hold, reference, observer, rate = _read_control(cm) if cm is not None else (None,) * 5
+    gains, hold, reference, observer, rate, recovery = _read_control(cm) if cm is not None else (None,) * 6
     vm = top.section("vehicle", _VEHICLE_KEYS)
     vehicle = _read_vehicle(vm) if vm is not None else None
     lm = top.section("limits", _LIMITS_KEYS)
     limits = _read_limits(lm) if lm is not None else None
     end = _read_end(top, read)
     placed = _read_obstacles(top, path, home, frame)
+    simulation = _read_simulation(top)
     if problems:
         return None
 
@@ -281,12 +294,14 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         hold=hold,
         reference_limits=reference,
         observer_bandwidth_rad_s=observer,
+        recovery_tilt_share=recovery,
         vehicle=vehicle,
         control_rate_hz=rate,
         limits=limits,
         end=end,
         home=home,
         description=description,
+        simulation=simulation,
     )
     _check_mission(mission, read, placed, file)
     return None if problems else mission

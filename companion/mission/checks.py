@@ -2,10 +2,11 @@
 
 :func:`_check_mission` takes a :class:`~companion.mission.model.Mission` whose every field is
 valid, the mappings its parts were read from (:class:`_Read`, for lines) and its obstacles with
-where they were written; it reports each problem (start, path and obstacles against keep-outs,
-overlapping obstacles, speed, lean limit, fence) at the item a user would change, naming the other
-item's file and line in the message, and returns nothing.  :func:`_check_overlaps` alone serves an
-obstacle file loaded without a mission.
+where they were written; it reports each problem (the start inside an obstacle, a path that cannot
+be reached, speed, the circle against the lean limit, fence) at the item a user would change,
+naming the other item's file and line in the message, and returns nothing.  Obstacles on the path,
+overlapping or too small to turn round at the mission's speed are not problems: the field flies
+round them (:func:`companion.core.field.field_bodies`; :mod:`.layout` says how).
 """
 
 from __future__ import annotations
@@ -18,14 +19,17 @@ import numpy as np
 
 from companion.core.control import G_M_S2
 from companion.core.field import CirclePath, LinePath, Obstacle
-from companion.mission.model import Mission
+from companion.mission.layout import _at
+from companion.mission.model import TURN_LEAN_SHARE as _LEAN_SHARE, Mission
 from companion.mission.placement import _Placed
 from companion.mission.schema import _ANGLE_MAX_DEG
 from companion.mission.yaml_nodes import _File, _Map
 
 
 _CENTRE_TOLERANCE_M = 1e-3
-_LEAN_SHARE = 0.5  # of g tan(angle_max) a steady turn may use
+_SAMPLE_SPACING_M = 0.05  # along the path, for the checks that it can be reached
+_MIN_SAMPLES = 720
+_MAX_SAMPLES = 200_000
 
 
 @dataclass
@@ -39,45 +43,120 @@ class _Read:
     end: _Map | None = None
 
 
-def _check_overlaps(placed: Sequence[_Placed], margin_m: float) -> None:
-    for j, b in enumerate(placed):
-        for a in placed[:j]:
-            oa, ob = a.obstacle, b.obstacle
-            distance = math.dist(oa.centre_enu_m, ob.centre_enu_m)
-            reach = oa.radius_m + ob.radius_m + 2.0 * margin_m
-            if distance < reach:
-                with_margin = f" + 2 x field.margin_m {margin_m:g}" if margin_m > 0 else ""
-                b.file.report(
-                    b.line,
-                    b.field,
-                    f"overlaps {a.label}: centres {distance:.3g} m apart, closer than the radii "
-                    f"{oa.radius_m:g} + {ob.radius_m:g}{with_margin} = {reach:.3g} m; the field is "
-                    "undefined between overlapping obstacles: move them apart or merge them into one",
-                )
+def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
+    """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
+    ``_MAX_SAMPLES`` of them), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
+    (None when a line has no time to end by; that is reported elsewhere)."""
+    path = mission.path
+    if isinstance(path, CirclePath):
+        count = max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M))
+        angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+        return np.column_stack(
+            (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
+        )
+    if mission.end.time_s is None:
+        return None
+    direction = np.array([math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)])
+    point = np.array(path.point_enu_m, dtype=float)
+    foot = point + float((np.array(mission.start_enu_m) - point) @ direction) * direction
+    length = mission.speed_m_s * mission.end.time_s
+    count = min(_MAX_SAMPLES, max(_MIN_SAMPLES, math.ceil(length / _SAMPLE_SPACING_M) + 1))
+    return foot + np.linspace(0.0, length, count)[:, None] * direction
+
+
+def _covering(inside_each: list[np.ndarray]) -> list[int] | None:
+    """The regions (indices) that hold some sample, when every sample lies inside one of them;
+    else None.  ``inside_each[i]`` says, per sample, whether it is (strictly) inside region i."""
+    covered = np.zeros(len(inside_each[0]) if inside_each else 0, dtype=bool)
+    holding = []
+    for i, inside in enumerate(inside_each):
+        if inside.any():
+            covered |= inside
+            holding.append(i)
+    return holding if holding and covered.all() else None
+
+
+def _inside_discs(samples: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> list[np.ndarray]:
+    return [np.hypot(samples[:, 0] - c[0], samples[:, 1] - c[1]) < r for c, r in zip(centres, radii)]
+
+
+def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Placed], file: _File) -> None:
+    """The path must leave some point outside the obstacles, and outside the bodies the field flies
+    round (an obstacle's field disc, or the hull of a merged group): the field pushes the
+    vehicle out of them, so a path wholly inside them can never be reached."""
+    samples = _path_samples_enu_m(mission)
+    if samples is None or not placed:
+        return
+    circle = isinstance(mission.path, CirclePath)
+    where = read.circle if circle else read.line
+    line = where.line if where is not None else 1
+    field_path = "path.circle" if circle else "path.line"
+    what = "the circle" if circle else f"the stretch of line flown in end.time_s ({mission.end.time_s:g} s)"
+    labels = [p.label for p in placed]
+    centres = np.array([p.obstacle.centre_enu_m for p in placed], dtype=float)
+    radii = np.array([p.obstacle.radius_m for p in placed], dtype=float)
+    covering = _covering(_inside_discs(samples, centres, radii))
+    if covering is not None:
+        file.report(
+            line,
+            field_path,
+            f"lies wholly inside obstacles: every point of {what} is inside "
+            f"{_and(labels[i] for i in covering)}; no part of the path can be flown: move the path "
+            "(or part of it) out of the obstacles, or shrink them",
+        )
+        return
+    bodies = mission.velocity_field().bodies
+    covering = _covering([b.clearances_m(samples) < 0.0 for b in bodies])
+    if covering is None:
+        return
+    described = []
+    for i in covering:
+        body = bodies[i]
+        if body.merged:
+            described.append(
+                f"the body of {_and(labels[j] for j in body.members)}, flown round as one (their "
+                "field discs touch or overlap): the convex hull of their field discs"
+            )
+        else:
+            described.append(f"the field disc of {labels[body.members[0]]}, of radius {body.radius_m:.3g} m")
+    file.report(
+        line,
+        field_path,
+        f"lies wholly inside {_and(described)}: the field flies round it and pushes the vehicle out "
+        f"of it, so no point of {what} can be reached; move the path (or part of it) out of it, or "
+        "the obstacles apart",
+    )
+
+
+def _and(items) -> str:
+    items = list(items)
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
 
 
 def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], file: _File) -> None:
     """The checks that relate parts of a mission (listed in :mod:`companion.mission`)."""
-    margin = mission.field_options.margin_m
-    keep = max(margin, mission.limits.min_clearance_m)
-    keep_source = "field.margin_m" if margin >= mission.limits.min_clearance_m else "limits.min_clearance_m"
+    clearance = mission.limits.min_clearance_m
 
     def keep_text(o: Obstacle) -> str:
-        return f"radius {o.radius_m:g} m + {keep_source} {keep:g} m" if keep > 0 else f"radius {o.radius_m:g} m"
+        if clearance > 0:
+            return f"radius {o.radius_m:g} m + limits.min_clearance_m {clearance:g} m"
+        return f"radius {o.radius_m:g} m"
+
     start = mission.start_enu_m
     path = mission.path
     circle = path if isinstance(path, CirclePath) else None
 
-    # start
+    # start: outside every obstacle's wall by the failsafe's clearance (inside the field's margin
+    # is flown: the field pushes the vehicle out of an obstacle's field disc)
     for p in placed:
         o = p.obstacle
         distance = math.dist(start, o.centre_enu_m)
-        if distance < o.radius_m + keep:
+        if distance < o.radius_m + clearance:
             file.report(
                 read.top.key_line("start"),
                 "start",
                 f"is inside {p.label}: {distance:.3g} m from its centre, less than its {keep_text(o)} = "
-                f"{o.radius_m + keep:.3g} m; start outside every obstacle",
+                f"{o.radius_m + clearance:.3g} m; start outside every obstacle",
             )
     if circle is not None and math.dist(start, circle.centre_enu_m) < _CENTRE_TOLERANCE_M:
         file.report(
@@ -87,25 +166,8 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
             "start anywhere else (off the centre by more than 1 mm)",
         )
 
-    # path against obstacles
-    for p in placed:
-        o = p.obstacle
-        if circle is not None:
-            distance = abs(math.dist(o.centre_enu_m, circle.centre_enu_m) - circle.radius_m)
-            path_text = f"the circle path ({file.name}:{read.circle.line})" if read.circle else "the circle path"
-        else:
-            distance = abs(path.signed_distance_m(o.centre_enu_m))
-            path_text = f"the line path ({file.name}:{read.line.line})" if read.line else "the line path"
-        if distance < o.radius_m + keep:
-            p.file.report(
-                p.line,
-                p.field,
-                f"{path_text} passes {distance:.3g} m from this obstacle's centre, inside its "
-                f"{keep_text(o)} = {o.radius_m + keep:.3g} m: the path must stay clear of every "
-                "obstacle; move or shrink the obstacle, or move the path",
-            )
-
-    _check_overlaps(placed, margin)
+    # the path must be reachable
+    _check_path_reachable(mission, read, placed, file)
 
     # speed
     speed = mission.speed_m_s
@@ -143,16 +205,6 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
             f"too tight for the lean limit at this speed: Kv^2/R = {speed:g}^2/{circle.radius_m:g} = "
             f"{need:.3g} m/s^2, but {formula}; {lean_advice(circle.radius_m, 'radius_m')}",
         )
-    for p in placed:
-        radius = p.obstacle.radius_m + margin
-        if speed * speed / radius > a_max:
-            what = "radius_m + field.margin_m" if margin > 0 else "radius_m"
-            p.file.report(
-                p.radius_line,
-                f"{p.field}.radius_m",
-                f"too tight to fly around at this speed: Kv^2/R = {speed:g}^2/{radius:g} = "
-                f"{speed * speed / radius:.3g} m/s^2 with R = {what}, but {formula}; {lean_advice(radius, what)}",
-            )
 
     # fence
     fence = mission.limits.fence

@@ -10,12 +10,14 @@ Nothing here reads files or checks values: a Mission made in code is taken as gi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 
 from companion.core.control import (
+    G_M_S2,
     ControllerConfig,
     HoldGains,
     ReferenceLimits,
@@ -25,11 +27,17 @@ from companion.core.control import (
 )
 from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
+from companion.mission.simulation import SimulationEnvironment
 
 
 # The disturbance observer's default bandwidth: simulation against the emulated autopilot shows it
 # stable up to about 5 rad/s, so 3 leaves a margin (the README has the numbers).
 DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
+# Outside the published law's region the saturation bounds grow up to this share of the lean
+# limit's tilt for the velocity loop (companion.core.control, "The basin"); 0 = the law as published.
+DEFAULT_RECOVERY_TILT_SHARE = 0.5
+# The share of g tan(angle_max) a steady turn may use: the rest is left for tracking and gusts.
+TURN_LEAN_SHARE = 0.5
 
 
 @dataclass(frozen=True)
@@ -84,14 +92,22 @@ class Mission:
     hold: HoldGains = field(default_factory=HoldGains)
     reference_limits: ReferenceLimits = field(default_factory=ReferenceLimits)
     observer_bandwidth_rad_s: float = DEFAULT_OBSERVER_BANDWIDTH_RAD_S
+    recovery_tilt_share: float = DEFAULT_RECOVERY_TILT_SHARE
     vehicle: VehicleModel = field(default_factory=VehicleModel)
     control_rate_hz: float = 50.0
     limits: Limits = field(default_factory=Limits)
     end: EndCondition = field(default_factory=EndCondition)
     home: GeodeticPoint | None = None
     description: str = ""
+    simulation: SimulationEnvironment | None = None  # the file's simulation: section (companion simulate)
+
+    @property
+    def turn_accel_m_s2(self) -> float:
+        """The lateral acceleration a steady turn may use: TURN_LEAN_SHARE of g tan(angle_max)."""
+        return TURN_LEAN_SHARE * G_M_S2 * math.tan(math.radians(self.limits.angle_max_deg))
 
     def velocity_field(self, options: FieldOptions | None = None) -> VelocityField:
+        """The mission's field, or one with other options."""
         return VelocityField(
             path=self.path,
             obstacles=self.obstacles,
@@ -128,6 +144,7 @@ class Mission:
             output=output,
             vehicle=vehicle if vehicle is not None else self.vehicle,
             observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
+            recovery_tilt_share=self.recovery_tilt_share,
             tilt_compensated_thrust=tilt_compensated_thrust,
             rate_max_frd_rad_s=rate_limits_frd_rad_s(rate_max_frd_rad_s),
         )

@@ -30,6 +30,8 @@ from companion.mission.schema import (
 )
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
 
+_OBSTACLE_RADIUS_MIN_M = 0.1  # the smallest obstacle a mission may hold (a pole)
+
 
 @dataclass(frozen=True)
 class _Position:
@@ -144,7 +146,7 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
             continue
         name = m.text("name", "")
         centre = _position_at(m, "centre", "the obstacle's centre, a position")
-        radius = m.number("radius_m", unit="m", lo=0.0, lo_open=True)
+        radius = m.number("radius_m", unit="m", lo=_OBSTACLE_RADIUS_MIN_M)
         sense = m.choice("sense", tuple(_SENSES), None)
         if name:
             if name in names:

@@ -18,8 +18,10 @@ _ON_PATH_M = 0.5
 
 @dataclass(frozen=True)
 class Progress:
-    """Laps flown on the path (counted while within 0.5 m of it, in the path's direction of
-    travel) and the time spent following, seconds."""
+    """Laps flown on the path and the time spent following, seconds.  Laps are the angle swept
+    round the circle's centre in the path's direction of travel, counted from the moment the
+    vehicle first comes within 0.5 m of the path: a detour round an obstacle on the path counts
+    as the stretch of path it replaces."""
 
     laps: float = 0.0
     follow_time_s: float = 0.0
@@ -33,13 +35,13 @@ def advance(progress: Progress, path, pos_enu_m, dt_s: float) -> Progress:
         return replace(progress, follow_time_s=new_time)
     dx = float(pos_enu_m[0]) - path.centre_enu_m[0]
     dy = float(pos_enu_m[1]) - path.centre_enu_m[1]
-    on_path = abs(math.hypot(dx, dy) - path.radius_m) < _ON_PATH_M
     angle = math.atan2(dy, dx)
-    laps = progress.laps
-    if on_path and progress.last_angle_rad is not None:
-        swept = (angle - progress.last_angle_rad + math.pi) % (2 * math.pi) - math.pi
-        laps += path.direction * swept / (2 * math.pi)
-    return Progress(laps=laps, follow_time_s=new_time, last_angle_rad=angle if on_path else None)
+    if progress.last_angle_rad is None:
+        reached = abs(math.hypot(dx, dy) - path.radius_m) < _ON_PATH_M
+        return Progress(laps=progress.laps, follow_time_s=new_time, last_angle_rad=angle if reached else None)
+    swept = (angle - progress.last_angle_rad + math.pi) % (2 * math.pi) - math.pi
+    laps = progress.laps + path.direction * swept / (2 * math.pi)
+    return Progress(laps=laps, follow_time_s=new_time, last_angle_rad=angle)
 
 
 def end_reached(end: EndCondition, progress: Progress, duration_s: float | None = None) -> bool:

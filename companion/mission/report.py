@@ -23,7 +23,14 @@ the first logged tick of the follow phase.  Definitions:
                                 negative inside; None without obstacles
 ``collided``                    min_clearance_m < 0
 ``max_tilt_deg``                largest tilt of the body z axis from the vertical
+``t_path_reached_s``            first time within ``PATH_NEAR_M`` (0.5 m) of the path (None: never)
 ``completed``                   the follow phase reached its end condition with status ``completed``
+
+How an offline flight ended (:func:`end_status`): ``completed`` when the end condition was met and
+the vehicle came within ``PATH_NEAR_M`` of the path at some time; ``never_reached`` when it never
+did (whatever ended the flight: laps, time, ``--duration`` or the time cap); ``laps_not_flown``
+when it reached the path but the time cap ended the flight before the laps asked; ``collided``
+replaces any of these three when the vehicle entered an obstacle; ``diverged`` stands.
 
 The speed error is |v_xy - Kv V| (eq. 15's [e_x', e_y']); the position error is the distance to the
 closest point of the path (eq. 27's xi-tilde).
@@ -48,6 +55,12 @@ class Status(str, enum.Enum):
     INTERRUPTED = "interrupted"  # Ctrl-C / SIGTERM
     INCOMPLETE = "incomplete"  # ended (duration) before the end condition
     REFUSED = "refused"  # preflight refused to fly (no vehicle, or the vehicle does not fit)
+    NEVER_REACHED = "never_reached"  # never came within PATH_NEAR_M of the path (offline flights)
+    LAPS_NOT_FLOWN = "laps_not_flown"  # reached the path, but the time cap came before the laps
+
+
+# statuses a collision replaces: the flight went on and ended in one of these
+_COLLISION_REPLACES = (Status.COMPLETED, Status.NEVER_REACHED, Status.LAPS_NOT_FLOWN)
 
 
 SPEED_SETTLED_M_S = 0.01
@@ -94,6 +107,17 @@ def longest_stretch_above(t: np.ndarray, err: np.ndarray, threshold: float) -> t
     return best, best_start
 
 
+def end_status(end_condition_met: bool, reached_path: bool, diverged: bool = False) -> Status:
+    """How an offline flight ended: ``diverged`` stops it; else ``never_reached`` if it never came
+    within ``PATH_NEAR_M`` of the path, else ``completed`` if the end condition was met, else
+    (the time cap ended it) ``laps_not_flown``.  A collision is applied by :func:`flight_report`."""
+    if diverged:
+        return Status.DIVERGED
+    if not reached_path:
+        return Status.NEVER_REACHED
+    return Status.COMPLETED if end_condition_met else Status.LAPS_NOT_FLOWN
+
+
 def _maybe(x: float | None, ndigits: int = 4) -> float | None:
     if x is None or not math.isfinite(x):
         return None
@@ -101,10 +125,14 @@ def _maybe(x: float | None, ndigits: int = 4) -> float | None:
 
 
 def flight_report(columns: dict, status: Status | str, extra: dict | None = None) -> dict:
-    """Report of the follow phase of a flight from its log columns (see module docstring)."""
-    phase = columns["phase"]
-    follow = np.array([p == "follow" for p in phase], dtype=bool)
+    """Report of the follow phase of a flight from its log columns (see module docstring).  Without
+    a ``phase`` column every row is of the follow phase."""
     t_all = columns["t_s"]
+    phase = columns.get("phase")
+    if phase is None:
+        follow = np.ones(len(t_all), dtype=bool)
+    else:
+        follow = np.array([p == "follow" for p in phase], dtype=bool)
     t = t_all[follow]
     t = t - t[0] if len(t) else t
     speed_err = columns["speed_error_m_s"][follow]
@@ -131,6 +159,7 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         "t_velocity_converged_s": _maybe(t_conv, 3),
         "t_path_settled_s": _maybe(settled_time(t, path_err, PATH_SETTLED_M), 3),
         "t_path_within_0_5m_s": _maybe(settled_time(t, path_err, PATH_NEAR_M), 3),
+        "t_path_reached_s": _maybe(first_time_below(t, path_err, PATH_NEAR_M), 3),
         "final_speed_m_s": _maybe(float(speed[-1]) if len(speed) else None),
         "max_speed_error_after_settled_m_s": _maybe(max_after),
         "speed_error_p50_after_10s_m_s": _maybe(float(np.percentile(steady, 50)) if len(steady) else None),
@@ -145,7 +174,7 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         "max_speed_m_s": _maybe(float(np.max(speed)) if len(speed) else None),
         "ticks": int(len(t)),
     }
-    if report["collided"] and status == Status.COMPLETED:
+    if report["collided"] and status in _COLLISION_REPLACES:
         report["status"] = Status.COLLIDED.value
         report["completed"] = False
     if extra:

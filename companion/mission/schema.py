@@ -23,6 +23,7 @@ _TOP_KEYS = (
     "vehicle",
     "limits",
     "end",
+    "simulation",
 )
 _HOME_KEYS = ("lat_deg", "lon_deg", "alt_m")
 _LOCAL_KEYS = ("east_m", "north_m")
@@ -30,7 +31,7 @@ _GEODETIC_KEYS = ("lat_deg", "lon_deg")
 _PATH_KEYS = ("circle", "line")
 _CIRCLE_KEYS = ("centre", "radius_m", "direction")
 _LINE_KEYS = ("point", "heading_deg")
-_FIELD_KEYS = ("gamma_per_m", "speed_m_s", "variant", "vortex", "margin_m", "smooth_blend")
+_FIELD_KEYS = ("gamma_per_m", "speed_m_s", "variant", "vortex", "margin_m", "smooth_blend", "brake_gain_per_s")
 _OBSTACLE_KEYS = ("name", "centre", "radius_m", "sense")
 _OBSTACLE_FILE_KEYS = ("description", "home", "obstacles")
 _SATURATION_KEYS = (
@@ -45,7 +46,7 @@ _SATURATION_KEYS = (
 )
 _HOLD_KEYS = ("kp_z_per_s2", "kv_z_per_s", "kp_yaw_per_s2", "kv_yaw_per_s", "climb_rate_max_m_s")
 _REFERENCE_KEYS = ("tilt_rate_max_rad_s", "tilt_accel_max_rad_s2")
-_CONTROL_KEYS = ("saturators", *_SATURATION_KEYS, *_HOLD_KEYS, *_REFERENCE_KEYS, "observer_bandwidth_rad_s", "rate_hz")
+_CONTROL_KEYS = ("saturators", *_SATURATION_KEYS, *_HOLD_KEYS, *_REFERENCE_KEYS, "observer_bandwidth_rad_s", "recovery_tilt_share", "rate_hz")
 _VEHICLE_KEYS = ("mass_kg", "inertia_kg_m2", "drag_per_s", "drag_quadratic_per_m")
 _LIMITS_KEYS = ("angle_max_deg", "speed_max_m_s", "min_clearance_m", "telemetry_timeout_s", "fence")
 _FENCE_KEYS = ("radius_m", "alt_max_m")

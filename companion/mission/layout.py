@@ -1,0 +1,130 @@
+"""What the field does with a mission's obstacle layout, in words (``companion check`` prints it).
+
+:func:`describe_layout` lists, for a :class:`~companion.mission.model.Mission`, how its field
+adapts (merging, braking), the bodies it flies round
+(:attr:`companion.core.field.VelocityField.bodies`) and the obstacles each stands for, the
+obstacles tighter than a steady turn at the mission's speed allows (``Kv^2 / R`` above ``a``, the
+lateral acceleration a steady turn may use, :attr:`Mission.turn_accel_m_s2`: the default field
+slows round them, the published field does not adapt), and the bodies that lie on the path (the
+vehicle leaves the path round them and rejoins it).  Obstacles are named as in the file:
+``obstacles[i] 'name'``."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from companion.core.field import Body, CirclePath, LinePath, Obstacle
+from companion.mission.model import TURN_LEAN_SHARE, Mission
+
+
+def _label(index: int, obstacle: Obstacle) -> str:
+    return f"obstacles[{index}]" + (f" '{obstacle.name}'" if obstacle.name else "")
+
+
+def _members(mission: Mission, body: Body) -> str:
+    labels = [_label(i, mission.obstacles[i]) for i in body.members]
+    return labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
+
+
+def _path_distance_m(path: CirclePath | LinePath, point: tuple[float, float]) -> float:
+    """Distance from a point to the path (the whole line, or the circle)."""
+    if isinstance(path, CirclePath):
+        return abs(math.dist(point, path.centre_enu_m) - path.radius_m)
+    dx, dy = math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)
+    return abs((point[0] - path.point_enu_m[0]) * dy - (point[1] - path.point_enu_m[1]) * dx)
+
+
+def _g(value: float) -> str:
+    return f"{value:.3g}"
+
+
+def _at(point: tuple[float, float]) -> str:
+    """A position to the centimetre, as (east, north)."""
+    return "(" + ", ".join(_cm(v) for v in point) + ")"
+
+
+def _cm(value: float) -> str:
+    text = f"{value:.2f}".rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def describe_layout(mission: Mission) -> list[str]:
+    """One line per fact about the layout (see the module docstring); no line ends in a newline."""
+    field = mission.velocity_field()
+    options = field.options
+    speed = mission.speed_m_s
+    accel = mission.turn_accel_m_s2
+    margin = options.margin_m
+    angle = mission.limits.angle_max_deg
+    lean = (
+        f"a = {TURN_LEAN_SHARE:g} g tan(limits.angle_max_deg {angle:g} deg) = {_g(accel)} m/s^2, "
+        "the lateral acceleration a steady turn may use"
+    )
+    lines: list[str] = []
+    adapts = options.brake_gain_per_s > 0.0
+    merges = options.merge_gap_m is not None
+    if adapts or merges:
+        lines.append(
+            "field: adapted to the layout: "
+            + ("obstacles whose field discs touch or overlap are flown round as one body; " if merges else "")
+            + (
+                f"the speed slows where the obstacles bend the field faster than the law can follow "
+                f"(field.brake_gain_per_s = {_g(options.brake_gain_per_s)} 1/s)"
+                if adapts
+                else "no braking"
+            )
+        )
+    else:
+        lines.append("field: the published variant, not adapted to the layout (no merging, no braking)")
+    if not mission.obstacles:
+        lines.append("obstacles: none")
+        return lines
+
+    for number, body in enumerate(field.bodies, start=1):
+        centre = _at(body.centre_enu_m)
+        if body.merged:
+            lines.append(
+                f"body {number}: {_members(mission, body)}, flown round as one: their field discs touch or "
+                f"overlap, so the field goes round the group, the convex hull of their field discs "
+                f"(within {_g(body.radius_m)} m of {centre})"
+            )
+        else:
+            members = _members(mission, body)
+            lines.append(f"body {number}: {members}, field radius {_g(body.radius_m)} m centred {centre}")
+
+    for i, o in enumerate(mission.obstacles):
+        own = o.radius_m + margin
+        own_text = f"{o.radius_m:g} + field.margin_m {margin:g} = {_g(own)} m" if margin > 0 else f"{o.radius_m:g} m"
+        need = speed * speed / own
+        if need <= accel:
+            continue
+        tight = (
+            f"{_label(i, o)}: field radius {own_text}, tighter than a turn at {speed:g} m/s allows "
+            f"(Kv^2/R = {_g(need)} m/s^2 > a = {_g(accel)} m/s^2, {lean}); "
+        )
+        if adapts:
+            lines.append(tight + f"the speed slows round it, to about sqrt(a R) = {_g(math.sqrt(accel * own))} m/s")
+        else:
+            lines.append(tight + "the published field does not adapt, so the turn round it may ask for more than the lean limit")
+
+    on_path = []
+    from companion.mission.checks import _path_samples_enu_m  # checks uses this module's _at
+
+    samples = _path_samples_enu_m(mission)
+    for number, body in enumerate(field.bodies, start=1):
+        distance = _path_distance_m(mission.path, body.centre_enu_m)
+        if body.merged and bool(np.any(body.clearances_m(samples) < 0.0)):
+            on_path.append(
+                f"on the path: body {number} ({_members(mission, body)}): the path crosses its hull; the "
+                "vehicle leaves the path round it and rejoins it"
+            )
+        elif not body.merged and distance < body.radius_m:
+            on_path.append(
+                f"on the path: body {number} ({_members(mission, body)}): the path passes {_g(distance)} m from "
+                f"its centre, inside its field radius {_g(body.radius_m)} m; the vehicle leaves the path round "
+                "it and rejoins it"
+            )
+    lines.extend(on_path or ["on the path: nothing (the path is clear of every body's field disc)"])
+    return lines

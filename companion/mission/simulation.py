@@ -1,0 +1,98 @@
+"""The optional ``simulation:`` section of a mission file: the world ``companion simulate`` flies it in.
+
+A mission that carries this section is replayed exactly by ``companion simulate FILE``: the
+fidelity, the emulated autopilot, the wind and its gusts, the sensor noise and the seed that draws
+both (the same seed as ``flowpilot-sim --seed``: the gusts are ``Wind(seed=seed)``, the noise a
+``numpy.random.default_rng(seed)``).  ``companion campaign`` writes it into every failure it
+saves.  The flags of ``companion simulate`` override it; ``companion fly`` ignores it.
+::
+
+    simulation:
+      fidelity: autopilot             # paper | autopilot (default paper)
+      autopilot: ardupilot            # ardupilot | px4 | legacy (autopilot fidelity; default ardupilot)
+      wind_ned_m_s: [0, 3, 0]         # steady wind, NED m/s, toward (default none)
+      gust_std_m_s: 0.5               # gust standard deviation per axis, m/s, >= 0 (default 0)
+      gust_time_constant_s: 3         # gust correlation time, s, > 0 (default 3)
+      sensor_noise:                   # white noise on what the law measures (default none), each >= 0
+        pos_std_m: 0.02
+        vel_std_m_s: 0.05
+        att_std_rad: 0.003
+        rate_std_rad_s: 0.02
+      seed: 7                         # whole number >= 0 (default 0)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.mission.yaml_nodes import _Map
+
+SIMULATION_KEYS = (
+    "fidelity",
+    "autopilot",
+    "wind_ned_m_s",
+    "gust_std_m_s",
+    "gust_time_constant_s",
+    "sensor_noise",
+    "seed",
+)
+NOISE_KEYS = ("pos_std_m", "vel_std_m_s", "att_std_rad", "rate_std_rad_s")
+FIDELITIES = ("paper", "autopilot")
+AUTOPILOTS = ("ardupilot", "px4", "legacy")
+
+
+@dataclass(frozen=True)
+class SimulationEnvironment:
+    """The simulated world of a mission file's ``simulation:`` section (see the module docstring).
+
+    ``sensor_noise`` holds the standard deviations (position m, velocity m/s, attitude rad, body
+    rate rad/s) of :class:`sim.physics.environment.SensorNoise`."""
+
+    fidelity: str = "paper"
+    autopilot: str = "ardupilot"
+    wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust_std_m_s: float = 0.0
+    gust_time_constant_s: float = 3.0
+    sensor_noise: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    seed: int = 0
+
+    def to_yaml_dict(self) -> dict:
+        """The section as plain data, as a mission file writes it."""
+        return {
+            "fidelity": self.fidelity,
+            "autopilot": self.autopilot,
+            "wind_ned_m_s": [float(x) for x in self.wind_ned_m_s],
+            "gust_std_m_s": float(self.gust_std_m_s),
+            "gust_time_constant_s": float(self.gust_time_constant_s),
+            "sensor_noise": dict(zip(NOISE_KEYS, (float(x) for x in self.sensor_noise))),
+            "seed": int(self.seed),
+        }
+
+
+def _read_simulation(top: _Map) -> SimulationEnvironment | None:
+    """The ``simulation:`` section of a mission's top-level mapping: None when absent or unusable
+    (its problems reported on their lines)."""
+    if not top.has("simulation"):
+        return None
+    sm = top.mapping("simulation", SIMULATION_KEYS)
+    if sm is None:
+        return None
+    d = SimulationEnvironment()
+    fidelity = sm.choice("fidelity", FIDELITIES, d.fidelity)
+    autopilot = sm.choice("autopilot", AUTOPILOTS, d.autopilot)
+    wind = sm.number_list("wind_ned_m_s", d.wind_ned_m_s, 3, unit="m/s, NED, toward")
+    gust = sm.number("gust_std_m_s", d.gust_std_m_s, unit="m/s", lo=0.0)
+    tau = sm.number("gust_time_constant_s", d.gust_time_constant_s, unit="s", lo=0.0, lo_open=True)
+    seed = sm.number("seed", d.seed, integer=True, lo=0.0)
+    noise: tuple | None = d.sensor_noise
+    nm = sm.section("sensor_noise", NOISE_KEYS)
+    if nm is None:
+        noise = None
+    else:
+        units = ("m", "m/s", "rad", "rad/s")
+        values = [nm.number(k, 0.0, unit=u, lo=0.0) for k, u in zip(NOISE_KEYS, units)]
+        noise = None if None in values else tuple(values)
+    parts = (fidelity, autopilot, wind, gust, tau, noise, seed)
+    if None in parts:
+        return None
+    return SimulationEnvironment(fidelity, autopilot, tuple(wind), gust, tau, noise, int(seed))
