@@ -32,6 +32,7 @@ def run(mission_name: str, fidelity: str, field: str = "default", law: str = "de
         fidelity=fidelity,
         field_options=FIELDS[field],
         observer_bandwidth_rad_s=0.0 if law == "published" else None,
+        recovery_tilt_share=0.0 if law == "published" else None,
         saturators=saturators,
     )
     report = simulate(mission, setup).report

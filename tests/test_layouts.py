@@ -1,0 +1,51 @@
+"""Hard layouts flown offline: each must complete its lap without touching an obstacle.
+
+The cases of the README's "Any obstacle layout" (bench/layout_cases.py sweeps them): an obstacle
+slightly to one side of the approach (the offsets where the earlier default field, vortex 1.5 and
+margin 0.5 alone, never reached the circle or collided), a 1.5 m gap between two obstacles on the
+approach, an obstacle whose wall is 0.7-1.7 m outside the circle on the last part of the approach,
+overlapping obstacles across the path, and a pole (0.2 m) on the path.  Autopilot fidelity
+(emulated ArduCopter and PX4), 2 m/s, the default field, each flight ended by its lap or its time
+cap.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from companion.app.simulate import SimulationSetup, simulate
+from companion.core.control import VehicleModel
+from companion.core.field import CirclePath, Obstacle
+from companion.mission.model import EndCondition, Fence, Limits, Mission
+
+CIRCLE = CirclePath((30.0, 0.0), 5.0)
+
+CASES = {
+    "offset -1.35 m": (Obstacle((15.0, -1.35), 2.0),),
+    "offset -1.0 m": (Obstacle((15.0, -1.0), 2.0),),
+    "offset -0.65 m": (Obstacle((15.0, -0.65), 2.0),),
+    "gap of 1.5 m on the axis": (Obstacle((15.0, 2.75), 2.0), Obstacle((15.0, -2.75), 2.0)),
+    "gap of 1.5 m, 1 m aside": (Obstacle((15.0, 3.75), 2.0), Obstacle((15.0, -1.75), 2.0)),
+    "wall 0.7 m outside the circle": (Obstacle((20.3, 0.0), 2.0),),
+    "wall 1.2 m outside the circle, 1 m aside": (Obstacle((19.8, 1.0), 2.0),),
+    "overlapping pair across the path": (Obstacle((25.0, 1.0), 1.5), Obstacle((25.5, -1.0), 1.5)),
+    "pole on the path": (Obstacle((30.0, 5.0), 0.2),),
+}
+
+
+def mission(obstacles) -> Mission:
+    return Mission(
+        name="layout", source="test", path=CIRCLE, obstacles=obstacles, start_enu_m=(0.0, 0.0), altitude_m=10.0,
+        vehicle=VehicleModel(drag_per_s=0.37, drag_quadratic_per_m=0.022),
+        limits=Limits(fence=Fence(radius_m=200.0)), end=EndCondition(laps=1.0, time_s=None),
+    )
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+@pytest.mark.parametrize("case", list(CASES))
+def test_hard_layout_is_flown_round_and_the_lap_completed(case, autopilot):
+    report = simulate(mission(CASES[case]), SimulationSetup(fidelity="autopilot", autopilot=autopilot,
+                                                             record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
+    assert report["max_tilt_deg"] <= 33.0  # the lean limit (30 deg) and the attitude loop's overshoot
