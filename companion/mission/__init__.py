@@ -133,8 +133,8 @@ the path, ``field.speed_m_s``), naming the other item's file and line in the mes
 
 Any other layout is accepted, the default variant's field adapting to it
 (:mod:`companion.core.field`): an obstacle on or across the path is flown round and the path
-rejoined; obstacles whose field discs (``radius_m + margin_m``) touch or overlap are flown round as
-one body; and the speed slows where the obstacles bend the field faster than the law can follow
+rejoined; obstacles whose field discs (``radius_m + margin_m``) overlap or leave a gap under 1.5 m
+are flown round as one body; and the speed slows where the obstacles bend the field faster than the law can follow
 (``brake_gain_per_s``), so an obstacle of any radius from 0.1 m is flown round, slower where it is
 tighter than a turn at the mission's speed allows.  The published variant (the field exactly as
 published) accepts the same layouts and adapts nothing.  ``companion check MISSION``

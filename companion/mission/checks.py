@@ -115,7 +115,8 @@ def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Place
         if body.merged:
             described.append(
                 f"the body of {_and(labels[j] for j in body.members)}, flown round as one (their "
-                "field discs touch or overlap): the convex hull of their field discs"
+                f"field discs overlap or leave gaps under {mission.field_options.merge_gap_m:g} m): the "
+                "convex hull of their field discs"
             )
         else:
             described.append(f"the field disc of {labels[body.members[0]]}, of radius {body.radius_m:.3g} m")

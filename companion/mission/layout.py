@@ -68,7 +68,12 @@ def describe_layout(mission: Mission) -> list[str]:
     if adapts or merges:
         lines.append(
             "field: adapted to the layout: "
-            + ("obstacles whose field discs touch or overlap are flown round as one body; " if merges else "")
+            + (
+                f"obstacles whose field discs overlap or leave a gap under {_g(options.merge_gap_m)} m are flown "
+                "round as one body; "
+                if merges
+                else ""
+            )
             + (
                 f"the speed slows where the obstacles bend the field faster than the law can follow "
                 f"(field.brake_gain_per_s = {_g(options.brake_gain_per_s)} 1/s)"
@@ -86,9 +91,9 @@ def describe_layout(mission: Mission) -> list[str]:
         centre = _at(body.centre_enu_m)
         if body.merged:
             lines.append(
-                f"body {number}: {_members(mission, body)}, flown round as one: their field discs touch or "
-                f"overlap, so the field goes round the group, the convex hull of their field discs "
-                f"(within {_g(body.radius_m)} m of {centre})"
+                f"body {number}: {_members(mission, body)}, flown round as one: their field discs overlap or "
+                f"leave gaps under {_g(options.merge_gap_m)} m, so the field goes round the group, the convex "
+                f"hull of their field discs (within {_g(body.radius_m)} m of {centre})"
             )
         else:
             members = _members(mission, body)
