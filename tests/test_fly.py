@@ -315,7 +315,8 @@ SHORT_END = {  # the take-off, OFFBOARD, the approach (past the obstacles) and t
 }
 
 
-@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+# paper_circle's take-off is the same as the others'; tests/test_sitl_px4.py flies all three on PX4 SITL
+@pytest.mark.parametrize("name", ["paper_obstacles", "paper_experiment"])
 def test_px4_paper_missions_with_arm_and_takeoff(tmp_path, name):
     """Each paper mission, shortened (the whole missions fly against PX4 SITL in test_sitl_px4.py)."""
     mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end=SHORT_END[name])
@@ -366,8 +367,10 @@ def pilot_takes_off(conn, autopilot: str, alt_m: float = 10.0, home_alt_m: float
                                         6, 0) == 0, 10, poll_s=0.5), "OFFBOARD refused"
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+# each mission once, paper_experiment's head-on dodge on both personalities (CI's time)
+@pytest.mark.parametrize("name, autopilot", [
+    ("paper_circle", "px4"), ("paper_obstacles", "ardupilot"), ("paper_experiment", "ardupilot"), ("paper_experiment", "px4"),
+])
 def test_paper_missions_after_a_pilot_takes_off_by_hand(tmp_path, name, autopilot):
     mission = short_mission(tmp_path, MISSIONS / f"{name}.yaml", end="end:\n  time_s: 12\n  action: hold")
     p_companion, p_gcs = free_port(), free_port()

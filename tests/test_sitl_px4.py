@@ -56,32 +56,19 @@ def mission_file(name: str, backend: str, tmp):
     return source if backend == "pymavlink" else short_mission(tmp, source, end=SHORT_END[name])
 
 
-# Known failure, not a flake: near an obstacle's margin wall the default field still asks for the
-# full speed Kv while it turns by 90-180 deg within about 0.3 m, and the vehicle cannot stop inside
-# the 0.5 m margin from 2 m/s after the attitude loop's lag. Whether a flight meets it depends on
-# where PX4 leaves the vehicle after its take-off (it drifts by 0.5-2 m from the mission's start):
-# against this SITL paper_obstacles tripped the clearance failsafe in 2 of 3 pymavlink runs, and
-# paper_experiment in 1 of 2; offline, 3-4 of 169 starts in a 6 m square collide on the emulated
-# PX4 and ArduCopter alike. The guidance that holds from any start is the work of the issue on
-# obstacle layouts; until then these run, are reported, and do not fail the suite.
-_NEAR_WALL = pytest.mark.xfail(strict=False, reason="the field near a margin wall asks more than the vehicle can "
-                               "turn from some starts (see the comment above)")
-
-
-# The MAVSDK backend's flights of the two obstacle missions (both completed in the runs counted
-# above) run only with FLOWPILOT_SITL_ALL=1 while the near-wall failure stands, to keep CI within
-# its time; the pymavlink backend flies those missions whole in every run.
+# The MAVSDK backend's flights of the two obstacle missions run only with FLOWPILOT_SITL_ALL=1, to
+# keep CI within its time; the pymavlink backend flies those missions whole in every run.
 _ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
                                reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
 
 
 @pytest.mark.parametrize("name, backend", [
     ("paper_circle", "pymavlink"),
-    pytest.param("paper_obstacles", "pymavlink", marks=_NEAR_WALL),
-    pytest.param("paper_experiment", "pymavlink", marks=_NEAR_WALL),
+    ("paper_obstacles", "pymavlink"),
+    ("paper_experiment", "pymavlink"),
     ("paper_circle", "mavsdk"),
-    pytest.param("paper_obstacles", "mavsdk", marks=[_NEAR_WALL, _ALL_ONLY]),
-    pytest.param("paper_experiment", "mavsdk", marks=[_NEAR_WALL, _ALL_ONLY]),
+    pytest.param("paper_obstacles", "mavsdk", marks=_ALL_ONLY),
+    pytest.param("paper_experiment", "mavsdk", marks=_ALL_ONLY),
 ])
 def test_paper_mission_on_px4_sitl(name, backend, tmp_path):
     sitl.require(sitl.PX4_DIR / "bin" / "px4")
