@@ -19,7 +19,7 @@ import numpy as np
 
 from companion.core.control import G_M_S2
 from companion.core.field import CirclePath, LinePath, Obstacle
-from companion.mission.layout import _at
+from companion.mission.layout import _at, _path_samples_enu_m
 from companion.mission.model import TURN_LEAN_SHARE as _LEAN_SHARE, Mission
 from companion.mission.placement import _Placed
 from companion.mission.schema import _ANGLE_MAX_DEG
@@ -27,9 +27,6 @@ from companion.mission.yaml_nodes import _File, _Map
 
 
 _CENTRE_TOLERANCE_M = 1e-3
-_SAMPLE_SPACING_M = 0.05  # along the path, for the checks that it can be reached
-_MIN_SAMPLES = 720
-_MAX_SAMPLES = 200_000
 
 
 @dataclass
@@ -41,27 +38,6 @@ class _Read:
     line: _Map | None = None
     field_map: _Map | None = None
     end: _Map | None = None
-
-
-def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
-    """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
-    ``_MAX_SAMPLES`` of them), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
-    (None when a line has no time to end by; that is reported elsewhere)."""
-    path = mission.path
-    if isinstance(path, CirclePath):
-        count = max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M))
-        angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
-        return np.column_stack(
-            (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
-        )
-    if mission.end.time_s is None:
-        return None
-    direction = np.array([math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)])
-    point = np.array(path.point_enu_m, dtype=float)
-    foot = point + float((np.array(mission.start_enu_m) - point) @ direction) * direction
-    length = mission.speed_m_s * mission.end.time_s
-    count = min(_MAX_SAMPLES, max(_MIN_SAMPLES, math.ceil(length / _SAMPLE_SPACING_M) + 1))
-    return foot + np.linspace(0.0, length, count)[:, None] * direction
 
 
 def _covering(inside_each: list[np.ndarray]) -> list[int] | None:

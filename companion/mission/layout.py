@@ -19,6 +19,32 @@ from companion.core.field import Body, CirclePath, LinePath, Obstacle
 from companion.mission.model import TURN_LEAN_SHARE, Mission
 
 
+_SAMPLE_SPACING_M = 0.05  # along the path, for the checks that it can be reached
+_MIN_SAMPLES = 720
+_MAX_SAMPLES = 200_000
+
+
+def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
+    """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
+    ``_MAX_SAMPLES`` of them), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
+    (None when a line has no time to end by; that is reported elsewhere)."""
+    path = mission.path
+    if isinstance(path, CirclePath):
+        count = max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M))
+        angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+        return np.column_stack(
+            (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
+        )
+    if mission.end.time_s is None:
+        return None
+    direction = np.array([math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)])
+    point = np.array(path.point_enu_m, dtype=float)
+    foot = point + float((np.array(mission.start_enu_m) - point) @ direction) * direction
+    length = mission.speed_m_s * mission.end.time_s
+    count = min(_MAX_SAMPLES, max(_MIN_SAMPLES, math.ceil(length / _SAMPLE_SPACING_M) + 1))
+    return foot + np.linspace(0.0, length, count)[:, None] * direction
+
+
 def _label(index: int, obstacle: Obstacle) -> str:
     return f"obstacles[{index}]" + (f" '{obstacle.name}'" if obstacle.name else "")
 
@@ -115,12 +141,10 @@ def describe_layout(mission: Mission) -> list[str]:
             lines.append(tight + "the published field does not adapt, so the turn round it may ask for more than the lean limit")
 
     on_path = []
-    from companion.mission.checks import _path_samples_enu_m  # checks uses this module's _at
-
     samples = _path_samples_enu_m(mission)
     for number, body in enumerate(field.bodies, start=1):
         distance = _path_distance_m(mission.path, body.centre_enu_m)
-        if body.merged and bool(np.any(body.clearances_m(samples) < 0.0)):
+        if body.merged and samples is not None and bool(np.any(body.clearances_m(samples) < 0.0)):
             on_path.append(
                 f"on the path: body {number} ({_members(mission, body)}): the path crosses its hull; the "
                 "vehicle leaves the path round it and rejoins it"
