@@ -78,7 +78,7 @@ def _regime_at(f: VelocityField, pts: np.ndarray) -> np.ndarray:
         hull, rows = f._hull_rows, f._body_rows
         clearance = np.empty((len(pts), len(f.bodies)))
         for i, body in enumerate(f.bodies):
-            first, count = int(rows[i, 6]), int(rows[i, 7])
+            first, count = int(rows[i, 1]), int(rows[i, 2])
             picked = np.array([field_mod._hull_clearance(hull, first, count, x, y) for x, y in pts])
             clearance[:, i] = picked[:, 2]
             cols += [picked[:, 0], picked[:, 1], clearance[:, i] < 0]
@@ -380,6 +380,95 @@ def test_wall_condition_for_random_obstacles_and_incoming_directions():
         pts, n = wall_points(obstacle, options.margin_m, rng.uniform(0, 2 * np.pi, size=16))
         v = unit_many(f, pts)
         assert np.abs(np.sum(v * n, axis=1)).max() < 1e-9
+
+
+def _random_group(rng: np.random.Generator) -> tuple[Obstacle, ...]:
+    """3-6 obstacles drawn round one point so that their field discs overlap: sometimes a large
+    one with small ones round it (the large one then lies inside their hull, or bounds it in two
+    places), sometimes similar ones."""
+    count = int(rng.integers(3, 7))
+    if rng.uniform() < 0.5:
+        big = rng.uniform(2.0, 5.0)
+        obstacles = [Obstacle((0.0, 0.0), big)]
+        for _ in range(count - 1):
+            a = rng.uniform(0, 2 * np.pi)
+            rad = big + rng.uniform(-0.5, 1.5)
+            obstacles.append(Obstacle((rad * math.cos(a), rad * math.sin(a)), rng.uniform(0.2, 1.5)))
+        return tuple(obstacles)
+    return tuple(Obstacle(tuple(rng.uniform(-3, 3, size=2)), rng.uniform(0.5, 3.0)) for _ in range(count))
+
+
+def test_hull_of_any_group_holds_every_disc_and_is_a_streamline():
+    """The merged body is the convex hull of its discs whatever their sizes: its support in every
+    direction is the discs' own (a disc that reaches furthest somewhere is on it, once per place
+    it does), every disc lies inside it, and on its wall the field has no normal component."""
+    rng = np.random.default_rng(5)
+    directions = np.linspace(0.0, 2 * np.pi, 180, endpoint=False)
+    u = np.stack([np.cos(directions), np.sin(directions)], axis=1)
+    for trial in range(150):
+        obstacles = _random_group(rng)
+        options = FieldOptions(vortex=1.5, margin_m=1.0, merge_gap_m=1.5)
+        f = VelocityField(CirclePath((40.0, 5.0), 8.0), obstacles, options=options)
+        assert len(f.bodies) == 1, trial
+        body = f.bodies[0]
+        centres = np.array([o.centre_enu_m for o in obstacles])
+        radii = np.array([o.radius_m for o in obstacles]) + options.margin_m
+        support = (u @ centres.T + radii[None, :]).max(axis=1)
+        rows = body.hull_features()
+        arc_support = u @ rows[:, 0:2].T + rows[None, :, 2]
+        np.testing.assert_allclose(arc_support.max(axis=1), support, atol=1e-9, err_msg=f"trial {trial}")
+        rims = np.concatenate([c + r * u for c, r in zip(centres, radii)])
+        assert body.clearances_m(rims).max() < 1e-9, trial
+        # the wall: the furthest point in each direction, and points along each straight wall
+        best = np.argmax(u @ centres.T + radii[None, :], axis=1)
+        wall = centres[best] + radii[best, None] * u
+        normals = u
+        if rows.shape[0] > 1:
+            t = rng.uniform(0.05, 0.95, size=(rows.shape[0], 1))
+            wall = np.concatenate([wall, rows[:, 5:7] + t * (rows[:, 7:9] - rows[:, 5:7])])
+            normals = np.concatenate([normals, rows[:, 3:5]])
+        np.testing.assert_allclose(body.clearances_m(wall), 0.0, atol=1e-9, err_msg=f"trial {trial}")
+        v = unit_many(f, wall + 1e-12 * normals)  # the wall's outside (inside, the members bend it too)
+        assert np.abs(np.sum(v * normals, axis=1)).max() < 1e-6, trial  # 1e-12 m out: beside a stagnation point the unit field turns fast
+
+
+def _wall_samples(f: VelocityField, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Points just outside the one body's wall (arcs and straight walls) and the wall's normals."""
+    rows = f.bodies[0].hull_features()
+    angles = rng.uniform(0, 2 * np.pi, size=120)
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    best = np.argmax(u @ rows[:, 0:2].T + rows[None, :, 2], axis=1)
+    pts, normals = rows[best, 0:2] + rows[best, 2, None] * u, u
+    if rows.shape[0] > 1:
+        t = rng.uniform(0.05, 0.95, size=(rows.shape[0], 1))
+        pts = np.concatenate([pts, rows[:, 5:7] + t * (rows[:, 7:9] - rows[:, 5:7])])
+        normals = np.concatenate([normals, rows[:, 3:5]])
+    return pts + 1e-12 * normals, normals
+
+
+def test_upstream_circulation_leaves_no_stagnation_where_the_flow_meets_a_wall():
+    """With ``upstream_vortex`` above 2 the flow along a body's wall runs in the body's sense
+    wherever the incoming field meets the wall or runs along it (n.V <= 0): no stagnation point on
+    that side, for single obstacles and merged bodies alike.  With the vortex alone (1.5) there is
+    one on the wall of almost every body."""
+    rng = np.random.default_rng(21)
+    stalled = {2.1: 0, 0.0: 0}
+    for trial in range(60):
+        obstacles = _random_group(rng) if trial % 2 else (Obstacle(tuple(rng.uniform(-3, 3, size=2)), rng.uniform(0.2, 4.0)),)
+        path = CirclePath(tuple(rng.uniform(12, 25, size=2)), rng.uniform(3, 10), clockwise=bool(trial % 3 == 0))
+        incoming = VelocityField(path, (), options=FieldOptions.default())
+        for upstream in stalled:
+            options = dataclasses.replace(FieldOptions.default(), upstream_vortex=upstream)
+            f = VelocityField(path, obstacles, options=options)
+            assert len(f.bodies) == 1
+            pts, n = _wall_samples(f, np.random.default_rng(trial))
+            v_in = unit_many(incoming, pts)
+            meets = np.sum(v_in * n, axis=1) <= 0.0
+            along = np.sum(unit_many(f, pts) * np.stack([-n[:, 1], n[:, 0]], axis=1), axis=1) * f.bodies[0].sense
+            if upstream > 2.0:
+                assert along[meets].min() > 0.0, trial
+            stalled[upstream] += int((along[meets] <= 0.0).any())
+    assert stalled[0.0] >= 30, stalled
 
 
 def test_vortex_adds_circulation_of_its_strength_at_the_wall():

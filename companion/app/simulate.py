@@ -141,14 +141,29 @@ class SimulationResult:
 def nominal_duration_s(mission: Mission, start_enu_m: tuple[float, float] | None = None) -> float:
     """How long the follow phase takes if all goes to plan, s: ``end.time_s`` when given alone;
     for laps, the distance from the start to the circle plus the laps' length at the mission's
-    speed (the smaller of the two when both are given)."""
+    speed, each lengthened by the whole wall of every body it crosses (the field flies round a
+    body, the long way if its vortex says so); the smaller of the two when both are given."""
     end = mission.end
     start = mission.start_enu_m if start_enu_m is None else start_enu_m
     laps_s = math.inf
     if end.laps is not None and isinstance(mission.path, CirclePath):
         path = mission.path
-        approach = abs(math.dist(start, path.centre_enu_m) - path.radius_m)
-        laps_s = (approach + end.laps * 2.0 * math.pi * path.radius_m) / mission.speed_m_s
+        centre = np.asarray(path.centre_enu_m, dtype=float)
+        offset = np.asarray(start, dtype=float)[:2] - centre
+        distance = float(np.hypot(*offset))
+        approach = abs(distance - path.radius_m)
+        angles = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
+        lap_points = centre + path.radius_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        towards = offset / distance if distance > 0.0 else np.array([1.0, 0.0])
+        approach_points = centre + np.linspace(distance, path.radius_m, 100)[:, None] * towards
+        lap_detour = approach_detour = 0.0
+        for body in mission.velocity_field().bodies:
+            if body.clearances_m(lap_points).min() < 0.0:
+                lap_detour += body.perimeter_m()
+            if body.clearances_m(approach_points).min() < 0.0:
+                approach_detour += body.perimeter_m()
+        path_m = approach + approach_detour + end.laps * (2.0 * math.pi * path.radius_m + lap_detour)
+        laps_s = path_m / mission.speed_m_s
     time_s = end.time_s if end.time_s is not None else math.inf
     nominal = min(laps_s, time_s)
     return nominal if math.isfinite(nominal) else 60.0

@@ -33,8 +33,10 @@ the order the obstacles were given.  A body is one obstacle's field disc or, wit
 the convex hull of a group's field discs (:func:`field_bodies`): on an arc of the hull the field
 is the cylinder flow of that disc, on a straight wall between two arcs the same formula in the
 wall's frame (:func:`_evade_wall`), so the wall condition holds on the whole hull and the field is
-continuous across the joins; inside a hull the members bend the field again.  :class:`FieldOptions` holds the improvements on the published
-field, each a named option; ``FieldOptions.published()`` is the field exactly as published.
+continuous across the joins; inside a hull, the hull's own push out of it (the members do not
+bend the field again: their walls inside the hull would lead the vehicle into its pockets).
+:class:`FieldOptions` holds the improvements on the published field, each a named option;
+``FieldOptions.published()`` is the field exactly as published.
 
 ``vortex``     a tangential term ``vortex * sense * (r/rho)^4 * perp(xi)/|xi|`` added to each
                obstacle's evasive field: a circulation equal to ``vortex`` at the wall that fades
@@ -45,6 +47,15 @@ field, each a named option; ``FieldOptions.published()`` is the field exactly as
                point, and no closed streamline appears (at 2 and above one would: the vehicle could
                circle the obstacle for ever).  ``sense`` is the obstacle's (default: the path's
                direction of travel).
+``upstream_vortex`` the circulation's strength where the incoming field meets or runs along the
+               wall (n.V <= 0), falling to ``vortex`` where it leaves (n.V >= 0.5)
+               (:func:`_circulation`); 0: ``vortex`` everywhere.  On the wall the flow along it is
+               ``2 t.V + c sense`` with |t.V| <= 1, so above 2 it never stops on the side where
+               the flow comes in: no stagnation point there, beside which the braking slows the
+               vehicle to its floor and wind and noise can hold it (random layouts showed vehicles
+               held for a minute against the flat walls of large bodies).  Where the flow leaves,
+               the circulation is ``vortex`` (< 2), so the flow still leaves the wall and no
+               streamline closes round the body.
 ``margin_m``   the field treats each obstacle as larger by this much (clearance for tracking error).
 ``smooth_blend`` replaces F2 = 1 - tanh(gamma |s| / 2), whose kink at s = 0 makes the second
                derivative of V jump as the vehicle crosses the path, with F2 = 1 - tanh^2(gamma s/2),
@@ -61,7 +72,8 @@ Singular places (each has a defined value; none raises, none returns NaN)
   zero derivatives, so the field there points east-ward off the centre (any direction is as good).
 * Obstacle centre (within 1e-9 m): that obstacle leaves the field unchanged.
 * Inside an obstacle's (field) radius: the wall's tangential field plus an outward push growing
-  from zero at the wall, ``2 (V - (n.V) n) + vortex*sense*perp(n) + 4 (1 - rho/r) n``; continuous
+  from zero at the wall, ``2 (V - (n.V) n) + c*sense*perp(n) + 4 (1 - rho/r) n`` (c the
+  circulation); continuous
   with the outside field at the wall.
 * Stagnation points (the evasive vector of one obstacle shorter than 1e-9): the field takes the
   wall tangent ``sense * perp(n)`` with zero derivatives there.  Near a stagnation point the
@@ -220,6 +232,7 @@ class FieldOptions:
     smooth_blend: bool = False
     merge_gap_m: float | None = None
     brake_gain_per_s: float = 0.0
+    upstream_vortex: float = 0.0
 
     @classmethod
     def published(cls) -> "FieldOptions":
@@ -229,7 +242,7 @@ class FieldOptions:
     @classmethod
     def default(cls) -> "FieldOptions":
         """flowpilot's default; the README compares it with the published field."""
-        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5)
+        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.1)
 
 
 @dataclass(frozen=True)
@@ -262,6 +275,18 @@ class Body:
         radii = list(self.member_radii_m) if self.member_centres_enu_m else [self.radius_m]
         return _hull_features([(centres[i], radii[i]) for i in self.hull])
 
+    def perimeter_m(self) -> float:
+        """Length of the body's wall: its arcs and straight walls."""
+        rows = self.hull_features()
+        if rows.shape[0] == 1:
+            return 2.0 * math.pi * float(rows[0, 2])
+        total = 0.0
+        for k in range(rows.shape[0]):
+            prev = rows[k - 1]
+            turn = (math.atan2(rows[k, 4], rows[k, 3]) - math.atan2(prev[4], prev[3])) % (2.0 * math.pi)
+            total += float(rows[k, 2]) * turn + float(np.hypot(*(rows[k, 7:9] - rows[k, 5:7])))
+        return total
+
     def clearance_m(self, pos_enu_m) -> float:
         """Signed distance from a point to the body's wall (negative inside)."""
         return float(self.clearances_m(np.asarray(pos_enu_m, dtype=float)[:2].reshape(1, 2))[0])
@@ -287,7 +312,15 @@ def _tangent_normal(a: tuple[np.ndarray, float], b: tuple[np.ndarray, float]) ->
 
 
 def _hull_order(discs: list[tuple[np.ndarray, float]]) -> list[int]:
-    """Indices of the discs on the convex hull of the discs, counter-clockwise."""
+    """Indices of the discs on the convex hull of the discs, counter-clockwise, one per arc: a disc
+    may bound the hull in two or more places (a large disc with smaller ones beside it, north and
+    south), and one that is no single disc's may lie wholly inside the hull of the others.
+
+    The hull's outward normal turns once round; at each direction the hull's point is on the
+    disc reaching furthest that way, and that disc changes from i to j where the wall tangent to
+    both (:func:`_tangent_normal`) has that normal.  Starting from the disc reaching furthest
+    east, the next disc is the one whose wall comes first counter-clockwise (collinear discs on one
+    wall: the furthest), until the normal is back east."""
     n = len(discs)
 
     def holds(j: int, i: int) -> bool:  # disc j holds disc i
@@ -296,29 +329,27 @@ def _hull_order(discs: list[tuple[np.ndarray, float]]) -> list[int]:
     keep = [i for i in range(n) if not any(j != i and holds(j, i) and (not holds(i, j) or j < i) for j in range(n))]
     if len(keep) == 1:
         return keep
-    following: dict[int, int] = {}
-    for i in keep:
-        best, best_length = None, -1.0
+    start = max(keep, key=lambda i: (discs[i][0][0] + discs[i][1], discs[i][1]))
+    order, current, turned = [start], start, 0.0
+    for _ in range(4 * len(keep)):
+        best, best_turn, best_length = None, math.inf, -1.0
         for j in keep:
-            if j == i:
+            if j == current:
                 continue
-            normal = _tangent_normal(discs[i], discs[j])
+            normal = _tangent_normal(discs[current], discs[j])
             if normal is None:
                 continue
-            level = float(normal @ discs[i][0]) + discs[i][1]
-            if all(float(normal @ discs[m][0]) + discs[m][1] <= level + 1e-9 for m in keep):
-                length = float(np.hypot(*(discs[j][0] - discs[i][0])))
-                if length > best_length:  # collinear discs: the furthest is the hull's next
-                    best, best_length = j, length
-        if best is not None:
-            following[i] = best
-    start = max(keep, key=lambda i: discs[i][1])
-    order = [start]
-    while len(order) <= len(keep):
-        nxt = following.get(order[-1])
-        if nxt is None or nxt == start:
+            turn = (math.atan2(normal[1], normal[0]) - turned) % (2.0 * math.pi)
+            length = float(np.hypot(*(discs[j][0] - discs[current][0])))
+            if turn < best_turn - 1e-12 or (abs(turn - best_turn) <= 1e-12 and length > best_length):
+                best, best_turn, best_length = j, turn, length
+        if best is None or turned + best_turn >= 2.0 * math.pi - 1e-12:
             break
-        order.append(nxt)
+        turned += best_turn
+        order.append(best)
+        current = best
+    if len(order) > 1 and order[-1] == start:
+        order.pop()  # the arc that runs through east into the first
     return order
 
 
@@ -446,8 +477,32 @@ def _attractive(path_kind, path_params, direction, gamma, smooth, p):
     return jets.normalize2(w)
 
 
+_UPSTREAM_BAND = 0.5  # n.V over which the circulation falls from its upstream strength to the vortex's
+
+
 @_jit
-def _evade(v, cx, cy, radius, sense, vortex, p):
+def _circulation(vortex, upstream, nv):
+    """The vortex's strength at a point, a jet: ``upstream`` wherever the incoming field meets the
+    wall or runs along it (n.V <= 0), ``vortex`` where it leaves it (n.V >= band), a C3 ramp in
+    between (so that the field's three derivatives stay exact); ``upstream`` 0: ``vortex``
+    everywhere.  On the wall the flow along it is ``2 t.V + strength * sense``: with the upstream
+    strength above 2 it never stops where the flow comes in."""
+    n = nv.shape[0]
+    if upstream <= 0.0:
+        return jets.constant(vortex, n)
+    x0 = 1.0 - nv[0] / _UPSTREAM_BAND
+    if x0 <= 0.0:
+        return jets.constant(vortex, n)
+    if x0 >= 1.0:
+        return jets.constant(upstream, n)
+    x = jets.constant(1.0, n) - nv * (1.0 / _UPSTREAM_BAND)
+    x2 = jets.mul(x, x)
+    poly = jets.constant(35.0, n) + jets.mul(x, jets.constant(-84.0, n) + jets.mul(x, jets.constant(70.0, n) - x * 20.0))
+    return jets.constant(vortex, n) + jets.mul(jets.mul(x2, x2), poly) * (upstream - vortex)
+
+
+@_jit
+def _evade(v, cx, cy, radius, sense, vortex, upstream, p):
     n = p.shape[1]
     xi = np.empty_like(p)
     xi[0] = p[0] - jets.constant(cx, n)
@@ -462,17 +517,18 @@ def _evade(v, cx, cy, radius, sense, vortex, p):
         a = jets.recip(rho2) * (radius * radius)  # (r/rho)^2
         xv = jets.dot2(xi, v)
         vev = jets.scale2(a + jets.constant(1.0, n), v) - jets.scale2(jets.div(jets.mul(a, xv), rho2) * 2.0, xi)
-        if vortex != 0.0:
+        if vortex != 0.0 or upstream > 0.0:
             # (r/rho)^4: as strong as the doublet at the wall, gone within a few radii (a slower
             # (r/rho)^2 decay bent the field near obstacles beside the path twice as much)
-            vev = vev + jets.scale2(jets.mul(a, a) * (vortex * sense), jets.perp2(xi_hat))
+            c = _circulation(vortex, upstream, jets.dot2(xi_hat, v)) * sense
+            vev = vev + jets.scale2(jets.mul(jets.mul(a, a), c), jets.perp2(xi_hat))
     else:
         nv = jets.dot2(xi_hat, v)
         vev = (v - jets.scale2(nv, xi_hat)) * 2.0 + jets.scale2(
             jets.constant(1.0, n) * 4.0 - rho * (4.0 / radius), xi_hat
         )
-        if vortex != 0.0:
-            vev = vev + jets.perp2(xi_hat) * (vortex * sense)
+        if vortex != 0.0 or upstream > 0.0:
+            vev = vev + jets.scale2(_circulation(vortex, upstream, nv) * sense, jets.perp2(xi_hat))
     if np.sqrt(vev[0, 0] ** 2 + vev[1, 0] ** 2) < _EPS_M:
         out = np.zeros_like(v)
         out[0, 0] = -sense * xi_hat[1, 0]
@@ -532,7 +588,7 @@ def _hull_clearances(features, xs, ys):
 
 
 @_jit
-def _evade_wall(v, row, r_next, sense, vortex, p):
+def _evade_wall(v, row, r_next, sense, vortex, upstream, p):
     """Eqs. (42)-(45) written for a straight wall of the hull: with n its outward normal, d the
     distance to it and R the disc radius interpolated along it (continuous with the arcs at either
     end), the doublet's weight (r/rho)^2 becomes (R / (R + d))^2 and the field
@@ -557,12 +613,12 @@ def _evade_wall(v, row, r_next, sense, vortex, p):
         q = jets.div(radius, radius + d)
         a = jets.mul(q, q)
         vev = jets.scale2(jets.mul(jets.constant(1.0, n) - a, nv), normal) + jets.scale2(jets.mul(jets.constant(1.0, n) + a, tv), tangent)
-        if vortex != 0.0:
-            vev = vev + jets.scale2(jets.mul(a, a) * (vortex * sense), tangent)
+        if vortex != 0.0 or upstream > 0.0:
+            vev = vev + jets.scale2(jets.mul(jets.mul(a, a), _circulation(vortex, upstream, nv) * sense), tangent)
     else:
         vev = jets.scale2(tv * 2.0, tangent) - jets.scale2(jets.div(d, radius) * 4.0, normal)
-        if vortex != 0.0:
-            vev = vev + tangent * (vortex * sense)
+        if vortex != 0.0 or upstream > 0.0:
+            vev = vev + jets.scale2(_circulation(vortex, upstream, nv) * sense, tangent)
     if np.sqrt(vev[0, 0] ** 2 + vev[1, 0] ** 2) < _EPS_M:
         out = np.zeros_like(v)
         out[0, 0] = sense * tangent[0, 0]
@@ -572,16 +628,16 @@ def _evade_wall(v, row, r_next, sense, vortex, p):
 
 
 @_jit
-def _evade_body(v, body, hull, sense, vortex, p):
+def _evade_body(v, body, hull, sense, vortex, upstream, p):
     """One body's bending of the field: the circle's formula on an arc (or a lone disc), the
     straight wall's between arcs."""
-    first, count = int(body[6]), int(body[7])
+    first, count = int(body[1]), int(body[2])
     kind, k, _ = _hull_clearance(hull, first, count, p[0, 0], p[1, 0])
     row = hull[k]
     if kind == 0:
-        return _evade(v, row[0], row[1], row[2], sense, vortex, p)
+        return _evade(v, row[0], row[1], row[2], sense, vortex, upstream, p)
     nxt = hull[first + (k - first + 1) % count]
-    return _evade_wall(v, row, nxt[2], sense, vortex, p)
+    return _evade_wall(v, row, nxt[2], sense, vortex, upstream, p)
 
 
 _BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for
@@ -590,29 +646,20 @@ _PROBE_M = 0.5  # how far from the position the field's spatial rate of change i
 
 @_jit
 def _unit(fa, p):
-    """The unit field at a position jet p (2, n): the attractive field bent by each body (furthest
-    first) and, inside a merged body's hull, by its members."""
-    kind, params, direction, gamma, smooth, bodies, members, vortex, hull = (
-        fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[7], fa[10])
+    """The unit field at a position jet p (2, n): the attractive field bent by each body, furthest
+    first (inside a body, its own push out of it: a merged body's members do not bend the field
+    again, since their walls inside the hull would lead the vehicle into the hull's pockets)."""
+    kind, params, direction, gamma, smooth, bodies, vortex, hull, upstream = (
+        fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[9], fa[10])
     v = _attractive(kind, params, direction, gamma, smooth, p)
     count = bodies.shape[0]
     if count == 0:
         return v
     clearance = np.empty(count)
     for i in range(count):
-        clearance[i] = _hull_clearance(hull, int(bodies[i, 6]), int(bodies[i, 7]), p[0, 0], p[1, 0])[2]
+        clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), p[0, 0], p[1, 0])[2]
     for i in np.argsort(-clearance, kind="mergesort"):
-        v = _evade_body(v, bodies[i], hull, bodies[i, 3], vortex, p)
-        first, size = int(bodies[i, 4]), int(bodies[i, 5])
-        if size > 1 and clearance[i] < 0.0:
-            # inside a merged body's hull: its outward push, bent round its members
-            inner = np.empty(size)
-            for j in range(size):
-                m = first + j
-                inner[j] = np.hypot(p[0, 0] - members[m, 0], p[1, 0] - members[m, 1]) - members[m, 2]
-            for j in np.argsort(-inner, kind="mergesort"):
-                m = first + j
-                v = _evade(v, members[m, 0], members[m, 1], members[m, 2], members[m, 3], vortex, p)
+        v = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, p)
     return v
 
 
@@ -627,7 +674,7 @@ def _speed_factor(fa, p, v):
     left out); with ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f = floor + (1 - floor) /
     sqrt(1 + x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's own gradient adds about
     as much).  A smooth function of the position: its time derivatives are exact like the field's."""
-    kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[8], fa[9]
+    kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[7], fa[8]
     n = p.shape[1]
     h = _PROBE_M
     a0 = _attractive(kind, params, direction, gamma, smooth, p)
@@ -646,11 +693,10 @@ def _compose(fa, p, scaled):
     """The composed field at a position jet p (2, n): the unit field, or with ``scaled`` the
     velocity as a fraction of Kv (the unit field times the braking factor).  ``fa`` is
     :meth:`VelocityField.kernel_args`: path kind and parameters, direction, gamma, smooth blend,
-    bodies (B, 8: cx, cy, radius, sense, first member, member count, first hull row, hull rows),
-    members (M, 4: cx, cy, radius, sense), vortex, Kv, braking gain (0: none), hull rows (H, 9:
-    :meth:`Body.hull_features`)."""
+    bodies (B, 3: sense, first hull row, hull rows), vortex, Kv, braking gain (0: none), hull rows
+    (H, 9: :meth:`Body.hull_features`), upstream vortex (0: none)."""
     v = _unit(fa, p)
-    if scaled and fa[9] > 0.0:
+    if scaled and fa[8] > 0.0:
         return jets.scale2(_speed_factor(fa, p, v), v)
     return v
 
@@ -693,19 +739,13 @@ class VelocityField:
 
     def __post_init__(self) -> None:
         bodies = field_bodies(self.obstacles, self.options, self.path.direction)
-        body_rows, member_rows, hull_rows = [], [], []
+        body_rows, hull_rows = [], []
         for body in bodies:
             features = body.hull_features()
-            body_rows.append(
-                (*body.centre_enu_m, body.radius_m, body.sense, len(member_rows), len(body.members), len(hull_rows), len(features))
-            )
+            body_rows.append((body.sense, len(hull_rows), len(features)))
             hull_rows.extend(features)
-            for i, radius in zip(body.members, body.member_radii_m):
-                o = self.obstacles[i]
-                member_rows.append((*o.centre_enu_m, radius, float(o.sense if o.sense != 0 else body.sense)))
         object.__setattr__(self, "bodies", bodies)
-        object.__setattr__(self, "_body_rows", np.array(body_rows, dtype=float).reshape(-1, 8))
-        object.__setattr__(self, "_member_rows", np.array(member_rows, dtype=float).reshape(-1, 4))
+        object.__setattr__(self, "_body_rows", np.array(body_rows, dtype=float).reshape(-1, 3))
         object.__setattr__(self, "_hull_rows", np.array(hull_rows, dtype=float).reshape(-1, 9))
         object.__setattr__(self, "_path_params", self.path.kernel_params())
 
@@ -718,11 +758,11 @@ class VelocityField:
             float(self.gamma_per_m),
             bool(self.options.smooth_blend),
             self._body_rows,
-            self._member_rows,
             float(self.options.vortex),
             float(self.speed_m_s),
             float(self.options.brake_gain_per_s),
             self._hull_rows,
+            float(self.options.upstream_vortex),
         )
 
     def unit_jet(self, pos_jet: np.ndarray) -> np.ndarray:

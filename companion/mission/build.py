@@ -137,9 +137,12 @@ def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | No
     margin = fm.number("margin_m", base.margin_m, unit="m", lo=0.0)
     smooth = fm.boolean("smooth_blend", base.smooth_blend)
     brake = fm.number("brake_gain_per_s", base.brake_gain_per_s, unit="1/s", lo=0.0)
-    if None in (variant, vortex, margin, smooth, brake):
+    upstream = fm.number("upstream_vortex", base.upstream_vortex, lo=0.0)
+    if None in (variant, vortex, margin, smooth, brake, upstream):
         return gamma, speed, None
-    return gamma, speed, dataclasses.replace(base, vortex=vortex, margin_m=margin, smooth_blend=smooth, brake_gain_per_s=brake)
+    return gamma, speed, dataclasses.replace(
+        base, vortex=vortex, margin_m=margin, smooth_blend=smooth, brake_gain_per_s=brake, upstream_vortex=upstream
+    )
 
 
 def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | None]:

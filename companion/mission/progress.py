@@ -8,8 +8,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from companion.core.field import CirclePath
 from companion.mission import EndCondition
 
@@ -53,13 +51,3 @@ def end_reached(end: EndCondition, progress: Progress, duration_s: float | None 
         return True
     return end.laps is not None and progress.laps >= end.laps
 
-
-def nominal_duration_s(end: EndCondition, path, speed_m_s: float, start_enu_m) -> float:
-    """A duration that surely covers the end condition (for progress display and time-outs)."""
-    if end.time_s is not None:
-        return end.time_s
-    assert end.laps is not None
-    if isinstance(path, CirclePath):
-        approach = float(np.hypot(start_enu_m[0] - path.centre_enu_m[0], start_enu_m[1] - path.centre_enu_m[1]))
-        return (approach + end.laps * 2 * math.pi * path.radius_m) / speed_m_s * 1.5 + 30.0
-    return 120.0
