@@ -452,7 +452,7 @@ def test_upstream_circulation_leaves_no_stagnation_where_the_flow_meets_a_wall()
     that side, for single obstacles and merged bodies alike.  With the vortex alone (1.5) there is
     one on the wall of almost every body."""
     rng = np.random.default_rng(21)
-    stalled = {2.1: 0, 0.0: 0}
+    stalled = {2.5: 0, 0.0: 0}
     for trial in range(60):
         obstacles = _random_group(rng) if trial % 2 else (Obstacle(tuple(rng.uniform(-3, 3, size=2)), rng.uniform(0.2, 4.0)),)
         path = CirclePath(tuple(rng.uniform(12, 25, size=2)), rng.uniform(3, 10), clockwise=bool(trial % 3 == 0))

@@ -64,7 +64,9 @@ bend the field again: their walls inside the hull would lead the vehicle into it
                round as one body (None: never; the published field).
 ``brake_gain_per_s`` the desired velocity is ``Kv W``, W = V times a speed factor in (0.1, 1]
                (:func:`_speed_factor`): the speed at which the obstacles' bending of the field is one
-               the law's velocity loop can follow.  0: W = V (the published field).
+               the law's velocity loop can follow, and by the slowing at stagnation points
+               (:func:`_unit_and_slowing`), where W falls to 0 smoothly as an ideal fluid's
+               velocity does.  0: W = V (the published field).
 
 Singular places (each has a defined value; none raises, none returns NaN)
 -----------------------------------------------------------------------
@@ -242,7 +244,7 @@ class FieldOptions:
     @classmethod
     def default(cls) -> "FieldOptions":
         """flowpilot's default; the README compares it with the published field."""
-        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.1)
+        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.5)
 
 
 @dataclass(frozen=True)
@@ -509,7 +511,7 @@ def _evade(v, cx, cy, radius, sense, vortex, upstream, p):
     xi[1] = p[1] - jets.constant(cy, n)
     rho0 = np.sqrt(xi[0, 0] ** 2 + xi[1, 0] ** 2)
     if rho0 < _EPS_M:
-        return v
+        return v, jets.constant(1.0, n), jets.constant(0.0, n)
     rho2 = jets.dot2(xi, xi)
     rho = jets.sqrt(rho2)
     xi_hat = jets.scale2(jets.recip(rho), xi)
@@ -523,6 +525,7 @@ def _evade(v, cx, cy, radius, sense, vortex, upstream, p):
             c = _circulation(vortex, upstream, jets.dot2(xi_hat, v)) * sense
             vev = vev + jets.scale2(jets.mul(jets.mul(a, a), c), jets.perp2(xi_hat))
     else:
+        a = jets.constant(1.0, n)
         nv = jets.dot2(xi_hat, v)
         vev = (v - jets.scale2(nv, xi_hat)) * 2.0 + jets.scale2(
             jets.constant(1.0, n) * 4.0 - rho * (4.0 / radius), xi_hat
@@ -533,8 +536,8 @@ def _evade(v, cx, cy, radius, sense, vortex, upstream, p):
         out = np.zeros_like(v)
         out[0, 0] = -sense * xi_hat[1, 0]
         out[1, 0] = sense * xi_hat[0, 0]
-        return out
-    return jets.normalize2(vev)
+        return out, jets.constant(0.0, n), a
+    return jets.normalize2(vev), jets.norm2(vev), a
 
 
 @_jit
@@ -616,6 +619,7 @@ def _evade_wall(v, row, r_next, sense, vortex, upstream, p):
         if vortex != 0.0 or upstream > 0.0:
             vev = vev + jets.scale2(jets.mul(jets.mul(a, a), _circulation(vortex, upstream, nv) * sense), tangent)
     else:
+        a = jets.constant(1.0, n)
         vev = jets.scale2(tv * 2.0, tangent) - jets.scale2(jets.div(d, radius) * 4.0, normal)
         if vortex != 0.0 or upstream > 0.0:
             vev = vev + jets.scale2(_circulation(vortex, upstream, nv) * sense, tangent)
@@ -623,8 +627,8 @@ def _evade_wall(v, row, r_next, sense, vortex, upstream, p):
         out = np.zeros_like(v)
         out[0, 0] = sense * tangent[0, 0]
         out[1, 0] = sense * tangent[1, 0]
-        return out
-    return jets.normalize2(vev)
+        return out, jets.constant(0.0, n), a
+    return jets.normalize2(vev), jets.norm2(vev), a
 
 
 @_jit
@@ -640,27 +644,50 @@ def _evade_body(v, body, hull, sense, vortex, upstream, p):
     return _evade_wall(v, row, nxt[2], sense, vortex, upstream, p)
 
 
-_BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for
+_BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for, away from stagnation points
 _PROBE_M = 0.5  # how far from the position the field's spatial rate of change is measured
+_STAGNATION_FLOW = 0.3  # with the braking: the flow's magnitude below which the speed falls with it
 
 
 @_jit
-def _unit(fa, p):
+def _unit_and_slowing(fa, p):
     """The unit field at a position jet p (2, n): the attractive field bent by each body, furthest
     first (inside a body, its own push out of it: a merged body's members do not bend the field
-    again, since their walls inside the hull would lead the vehicle into the hull's pockets)."""
+    again, since their walls inside the hull would lead the vehicle into the hull's pockets); and,
+    as a second jet, the slowing at stagnation points: the product over the bodies of
+    ``|E| / sqrt(|E|^2 + (c a)^2)``, E a body's evasive flow before it is normalised, a its
+    doublet weight (1 at and inside the wall, (r/rho)^2 outside) and c = ``_STAGNATION_FLOW``:
+    1 far from the walls and wherever the flow is strong, falling to 0 at a stagnation point.
+    There the unit field turns through 180 deg within a vanishing distance and its derivatives
+    grow without bound; times the slowing it is the ideal fluid's own velocity ``E / sqrt(|E|^2 +
+    (c a)^2)``, smooth through the stagnation point of the closest body (where they lie: on or
+    beside its wall), so the feed-forward the law takes from the field stays bounded."""
     kind, params, direction, gamma, smooth, bodies, vortex, hull, upstream = (
         fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[9], fa[10])
     v = _attractive(kind, params, direction, gamma, smooth, p)
+    n = p.shape[1]
+    slowing = jets.constant(1.0, n)
     count = bodies.shape[0]
     if count == 0:
-        return v
+        return v, slowing
     clearance = np.empty(count)
     for i in range(count):
         clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), p[0, 0], p[1, 0])[2]
     for i in np.argsort(-clearance, kind="mergesort"):
-        v = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, p)
-    return v
+        v, magnitude, a = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, p)
+        m2 = jets.mul(magnitude, magnitude)
+        if m2[0] <= 0.0:
+            slowing = jets.constant(0.0, n)
+        else:
+            ca = a * _STAGNATION_FLOW
+            slowing = jets.mul(slowing, jets.sqrt(jets.div(m2, m2 + jets.mul(ca, ca))))
+    return v, slowing
+
+
+@_jit
+def _unit(fa, p):
+    """The unit field at a position jet p (2, n) (:func:`_unit_and_slowing`)."""
+    return _unit_and_slowing(fa, p)[0]
 
 
 @_jit
@@ -691,14 +718,15 @@ def _speed_factor(fa, p, v):
 @_jit
 def _compose(fa, p, scaled):
     """The composed field at a position jet p (2, n): the unit field, or with ``scaled`` the
-    velocity as a fraction of Kv (the unit field times the braking factor).  ``fa`` is
+    velocity as a fraction of Kv (the unit field times the braking factor and the slowing at
+    stagnation points).  ``fa`` is
     :meth:`VelocityField.kernel_args`: path kind and parameters, direction, gamma, smooth blend,
     bodies (B, 3: sense, first hull row, hull rows), vortex, Kv, braking gain (0: none), hull rows
     (H, 9: :meth:`Body.hull_features`), upstream vortex (0: none)."""
-    v = _unit(fa, p)
     if scaled and fa[8] > 0.0:
-        return jets.scale2(_speed_factor(fa, p, v), v)
-    return v
+        v, slowing = _unit_and_slowing(fa, p)
+        return jets.scale2(jets.mul(_speed_factor(fa, p, v), slowing), v)
+    return _unit(fa, p)
 
 
 @_jit

@@ -42,7 +42,7 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       margin_m: 1.0                 #   default): 0 <= vortex < 2 (at 2 or more the stagnation
       smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false;
       brake_gain_per_s: 0.5         #   >= 0, 0 = no braking (see companion.core.field);
-      upstream_vortex: 2.1          #   >= 0, the circulation where the flow meets a wall, 0 = vortex
+      upstream_vortex: 2.5          #   >= 0, the circulation where the flow meets a wall, 0 = vortex
     obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
     # obstacles:
     #   - {name: A, centre: POSITION, radius_m: 2, sense: counter-clockwise}
