@@ -99,10 +99,8 @@ def regime(f: VelocityField, pts: np.ndarray) -> np.ndarray:
     own = _regime_at(f, pts)
     if f.options.brake_gain_per_s <= 0.0 or not f.bodies:
         return own
-    v = unit_many(f, pts)
     h = field_mod._PROBE_M
-    across = np.stack([-v[:, 1], v[:, 0]], axis=1)
-    return np.concatenate([own, _regime_at(f, pts + h * v), _regime_at(f, pts + h * across)], axis=1)
+    return np.concatenate([own, _regime_at(f, pts + [h, 0.0]), _regime_at(f, pts + [0.0, h])], axis=1)
 
 
 def time_scale_s(f: VelocityField, p: np.ndarray, v: np.ndarray) -> float:
@@ -550,6 +548,33 @@ def test_exactly_at_the_published_stagnation_points():
         # just beside it: finite too, and turning hard
         near = all_finite(f, (1e-7, y), v=(0.0, 2.0))
         assert np.abs(near[1]).max() > 1.0
+
+
+def test_with_the_braking_the_speed_falls_to_zero_through_a_stagnation_point_smoothly():
+    """Head-on uniform flow on a cylinder with the vortex alone (1.5): the flow along the wall stops
+    where 2 t.V + 1.5 = 0.  Approaching that point the unit field's derivatives grow without bound;
+    W (with the braking's slowing) falls to 0 in proportion to the distance, and its derivatives
+    along a motion through it stay bounded: the feed-forward the law takes stays bounded."""
+    o = Obstacle((0.0, 0.0), 2.0)
+    options = dataclasses.replace(FieldOptions.default(), margin_m=0.0, upstream_vortex=0.0, merge_gap_m=None)
+    f = VelocityField(LinePath((0.0, 1000.0), 0.0), (o,), options=options)
+    theta = -math.acos(-0.75)  # incoming (0, 1): t = (-sin, cos), t.V = cos(theta); upstream: south
+    normal = np.array([math.cos(theta), math.sin(theta)])
+    tangent = np.array([-normal[1], normal[0]])
+    stagnation = 2.0 * normal
+    assert 2.0 * float(tangent @ [0.0, 1.0]) + 1.5 == pytest.approx(0.0, abs=1e-12)
+    unit_rate, w_size, w_rates = [], [], []
+    for delta in (1e-2, 1e-3, 1e-4, 1e-5):
+        p = stagnation + delta * normal
+        jet = np.zeros((2, 4))
+        jet[:, 0], jet[:, 1] = p, 0.5 * tangent  # moving along the wall at 0.5 m/s
+        unit_rate.append(np.abs(jets.derivatives(f.unit_jet(jet))[:, 1:]).max())
+        w = jets.derivatives(f.velocity_jet(jet))
+        w_size.append(float(np.hypot(*w[:, 0])))
+        w_rates.append(np.abs(w[:, 1:]).max())
+    assert unit_rate[-1] > 100.0 * unit_rate[0]  # the unit field: without bound
+    assert w_size[-1] < 1e-3 and w_size[-1] < 0.01 * w_size[0]  # W: to zero with the distance
+    assert max(w_rates) < 50.0 and w_rates[-1] < 2.0 * w_rates[1]  # its derivatives: bounded
 
 
 def test_overlap_free_composition_order_is_furthest_first():

@@ -101,9 +101,9 @@ def test_paper_obstacles_reproduces_section_6_2(flights):
     # 28.4 s: the default field's braking beside the obstacles and its 1 m margin cost 2.6 s
     # against the published field's 25.4 s (the paper's ~25 s; README, Sec. 6.2 table)
     assert rep["t_path_within_0_5m_s"] is not None and rep["t_path_within_0_5m_s"] <= 30.0
-    # humps of 0.20 m/s where the braking and the upstream circulation change the speed and the
+    # humps of 0.16 m/s where the braking and the upstream circulation change the speed and the
     # direction beside the obstacles (the published field: 0.02 m/s, below)
-    assert rep["max_speed_error_after_settled_m_s"] <= 0.25
+    assert rep["max_speed_error_after_settled_m_s"] <= 0.2
     assert rep["min_clearance_m"] > 1.0
     assert rep["final_speed_m_s"] == pytest.approx(2.0, abs=0.01)
     # the published field gives the paper's figures: on the circle at ~25 s, humps <= 0.03 m/s

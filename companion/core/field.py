@@ -691,25 +691,28 @@ def _unit(fa, p):
 
 
 @_jit
-def _speed_factor(fa, p, v):
+def _speed_factor(fa, p, flow):
     """The braking (a jet in (_BRAKE_FLOOR, 1]): the speed at which the obstacles' bending of the
     field is one the tracking law can follow.  A vehicle tracking ``Kv W(p)`` has the velocity error
     dynamics ``e' = -K e - Kv J e`` (J the field's spatial Jacobian): where Kv |J| approaches the
     law's velocity bandwidth the error no longer decays (beside a stagnation point J is a
     saddle).  The part of J due to the obstacles is measured by differences over ``_PROBE_M``
-    along and across the field, ``D`` (the attractive field's own change, harmless on the path,
-    left out); with ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f = floor + (1 - floor) /
-    sqrt(1 + x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's own gradient adds about
-    as much).  A smooth function of the position: its time derivatives are exact like the field's."""
+    east and north (their squares summed: J's Frobenius norm, whatever the axes) of ``flow``, the
+    unit field times the slowing at stagnation points, ``D`` (the attractive field's own change,
+    harmless on the path, left out); with ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f =
+    floor + (1 - floor) / sqrt(1 + x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's
+    own gradient adds about as much).  A smooth function of the position wherever ``flow`` is
+    (through stagnation points too): its time derivatives are exact like the field's."""
     kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[7], fa[8]
     n = p.shape[1]
     h = _PROBE_M
     a0 = _attractive(kind, params, direction, gamma, smooth, p)
     demand = jets.constant(0.0, n)
-    for across in (False, True):
-        step = jets.perp2(v) * h if across else v * h
-        q = p + step
-        dv = (_unit(fa, q) - v) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
+    for axis in range(2):
+        q = p.copy()
+        q[axis, 0] += h
+        v, slowing = _unit_and_slowing(fa, q)
+        dv = (jets.scale2(slowing, v) - flow) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
         demand = demand + jets.dot2(dv, dv)
     x2 = demand * (kv / (gain * h)) ** 2
     return jets.constant(_BRAKE_FLOOR, n) + jets.recip(jets.sqrt(x2 + jets.constant(1.0, n))) * (1.0 - _BRAKE_FLOOR)
@@ -725,7 +728,8 @@ def _compose(fa, p, scaled):
     (H, 9: :meth:`Body.hull_features`), upstream vortex (0: none)."""
     if scaled and fa[8] > 0.0:
         v, slowing = _unit_and_slowing(fa, p)
-        return jets.scale2(jets.mul(_speed_factor(fa, p, v), slowing), v)
+        flow = jets.scale2(slowing, v)
+        return jets.scale2(_speed_factor(fa, p, flow), flow)
     return _unit(fa, p)
 
 
