@@ -4,7 +4,8 @@ The cases of the README's "Any obstacle layout" (bench/layout_cases.py sweeps th
 slightly to one side of the approach (the offsets where the earlier default field, vortex 1.5 and
 margin 0.5 alone, never reached the circle or collided), a 1.5 m gap between two obstacles on the
 approach, an obstacle whose wall is 0.7-1.7 m outside the circle on the last part of the approach,
-overlapping obstacles across the path, and a pole (0.2 m) on the path.  Autopilot fidelity
+overlapping obstacles across the path, a pole (0.2 m) on the path, and a large obstacle ringed
+by small ones, all one body.  Autopilot fidelity
 (emulated ArduCopter and PX4), 2 m/s, the default field, each flight ended by its lap or its time
 cap.
 """
@@ -30,6 +31,10 @@ CASES = {
     "wall 1.2 m outside the circle, 1 m aside": (Obstacle((19.8, 1.0), 2.0),),
     "overlapping pair across the path": (Obstacle((25.0, 1.0), 1.5), Obstacle((25.5, -1.0), 1.5)),
     "pole on the path": (Obstacle((30.0, 5.0), 0.2),),
+    # one body whose largest disc lies inside the hull of the three small ones round it (the hull
+    # was once taken as the large disc alone, and the small ones stood out of it)
+    "large obstacle ringed by three small ones": (
+        Obstacle((17.0, 0.0), 3.5), Obstacle((17.0, 6.0), 0.75), Obstacle((11.804, -3.0), 0.75), Obstacle((22.196, -3.0), 0.75)),
 }
 
 
