@@ -417,6 +417,13 @@ def test_hull_of_any_group_holds_every_disc_and_is_a_streamline():
         np.testing.assert_allclose(arc_support.max(axis=1), support, atol=1e-9, err_msg=f"trial {trial}")
         rims = np.concatenate([c + r * u for c, r in zip(centres, radii)])
         assert body.clearances_m(rims).max() < 1e-9, trial
+        # its wall's length: the boundary traced by the furthest point in 3,600 directions
+        dense = np.linspace(0.0, 2 * np.pi, 3600, endpoint=False)
+        ud = np.stack([np.cos(dense), np.sin(dense)], axis=1)
+        far = np.argmax(ud @ centres.T + radii[None, :], axis=1)
+        trace = centres[far] + radii[far, None] * ud
+        traced = float(np.hypot(*(np.roll(trace, -1, axis=0) - trace).T).sum())
+        assert body.perimeter_m() == pytest.approx(traced, rel=1e-4), trial
         # the wall: the furthest point in each direction, and points along each straight wall
         best = np.argmax(u @ centres.T + radii[None, :], axis=1)
         wall = centres[best] + radii[best, None] * u

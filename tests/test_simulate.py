@@ -20,6 +20,7 @@ paper_experiment, autop.   5.12 s(*)  12.50 s     2.0047 m/s   0.306       0.823
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -318,6 +319,24 @@ def test_a_vehicle_that_cannot_reach_the_circle_stops_at_the_time_cap_as_never_r
     assert rep["t_path_reached_s"] is None and rep["laps"] < 2
     assert rep["time_cap_s"] == pytest.approx(cap, abs=1e-3)
     assert cap - 0.1 <= rep["duration_s"] <= cap + 0.05
+
+
+def test_the_time_cap_counts_the_walls_of_the_bodies_the_route_crosses():
+    """A body across the circle lengthens every lap by its whole wall, one across the approach the
+    approach by its own; one beside both adds nothing."""
+    base = headwind_mission((0.0, 0.0))  # circle of 5 m about (0, 20), approach 15 m, 2 laps
+    across_lap = Obstacle((5.0, 20.0), 1.0)  # on the circle
+    across_approach = Obstacle((0.0, 7.0), 1.5)  # on the way from (0, 0)
+    aside = Obstacle((30.0, -20.0), 2.0)
+    plain = time_cap_s(base)
+    m = dataclasses.replace(base, obstacles=(across_lap, across_approach, aside))
+    bodies = m.velocity_field().bodies
+    walls = {round(b.perimeter_m(), 6) for b in bodies}
+    margin = m.field_options.margin_m
+    lap_wall, approach_wall = 2 * np.pi * (1.0 + margin), 2 * np.pi * (1.5 + margin)
+    assert {round(lap_wall, 6), round(approach_wall, 6)} <= walls
+    expected = plain + 2.0 * (approach_wall + 2 * lap_wall) / m.speed_m_s
+    assert time_cap_s(m) == pytest.approx(expected)
 
 
 def test_a_vehicle_on_the_circle_that_cannot_fly_its_laps_is_laps_not_flown():
