@@ -2,7 +2,7 @@
 
     flowpilot-sim [--listen URL ...] [--speed N | --lockstep] [--home LAT,LON,ALT]
                   [--wind N,E,D[,GUST_STD]] [--seed N] [--params FILE] [--param NAME=VALUE ...]
-                  [--autopilot ardupilot|px4]
+                  [--autopilot ardupilot|px4] [--fault [LINK:][in:|out:]SPEC ...]
 
 Links (``--listen``, repeatable; default ``tcpin:0.0.0.0:5760`` and ``udpout:127.0.0.1:14550``,
 like ArduPilot SITL): ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcpin:HOST:PORT``,
@@ -30,6 +30,12 @@ Time:
   real time until the peer sends again, so arming and take-off driven from a ground station
   never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
   run is deterministic: same seed, same messages from the peer, same flight.
+
+Link faults (``--fault``, repeatable; :mod:`sim.mavlink.faults`): packet loss, latency and jitter,
+duplication, reordering, blackouts (once or periodic), byte corruption and a bandwidth cap, per link
+and direction, in simulated time and seeded by ``--seed``: ``--fault 0:loss=20``, ``--fault
+out:bandwidth=5760`` (a 57600-baud radio), ``--fault 0:blackout=3@40``.  The counters of what each
+fault did are logged at exit with the link's own.
 
 Start: before it opens any link the simulator compiles its kernels (numba), flying a throwaway copy
 of the vehicle in memory (:func:`sim.runner.warm_up`); on the first run after an install or an
@@ -119,7 +125,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="steady wind NED m/s (toward), optional gust standard deviation m/s")
     p.add_argument("--sensor-noise", type=lambda t: _floats(t, 4, 4, "--sensor-noise POS,VEL,ATT,RATE"),
                    metavar="POS,VEL,ATT,RATE", help="telemetry noise std: m, m/s, rad, rad/s (default none)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the gusts and the sensor noise (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gusts, the sensor noise and the link faults (default 0)")
+    p.add_argument("--fault", action="append", default=[], metavar="[LINK:][in:|out:]SPEC",
+                   help="link faults, e.g. 'loss=20', '0:latency=200,jitter=50', 'out:bandwidth=5760', "
+                        "'blackout=5@30' (5 s from 30 s), 'blackout=1@10/20' (every 20 s), 'corrupt=1e-4', "
+                        "'dup=1', 'reorder=2'; in = what the vehicle receives, out = what it sends, neither: both "
+                        "(see sim.mavlink.faults); repeatable")
     p.add_argument("--params", metavar="FILE", help="parameter file (MAVProxy .parm: NAME VALUE a line)")
     p.add_argument("--param", action="append", type=_param, default=[], metavar="NAME=VALUE",
                    help="set one parameter after --params (repeatable)")
@@ -152,6 +163,18 @@ def main(argv: list[str] | None = None) -> int:
         urls = [parse_url(u) for u in urls_text]
     except ValueError as exc:
         log.error("%s", exc)
+        return 2
+    from sim.mavlink.faults import parse_fault
+
+    faults: dict = {}
+    try:
+        for text in args.fault:
+            faults = parse_fault(text, faults)
+    except ValueError as exc:
+        log.error("--fault: %s", exc)
+        return 2
+    if any(link is not None and link >= len(urls) for link in faults):
+        log.error("--fault: there are %d links (0..%d)", len(urls), len(urls) - 1)
         return 2
     if args.lockstep_link is not None and not args.lockstep:
         log.error("--lockstep-link only makes sense with --lockstep")
@@ -189,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"link {i}: {d}", flush=True)
 
     try:
-        run_forever(sim, urls, pacing, announce, args.status_interval)
+        run_forever(sim, urls, pacing, announce, args.status_interval, faults=faults, fault_seed=args.seed)
     except OSError as exc:
         log.error("%s", exc)
         return 1

@@ -46,6 +46,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 
 from sim.mavlink import MavlinkVehicle, SimConfig
 from flowpilot.statemachine import TransitionTable
+from sim.mavlink.faults import FaultyPipe, LinkFaults
 from sim.mavlink.transports import LinkUrl, Transport, make_transport
 
 log = logging.getLogger(__name__)
@@ -93,9 +94,13 @@ class SimRunner:
     """Runs a :class:`MavlinkVehicle` on real transports (see the module docstring)."""
 
     def __init__(self, sim: MavlinkVehicle, urls: list[LinkUrl], pacing: Pacing = Pacing(),
-                 status_every_s: float = 1.0, status_out=None) -> None:
+                 status_every_s: float = 1.0, status_out=None,
+                 faults: dict[int | None, LinkFaults] | None = None, fault_seed: int = 0) -> None:
         self.sim = sim
         self.urls = urls
+        self.faults = faults or {}  # by link index; None: every link without its own
+        self.fault_seed = fault_seed
+        self._pipes: dict[int, tuple[FaultyPipe | None, FaultyPipe | None]] = {}
         self.pacing = pacing
         self.status_every_s = status_every_s
         self._status_out = status_out
@@ -116,9 +121,17 @@ class SimRunner:
             sim = self.sim
             link = sim.links[index]
             before = link.messages_received
-            sim.receive(index, data)
+            incoming = self._pipes.get(index, (None, None))[0]
+            if incoming is None:
+                sim.receive(index, data)
+            else:  # a faulty link: what arrives now, if anything, is what the faults let through
+                incoming.push(data, sim.vehicle.time_s)
+                for packet in incoming.pop_due(sim.vehicle.time_s):
+                    sim.receive(index, packet)
             self._flush()
-            if index != sim.lockstep_peer or link.messages_received == before:
+            # the lockstep peer answered when it sent something, whether or not the link lost it
+            answered = link.messages_received != before or (incoming is not None and index == sim.lockstep_peer)
+            if index != sim.lockstep_peer or not answered:
                 return
             if self._lock is Lock.LOCKSTEP and self._awaiting:
                 # the peer answered the frame: the next one, right here (no task switch per frame)
@@ -136,15 +149,32 @@ class SimRunner:
         return on_reset
 
     def _flush(self) -> None:
+        now_s = self.sim.vehicle.time_s
         for index, tr in zip(self._links, self.transports):
             chunks = self.sim.data_to_send(index)
+            outgoing = self._pipes.get(index, (None, None))[1]
+            if outgoing is not None:
+                for chunk in chunks:
+                    outgoing.push(chunk, now_s)
+                chunks = outgoing.pop_due(now_s)
             if chunks:
                 tr.send(chunks)
+
+    def _deliver_delayed(self) -> None:
+        """Hand the vehicle what the faulty links have held back until now."""
+        now_s = self.sim.vehicle.time_s
+        for index, (incoming, _) in self._pipes.items():
+            if incoming is not None:
+                for packet in incoming.pop_due(now_s):
+                    self.sim.receive(index, packet)
 
     async def start(self) -> list[str]:
         """Open every transport; returns their descriptions (what the CLI prints)."""
         for url in self.urls:
             index = self.sim.add_link(url.text, datagram=url.datagram)
+            faults = self.faults.get(len(self._links), self.faults.get(None))
+            if faults is not None:
+                self._pipes[index] = faults.pipes(self.fault_seed * 1000 + len(self._links))
             tr = make_transport(url, self._on_data_for(index), self._on_reset_for(index))
             await tr.start()
             self._links.append(index)
@@ -162,6 +192,9 @@ class SimRunner:
             tr.close()
         for link in self.sim.links:
             log.info("link %d %s: %s", link.index, link.name, link.counters.snapshot())
+            for direction, pipe in zip(("in", "out"), self._pipes.get(link.index, (None, None))):
+                if pipe is not None:
+                    log.info("link %d %s faults %s: %s", link.index, link.name, direction, pipe.counters.snapshot())
 
     # --- the loop ------------------------------------------------------------------------------
 
@@ -227,6 +260,7 @@ class SimRunner:
             self.close()
 
     def _frame(self) -> None:
+        self._deliver_delayed()
         self.sim.step_frame()
         self.frames += 1
         self._flush()
@@ -420,11 +454,12 @@ def warm_up(config: SimConfig) -> int:
 
 
 def run_forever(sim: MavlinkVehicle, urls: list[LinkUrl], pacing: Pacing, announce: Callable[[list[str]], None],
-                status_every_s: float = 1.0) -> None:
+                status_every_s: float = 1.0, faults: dict[int | None, LinkFaults] | None = None,
+                fault_seed: int = 0) -> None:
     """Start the runner in a fresh event loop and run until SIGINT/SIGTERM."""
 
     async def main() -> None:
-        runner = SimRunner(sim, urls, pacing, status_every_s, status_out=sys.stderr)
+        runner = SimRunner(sim, urls, pacing, status_every_s, status_out=sys.stderr, faults=faults, fault_seed=fault_seed)
         described = await runner.start()
         announce(described)
         await runner.run()

@@ -83,14 +83,14 @@ def output_has(path: Path, text: str) -> bool:
 
 
 @contextmanager
-def following(tmp: Path, mission: Path, speed: str = "3"):
+def following(tmp: Path, mission: Path, speed: str = "3", *sim_args: str):
     """The simulator with a companion link and a ground-station link, the companion flying
     `mission` (--arm --takeoff) on the first, a pymavlink GCS on the second; yields once the
     companion follows: (simulator process, companion process, GCS connection, companion output)."""
     p_companion, p_gcs = free_port(), free_port()
     out = tmp / "companion.out"
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--speed", speed, "--param", "GUID_OPTIONS=8") as sim:
+                   "--speed", speed, "--param", "GUID_OPTIONS=8", *sim_args) as sim:
         proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
                          "--log-dir", str(tmp / "logs"), "--report", str(tmp / "r.json"), "-q", log_path=out)
         try:
@@ -199,6 +199,45 @@ def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_p
                   and m.command == mavlink.MAV_CMD_DO_SET_MODE and m.param2 == LOITER)
     late = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET" and t > t_fail]
     assert late == [], "setpoints sent after the failsafe"
+
+
+def test_a_link_blackout_trips_the_failsafe_half_a_second_in_and_nothing_follows(tmp_path):
+    """flowpilot-sim --fault 0:blackout=3@40: the companion's link carries nothing either way for 3 s
+    of vehicle time (1 s of wall time at 3x) from 40 s.  The telemetry failsafe trips 0.5 s (wall)
+    after the last packet, no setpoint follows it, and the LOITER it commands reaches the vehicle
+    when the link is back (its command is resent every second)."""
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
+    with following(tmp_path, mission, "3", "--fault", "0:blackout=3@40") as (sim, proc, ground, out):
+        assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 40), out.read_text()
+        assert heartbeat_in(ground, LOITER, 10), "the vehicle did not reach LOITER"
+        proc.send_signal(signal.SIGINT)
+        proc.wait(20)
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["status"] == "failsafe" and "telemetry stale" in report["failsafe"]
+    packets = read_tlog(only_tlog(tmp_path))
+    t_fail = next(t for t, d, m in packets if d == "out" and m.get_type() == "COMMAND_LONG"
+                  and m.command == mavlink.MAV_CMD_DO_SET_MODE and m.param2 == LOITER)
+    t_last = max(t for t, d, m in packets if d == "in" and t < t_fail)
+    last_position = [m for t, d, m in packets if d == "in" and t <= t_last and m.get_type() == "LOCAL_POSITION_NED"][-1]
+    assert 39.9 <= last_position.time_boot_ms / 1000.0 <= 40.0  # the blackout began at 40 s of vehicle time
+    assert 0.45 <= t_fail - t_last <= 0.8, t_fail - t_last
+    late = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET" and t > t_fail]
+    assert late == [], "setpoints sent after the failsafe"
+
+
+def test_a_lossy_link_still_flies_the_mission(tmp_path):
+    """20 % of the packets lost each way on the companion's link: the mission completes, no
+    failsafe, and while following the companion answers the samples that reach it (a position
+    whose attitude was lost makes none)."""
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 25\n  action: hold")
+    with following(tmp_path, mission, SPEED, "--fault", "0:loss=20") as (sim, proc, ground, out):
+        assert proc.wait(90) == 0, out.read_text()[-3000:]
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["status"] == "completed" and report["failsafes"] == [], report
+    packets = read_tlog(only_tlog(tmp_path))
+    sent = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET"]
+    received = [t for t, d, m in packets if d == "in" and m.get_type() == "LOCAL_POSITION_NED" and sent[0] <= t <= sent[-1]]
+    assert 0.7 * len(received) <= len(sent) <= len(received), (len(sent), len(received))
 
 
 def test_sigterm_in_flight_hands_back_to_loiter_and_exits(tmp_path):
