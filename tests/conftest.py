@@ -37,3 +37,21 @@ def flights():
         return cache[key]
 
     return fly
+
+
+# ./test.sh runs two pytest-xdist workers (--dist loadgroup).  The flights against the simulator
+# and the SITLs over real sockets keep wall-clock time (timeouts, speed-ups, setpoint delays), so
+# they run one after another in one worker, the group below, while the other worker takes the
+# offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy).
+_ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_sitl_ardupilot.py", "test_sitl_px4.py"}
+
+
+_SIMULATOR_LINKS = {"test_sim_endtoend.py"}  # the simulator's own links: one after another too
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in _ON_THE_WIRE:
+            item.add_marker(pytest.mark.xdist_group("wire"))
+        elif item.path.name in _SIMULATOR_LINKS:
+            item.add_marker(pytest.mark.xdist_group("simulator"))

@@ -77,9 +77,15 @@ class TakeoffMixin:
         if not await self.backend.takeoff(alt):
             why = "; ".join(x for x in (getattr(self.backend, "last_refusal", ""),
                                         st.last_alert if st.alerts > alerts_before else "") if x)
-            self.status_reason = f"take-off refused{': ' + why if why else ''}"
-            self._move(Ev.TAKEOFF_FAILED, self.status_reason)
-            return False
+            if getattr(self.backend, "last_attempts", 1) > 1 and st.armed:
+                # a resend refused: the first try may have been carried out and its COMMAND_ACK
+                # lost (ArduCopter refuses NAV_TAKEOFF once it is flying); the climb tells
+                log.warning("take-off refused on a resend (%s): the first try's acknowledgement may have been "
+                            "lost; watching the climb", why or "no reason given")
+            else:
+                self.status_reason = f"take-off refused{': ' + why if why else ''}"
+                self._move(Ev.TAKEOFF_FAILED, self.status_reason)
+                return False
 
         def takeoff_failed() -> str | None:
             """A disarm or an error text from the autopilot ends the take-off at once."""

@@ -127,6 +127,7 @@ class PymavlinkBackend:
         self._params: dict[str, asyncio.Future] = {}
         self._reader: asyncio.Task | None = None
         self.last_refusal = ""  # what the last refused or unanswered command got
+        self.last_attempts = 0  # how many times the last command was sent
 
     @property
     def counters(self):
@@ -188,7 +189,8 @@ class PymavlinkBackend:
     async def _command(self, encode, command: int) -> bool:
         """Send a command, resending up to `retries` times until a COMMAND_ACK arrives."""
         loop = asyncio.get_running_loop()
-        for _ in range(self.retries):
+        for attempt in range(self.retries):
+            self.last_attempts = attempt + 1
             waiter = loop.create_future()
             self._acks[command] = waiter
             self._send(encode())
