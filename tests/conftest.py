@@ -42,16 +42,39 @@ def flights():
 # ./test.sh runs two pytest-xdist workers (--dist loadgroup).  The flights against the simulator
 # and the SITLs over real sockets keep wall-clock time (timeouts, speed-ups, setpoint delays), so
 # they run one after another in one worker, the group below, while the other worker takes the
-# offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy).
-_ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_sitl_ardupilot.py", "test_sitl_px4.py"}
+# offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy) and
+# the flights in lockstep.
+_ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_sim_endtoend.py", "test_sitl_ardupilot.py",
+                "test_sitl_px4.py"}
+# flown in lockstep (the simulator waits for each setpoint), so indifferent to the load beside them
+_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity"}
 
 
-_SIMULATOR_LINKS = {"test_sim_endtoend.py"}  # the simulator's own links: one after another too
+
+
+def pytest_configure(config):
+    """Before xdist starts its workers (in the controlling process only): compile every kernel
+    the tests' flights call, once, into the on-disk cache, so that the workers and the processes
+    they start load them instead of compiling the same kernels side by side (on a cold cache,
+    two compiles at once on two cores ran past the tests' time limits)."""
+    if hasattr(config, "workerinput") or config.getoption("numprocesses", None) in (None, 0):
+        return
+    from companion.app import warmup
+    from sim.autopilot.personality import PERSONALITIES
+    from sim.mavlink import SimConfig
+    from sim.runner import warm_up
+
+    for autopilot in ("ardupilot", "px4"):
+        warm_up(SimConfig(personality=PERSONALITIES[autopilot]))
+    for name in ("paper_circle", "paper_obstacles", "paper_experiment"):
+        warmup.flight_path(shipped_mission(name))
+    simulate(shipped_mission("paper_obstacles"), SimulationSetup(fidelity="autopilot", duration_s=1.0, record_rows=False))
+    simulate(shipped_mission("paper_obstacles"), SimulationSetup(fidelity="paper", duration_s=1.0, record_rows=False))
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.path.name in _ON_THE_WIRE:
+        if getattr(item, "originalname", item.name) in _LOCKSTEP:
+            item.add_marker(pytest.mark.xdist_group("lockstep"))
+        elif item.path.name in _ON_THE_WIRE:
             item.add_marker(pytest.mark.xdist_group("wire"))
-        elif item.path.name in _SIMULATOR_LINKS:
-            item.add_marker(pytest.mark.xdist_group("simulator"))
