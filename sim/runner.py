@@ -10,8 +10,12 @@ faster than 50 Hz), sends what the frame produced on every link, and then paces:
 * **lockstep** (``lockstep=True``): after sending a frame's telemetry, wait until the lockstep
   peer (:attr:`sim.mavlink.MavlinkVehicle.lockstep_peer`) has sent at least one message received
   after that frame's telemetry went out, then advance the next frame.  If the peer sends nothing
-  for ``grace_s`` of wall time, stop waiting and run in real time until it sends again (so arming
-  and take-off driven from a ground station, or a paused client, never deadlock).  Before any
+  for ``grace_s`` of wall time, stop waiting and run in real time until it sends a setpoint again
+  (so connecting, arming and take-off, driven by commands rather than by answers to frames, run
+  in real time, and a paused client never deadlocks).  A frame whose telemetry did not reach the
+  peer whole (the link's faults lost, damaged or held back some of it) may leave it nothing to
+  answer and is not waited for: it lasts its own duration of wall time, so an outage lasts as
+  long for the peer's clocks (its failsafe timers) as for the vehicle.  Before any
   peer is known, run in real time; with a named peer (``--lockstep-link``), simulated time stays
   at 0 until that link's first message (heartbeats still go out every wall second).  With a peer
   that answers every frame with one datagram (or one write), the flight depends only on the seed
@@ -129,8 +133,9 @@ class SimRunner:
                 for packet in incoming.pop_due(sim.vehicle.time_s):
                     sim.receive(index, packet)
             self._flush()
-            # the lockstep peer answered when it sent something, whether or not the link lost it
-            answered = link.messages_received != before or (incoming is not None and index == sim.lockstep_peer)
+            # the lockstep peer answered when it sent something, whether or not the link lost or
+            # holds it back
+            answered = link.messages_received != before or incoming is not None
             if index != sim.lockstep_peer or not answered:
                 return
             if self._lock is Lock.LOCKSTEP and self._awaiting:
@@ -148,17 +153,25 @@ class SimRunner:
             self.sim.reset_link(index)
         return on_reset
 
-    def _flush(self) -> None:
+    def _flush(self) -> bool:
+        """Send what every link has queued (through its faults); True when something went to the
+        lockstep peer and its link lost or damaged none of what it was given."""
         now_s = self.sim.vehicle.time_s
+        to_peer = False
         for index, tr in zip(self._links, self.transports):
             chunks = self.sim.data_to_send(index)
             outgoing = self._pipes.get(index, (None, None))[1]
+            intact = True
             if outgoing is not None:
+                spoiled = outgoing.counters.spoiled
                 for chunk in chunks:
                     outgoing.push(chunk, now_s)
                 chunks = outgoing.pop_due(now_s)
+                intact = outgoing.counters.spoiled == spoiled
             if chunks:
                 tr.send(chunks)
+                to_peer |= index == self.sim.lockstep_peer and intact
+        return to_peer
 
     def _deliver_delayed(self) -> None:
         """Hand the vehicle what the faulty links have held back until now."""
@@ -259,15 +272,17 @@ class SimRunner:
         finally:
             self.close()
 
-    def _frame(self) -> None:
+    def _frame(self) -> bool:
+        """One frame of simulated time; True when its telemetry reached the lockstep peer."""
         self._deliver_delayed()
         self.sim.step_frame()
         self.frames += 1
-        self._flush()
+        to_peer = self._flush()
         now = asyncio.get_running_loop().time()
         if now >= self._next_status:
             self._next_status = now + self.status_every_s
             self._status()
+        return to_peer
 
     # --- lockstep ----------------------------------------------------------------------------------
 
@@ -285,7 +300,10 @@ class SimRunner:
                     await self._lockstep_exit
                 finally:
                     watchdog.cancel()
-                    self._watchdog_handle.cancel() if self._watchdog_handle else None
+                    for handle in (self._watchdog_handle, self._next_frame):
+                        if handle is not None:
+                            handle.cancel()
+                    self._next_frame = None
                     self._awaiting = False
                 continue
             if lock is Lock.AWAIT_NAMED:
@@ -300,17 +318,25 @@ class SimRunner:
             if lock is Lock.NO_PEER and sim.lockstep_peer is not None:
                 self._lock_event(LockEvent.PEER_KNOWN)
                 continue
-            if lock is Lock.FREE and sim.links[sim.lockstep_peer].messages_received != self._free_mark:
+            if lock is Lock.FREE and sim.links[sim.lockstep_peer].setpoints_received != self._free_mark:
                 self._lock_event(LockEvent.PEER_MESSAGE)
                 continue
             self._frame()  # no peer yet, or a silent one: real time
             await self._pace_real_time(1.0)
 
     def _lockstep_frame(self) -> None:
-        """Advance one frame, send it, and wait (without blocking) for the peer's answer."""
-        self._frame()
-        self._awaiting = True
-        self._awaiting_since = asyncio.get_running_loop().time()
+        """Advance one frame, send it, and wait (without blocking) for the peer's answer.  A frame
+        whose telemetry did not reach the peer whole (lost, damaged, held back or blacked out by
+        the link's faults) may leave it nothing to answer: that frame lasts its own duration of
+        wall time, so an outage lasts as long for the peer's clocks (its failsafe timers) as for
+        the vehicle."""
+        self._next_frame = None
+        loop = asyncio.get_running_loop()
+        if self._frame():
+            self._awaiting = True
+            self._awaiting_since = loop.time()
+        else:
+            self._next_frame = loop.call_later(self.sim.frame_s, self._lockstep_frame)
 
     @property
     def _watch_s(self) -> float:
@@ -327,8 +353,9 @@ class SimRunner:
             return
         now = loop.time()
         if self._awaiting and now - self._awaiting_since >= self.pacing.grace_s:
+            log.debug("lockstep: no answer to frame %d (t %.2f s)", self.frames, self.sim.vehicle.time_s)
             self._lock_event(LockEvent.PEER_SILENT)
-            self._free_mark = self.sim.links[self.sim.lockstep_peer].messages_received
+            self._free_mark = self.sim.links[self.sim.lockstep_peer].setpoints_received
             self._rebase()
             exit_.set_result(None)
             return
@@ -337,12 +364,13 @@ class SimRunner:
             self._status()
         self._watchdog_handle = loop.call_later(self._watch_s, self._watchdog)
 
-    _free_mark = 0
+    _free_mark = 0  # the peer's setpoints received when it fell silent
     _last_yield = 0.0
     _awaiting = False
     _awaiting_since = 0.0
     _lockstep_exit: asyncio.Future | None = None
     _watchdog_handle = None
+    _next_frame: asyncio.TimerHandle | None = None  # after a frame the peer had nothing to answer: the next
 
     def _status(self) -> None:
         wall = time.monotonic() - self.wall_start

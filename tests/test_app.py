@@ -604,6 +604,67 @@ def test_the_takeoff_climb_is_measured_from_where_the_vehicle_stood(tmp_path, ca
     moves = [r.getMessage() for r in caplog.records if "takeoff ->" in r.getMessage()]
     assert moves and moves[0].startswith("takeoff -> follow"), moves
 
+class LostTakeoffAckBackend(ScriptedBackend):
+    """A lossy link: arming is acknowledged but the heartbeats saying so come later through the
+    event queue; NAV_TAKEOFF was carried out at its first try, whose COMMAND_ACK was lost, and its
+    resend (``attempts``) refused, as ArduCopter refuses a take-off once flying."""
+
+    def __init__(self, attempts: int) -> None:
+        super().__init__()
+        self.attempts = attempts
+        self.last_attempts, self.last_refusal = 0, ""
+        self.armed_acked = self.climbing = False
+
+    async def arm(self):
+        self.armed_acked = True  # status.armed is left to the heartbeats in the queue
+        return True
+
+    async def takeoff(self, alt):
+        self.last_attempts = self.attempts
+        self.climbing = self.attempts > 1  # with one try the refusal was real: no climb
+        self.last_refusal = "command 22 refused (MAV_RESULT 4)"
+        return False
+
+
+def _lost_ack_takeoff(tmp_path, caplog, attempts: int) -> list[str]:
+    backend = LostTakeoffAckBackend(attempts)
+
+    async def feed(q):
+        q.put_nowait(heartbeat("STABILIZE", armed=False))
+        q.put_nowait(PrearmStatus(True))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+        q.put_nowait(sample(1000, up=0.0))
+        up = 0.0
+        for k in range(1, 80):
+            await asyncio.sleep(0.02)
+            if k % 5 == 0:
+                q.put_nowait(heartbeat("GUIDED", armed=backend.armed_acked))
+            if backend.climbing:
+                up = min(10.0, up + 0.25)
+                q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_IN_AIR))
+            q.put_nowait(sample(1000 + 20 * k, up=up))
+
+    caplog.set_level("INFO", logger="companion.fly")
+    run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
+    return [r.getMessage() for r in caplog.records if "takeoff ->" in r.getMessage() or "resend" in r.getMessage()]
+
+
+def test_a_takeoff_refused_on_a_resend_watches_the_climb(tmp_path, caplog):
+    """The first NAV_TAKEOFF's acknowledgement lost, its resend refused: the vehicle is climbing,
+    so the take-off goes on and ends in follow (a lossy link aborted it before, with the vehicle
+    in the air)."""
+    moves = _lost_ack_takeoff(tmp_path, caplog, attempts=3)
+    assert any("refused on a resend" in m for m in moves), moves
+    assert any(m.startswith("takeoff -> follow") for m in moves), moves
+
+
+def test_a_takeoff_refused_at_its_first_try_ends_the_takeoff(tmp_path, caplog):
+    moves = _lost_ack_takeoff(tmp_path, caplog, attempts=1)
+    assert any(m.startswith("takeoff -> aborted: take-off refused") for m in moves), moves
+
+
 # --- home distance and rate limits ----------------------------------------------------------------
 
 

@@ -89,8 +89,9 @@ def following(tmp: Path, mission: Path, speed: str = "3", *sim_args: str):
     companion follows: (simulator process, companion process, GCS connection, companion output)."""
     p_companion, p_gcs = free_port(), free_port()
     out = tmp / "companion.out"
+    pacing = ["--lockstep"] if speed == "lockstep" else ["--speed", speed]
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--speed", speed, "--param", "GUID_OPTIONS=8", *sim_args) as sim:
+                   *pacing, "--param", "GUID_OPTIONS=8", *sim_args) as sim:
         proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm", "--takeoff",
                          "--log-dir", str(tmp / "logs"), "--report", str(tmp / "r.json"), "-q", log_path=out)
         try:
@@ -201,25 +202,34 @@ def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_p
     assert late == [], "setpoints sent after the failsafe"
 
 
-def test_a_link_blackout_trips_the_failsafe_half_a_second_in_and_nothing_follows(tmp_path):
-    """flowpilot-sim --fault 0:blackout=3@40: the companion's link carries nothing either way for 3 s
-    of vehicle time (1 s of wall time at 3x) from 40 s.  The telemetry failsafe trips 0.5 s (wall)
-    after the last packet, no setpoint follows it, and the LOITER it commands reaches the vehicle
-    when the link is back (its command is resent every second)."""
-    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 60\n  action: hold")
-    with following(tmp_path, mission, "3", "--fault", "0:blackout=3@40") as (sim, proc, ground, out):
-        assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 40), out.read_text()
-        assert heartbeat_in(ground, LOITER, 10), "the vehicle did not reach LOITER"
-        proc.send_signal(signal.SIGINT)
-        proc.wait(20)
+@pytest.mark.parametrize("blackout_s", [0.3, 1.0, 5.0])
+def test_a_link_blackout_longer_than_the_telemetry_timeout_trips_the_failsafe_and_nothing_follows(tmp_path, blackout_s):
+    """flowpilot-sim --lockstep --fault 0:blackout=S@30: the companion's link carries nothing
+    either way for S s of vehicle time from 30 s, in lockstep (the frames the companion cannot
+    answer last their own 20 ms of wall time, so the outage lasts as long for its clocks).  0.3 s,
+    shorter than limits.telemetry_timeout_s (0.5 s): no failsafe, the mission completes.  1 s and
+    5 s: the telemetry failsafe trips 0.5 s (wall) after the last packet, no setpoint follows it,
+    and the LOITER it commands reaches the vehicle once the link is back (resent every second)."""
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 40\n  action: hold")
+    with following(tmp_path, mission, "lockstep", "--fault", f"0:blackout={blackout_s}@30") as (sim, proc, ground, out):
+        if blackout_s < 0.5:
+            assert proc.wait(120) == 0, out.read_text()[-3000:]
+        else:
+            assert wait_for(lambda: output_has(out, "FAILSAFE: telemetry stale"), 60), out.read_text()
+            assert heartbeat_in(ground, LOITER, 15), "the vehicle did not reach LOITER"
+            proc.send_signal(signal.SIGINT)
+            proc.wait(20)
     report = json.loads((tmp_path / "r.json").read_text())
-    assert report["status"] == "failsafe" and "telemetry stale" in report["failsafe"]
     packets = read_tlog(only_tlog(tmp_path))
+    if blackout_s < 0.5:
+        assert report["status"] == "completed" and report["failsafes"] == [], report
+        return
+    assert report["status"] == "failsafe" and "telemetry stale" in report["failsafe"]
     t_fail = next(t for t, d, m in packets if d == "out" and m.get_type() == "COMMAND_LONG"
                   and m.command == mavlink.MAV_CMD_DO_SET_MODE and m.param2 == LOITER)
     t_last = max(t for t, d, m in packets if d == "in" and t < t_fail)
     last_position = [m for t, d, m in packets if d == "in" and t <= t_last and m.get_type() == "LOCAL_POSITION_NED"][-1]
-    assert 39.9 <= last_position.time_boot_ms / 1000.0 <= 40.0  # the blackout began at 40 s of vehicle time
+    assert 29.9 <= last_position.time_boot_ms / 1000.0 <= 30.0  # the blackout began at 30 s of vehicle time
     assert 0.45 <= t_fail - t_last <= 0.8, t_fail - t_last
     late = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET" and t > t_fail]
     assert late == [], "setpoints sent after the failsafe"
@@ -230,7 +240,7 @@ def test_a_lossy_link_still_flies_the_mission(tmp_path):
     failsafe, and while following the companion answers the samples that reach it (a position
     whose attitude was lost makes none)."""
     mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 25\n  action: hold")
-    with following(tmp_path, mission, SPEED, "--fault", "0:loss=20") as (sim, proc, ground, out):
+    with following(tmp_path, mission, "lockstep", "--fault", "0:loss=20") as (sim, proc, ground, out):
         assert proc.wait(90) == 0, out.read_text()[-3000:]
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "completed" and report["failsafes"] == [], report

@@ -539,8 +539,11 @@ class Flight(TakeoffMixin):
         data = {"mission": self.mission.name, "source": self.mission.source, "laps": self.progress.laps,
                 "follow_time_s": self.progress.follow_time_s, "done": done, "log": str(self.csv_path)}
         tmp = self.progress_path.with_suffix(".tmp")
-        try:
-            tmp.write_text(json.dumps(data))
+        try:  # written beside it, on disk, then renamed over it: a crash leaves the old or the new file
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(json.dumps(data))
+                f.flush()
+                os.fsync(f.fileno())
             os.replace(tmp, self.progress_path)
         except OSError as e:
             log.debug("progress not saved: %s", e)
@@ -605,6 +608,8 @@ class Flight(TakeoffMixin):
                 await self.backend.stop_setpoints()
             elif self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and not event.armed:
                 self._move(Ev.DISARMED, f"disarmed in {event.mode}: landed, nothing left to wait for")
+            elif self.phase is Phase.FAILSAFE and self._failsafe_mode_unacked is not None:
+                await self._repeat_failsafe_mode(event)
             elif (self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and self.authority is Authority.PILOT
                   and self._ready_to_engage()):
                 if self.phase is Phase.FAILSAFE and self.failsafe is not None:
@@ -717,7 +722,29 @@ class Flight(TakeoffMixin):
         await self.backend.stop_setpoints()
         self._mode_commanded()
         if not await self.backend.set_mode(mode):
-            log.error("the autopilot did not acknowledge %s; its own failsafes apply", mode)
+            log.error("the autopilot did not acknowledge %s; its own failsafes apply; asking again while "
+                      "its heartbeats still say %s", mode, CONTROL_MODE[self.pre.firmware])
+            self._failsafe_mode_unacked = mode
+
+    _failsafe_mode_unacked: str | None = None  # the failsafe's mode, while its command went unanswered
+    _failsafe_mode_next_s = 0.0
+
+    async def _repeat_failsafe_mode(self, hb: Heartbeat) -> None:
+        """The failsafe's mode command was lost (the link was down): once heartbeats come again
+        and still show the control mode, it is sent again, at most once a second, until the
+        vehicle shows another mode (that one, or the pilot's)."""
+        mode = self._failsafe_mode_unacked
+        if hb.mode != CONTROL_MODE[self.pre.firmware]:
+            self._failsafe_mode_unacked = None
+            return
+        now = time.monotonic()
+        if now < self._failsafe_mode_next_s:
+            return
+        self._failsafe_mode_next_s = now + 1.0
+        log.warning("the link is back and the vehicle is still in %s: selecting %s again", hb.mode, mode)
+        if await self.backend.set_mode(mode):
+            log.info("%s acknowledged", mode)
+            self._failsafe_mode_unacked = None
 
     async def _end(self) -> None:
         action = self.mission.end.action

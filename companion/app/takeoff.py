@@ -77,9 +77,11 @@ class TakeoffMixin:
         if not await self.backend.takeoff(alt):
             why = "; ".join(x for x in (getattr(self.backend, "last_refusal", ""),
                                         st.last_alert if st.alerts > alerts_before else "") if x)
-            if getattr(self.backend, "last_attempts", 1) > 1 and st.armed:
+            if getattr(self.backend, "last_attempts", 1) > 1:
                 # a resend refused: the first try may have been carried out and its COMMAND_ACK
-                # lost (ArduCopter refuses NAV_TAKEOFF once it is flying); the climb tells
+                # lost (ArduCopter refuses NAV_TAKEOFF once it is flying); the climb tells, and a
+                # disarm or no climb ends it below.  (The vehicle was armed: its arming was
+                # acknowledged; the heartbeats saying so may still wait in the event queue.)
                 log.warning("take-off refused on a resend (%s): the first try's acknowledgement may have been "
                             "lost; watching the climb", why or "no reason given")
             else:

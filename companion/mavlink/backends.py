@@ -31,6 +31,7 @@ tlog), ``await close()``
 from __future__ import annotations
 
 import asyncio
+import math
 import collections
 import logging
 
@@ -222,24 +223,36 @@ class PymavlinkBackend:
             lambda: self.session.encode_request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION), mavlink.MAV_CMD_REQUEST_MESSAGE
         )
 
-    async def read_params(self, names) -> dict:
+    async def read_params(self, names, lossy_tries: int = 25) -> dict:
+        """Each name's value (None: never answered).  Asked in rounds, every name still unanswered
+        at once, a round per ``command_timeout_s``.  An autopilot does not answer a name it does
+        not have, and a lossy link loses requests and answers: a name is given up after
+        ``retries`` unanswered requests while every answer so far came at its first request, after
+        ``lossy_tries`` once one did not (a link losing half the packets each way answers a quarter
+        of the requests: 25 unanswered in a row happen 0.08 % of the time)."""
         loop = asyncio.get_running_loop()
-        out = {}
-        for name in names:
-            value = None
-            for _ in range(self.retries):
-                waiter = loop.create_future()
-                self._params[name] = waiter
-                self._send(self.session.encode_param_read(name))
-                try:
-                    value = await asyncio.wait_for(waiter, self.command_timeout_s)
-                    break
-                except asyncio.TimeoutError:
-                    continue
-                finally:
-                    self._params.pop(name, None)
-            out[name] = value
-        return out
+        out: dict = {name: None for name in names}
+        asked = {name: 0 for name in names}
+        lossy = False
+        while True:
+            patience = lossy_tries if lossy else self.retries
+            missing = [n for n in names if out[n] is None and asked[n] < patience]
+            if not missing:
+                return out
+            waiters = {n: loop.create_future() for n in missing}
+            self._params.update(waiters)
+            for n in missing:
+                asked[n] += 1
+                self._send(self.session.encode_param_read(n))
+            try:
+                await asyncio.wait(list(waiters.values()), timeout=self.command_timeout_s)
+            finally:
+                for n in missing:
+                    self._params.pop(n, None)
+            for n, w in waiters.items():
+                if w.done() and not w.cancelled():
+                    out[n] = w.result()
+                    lossy |= asked[n] > 1
 
     async def set_mode(self, name: str) -> bool:
         return await self._command(lambda: self.session.encode_set_mode(name), mavlink.MAV_CMD_DO_SET_MODE)

@@ -121,6 +121,7 @@ class Link:
         self.remote: tuple[int, int] | None = None
         self.remote_type: int | None = None
         self.messages_received = 0
+        self.setpoints_received = 0  # setpoint messages for us (the lockstep peer's answers to frames)
 
     def reset(self) -> None:
         """Forget the peer (a TCP client went away): rates back to defaults, transfers idle."""

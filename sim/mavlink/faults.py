@@ -95,6 +95,11 @@ class FaultCounters:
     def snapshot(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
+    @property
+    def spoiled(self) -> int:
+        """Packets lost or damaged so far, whatever the cause."""
+        return self.lost + self.blacked_out + self.overflowed + self.corrupted
+
 
 class FaultyPipe:
     """One direction of a faulty link: :meth:`push` what is sent, :meth:`pop_due` what arrives."""

@@ -207,6 +207,7 @@ class SetpointsMixin:
         if not self._for_us(link, msg):
             return
         self._note_setpoint_link(link)
+        link.setpoints_received += 1
         sp = parse(msg)
         if sp is None:
             link.counters.rejected_setpoints += 1
