@@ -23,37 +23,26 @@ from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.checks import _Read, _check_mission
 from companion.mission.errors import MissionError, MissionProblem
-from companion.mission.model import (
-    DEFAULT_OBSERVER_BANDWIDTH_RAD_S,
-    DEFAULT_RECOVERY_TILT_SHARE,
-    EndCondition,
-    Fence,
-    Limits,
-    Mission,
-)
+from companion.mission.model import EndCondition, Fence, Limits, Mission
 from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _position_at
 from companion.mission.simulation import _read_simulation
 from companion.mission.schema import (
-    _ACTIONS,
-    _ANGLE_MAX_DEG,
-    _ANGLE_MIN_DEG,
-    _CIRCLE_KEYS,
-    _CONTROL_KEYS,
+    _CIRCLE,
+    _CONTROL,
     _DIRECTIONS,
-    _END_KEYS,
-    _FENCE_KEYS,
-    _FIELD_KEYS,
+    _END,
+    _FENCE,
+    _FIELD,
     _HOLD_KEYS,
-    _LIMITS_KEYS,
-    _LINE_KEYS,
+    _LIMITS,
+    _LINE,
     _PATH_KEYS,
     _REFERENCE_KEYS,
     _SATURATION_KEYS,
-    _SATURATORS,
+    _TOP,
     _TOP_KEYS,
     _VARIANTS,
-    _VEHICLE_KEYS,
-    _VORTEX_MAX,
+    _VEHICLE,
 )
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _line, _mapping, _read_file
 
@@ -100,114 +89,79 @@ def _read_path(top: _Map, frame: _Frame, read: _Read) -> CirclePath | LinePath |
         )
         return None
     if given == ["circle"]:
-        read.circle = c = p.mapping("circle", _CIRCLE_KEYS, required="")
+        read.circle = c = p.mapping("circle", _CIRCLE, required="")
         if c is None:
             return None
         centre_pos = _position_at(c, "centre", "the circle's centre, a position")
         centre = frame.enu(centre_pos) if centre_pos is not None else None
-        radius = c.number("radius_m", unit="m", lo=0.0, lo_open=True)
-        direction = c.choice("direction", tuple(_DIRECTIONS), "counter-clockwise")
+        radius = c.value("radius_m")
+        direction = c.value("direction")
         if centre is None or radius is None or direction is None:
             return None
         return CirclePath(centre, radius, clockwise=_DIRECTIONS[direction])
-    read.line = ln = p.mapping("line", _LINE_KEYS, required="")
+    read.line = ln = p.mapping("line", _LINE, required="")
     if ln is None:
         return None
     point_pos = _position_at(ln, "point", "a point of the line, a position")
     point = frame.enu(point_pos) if point_pos is not None else None
-    heading = ln.number("heading_deg", unit="deg, clockwise from north")
+    heading = ln.value("heading_deg")
     if point is None or heading is None:
         return None
     return LinePath(point, heading_enu_from_yaw_ned(math.radians(heading)))
 
 
 def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | None]:
-    gamma = fm.number("gamma_per_m", 0.4, unit="1/m", lo=0.0, lo_open=True)
-    speed = fm.number("speed_m_s", 2.0, unit="m/s", lo=0.0, lo_open=True)
-    variant = fm.choice("variant", tuple(_VARIANTS), "default")
+    gamma = fm.value("gamma_per_m")
+    speed = fm.value("speed_m_s")
+    variant = fm.value("variant")
     base = _VARIANTS[variant]() if variant is not None else FieldOptions.default()
-    vortex = fm.number(
-        "vortex",
-        base.vortex,
-        lo=0.0,
-        hi=_VORTEX_MAX,
-        hi_open=True,
-        unit="at 2 or more the stagnation points leave the wall into the open flow",
-    )
-    margin = fm.number("margin_m", base.margin_m, unit="m", lo=0.0)
-    smooth = fm.boolean("smooth_blend", base.smooth_blend)
-    brake = fm.number("brake_gain_per_s", base.brake_gain_per_s, unit="1/s", lo=0.0)
-    upstream = fm.number("upstream_vortex", base.upstream_vortex, lo=0.0)
-    if None in (variant, vortex, margin, smooth, brake, upstream):
+    # the variant's own options are the defaults of the keys that override them
+    own = {k: fm.value(k, default=getattr(base, k)) for k in ("vortex", "margin_m", "smooth_blend", "brake_gain_per_s", "upstream_vortex")}
+    if variant is None or None in own.values():
         return gamma, speed, None
-    return gamma, speed, dataclasses.replace(
-        base, vortex=vortex, margin_m=margin, smooth_blend=smooth, brake_gain_per_s=brake, upstream_vortex=upstream
-    )
-
-
-def _positive(m: _Map, keys: Sequence[str], defaults: Any) -> dict[str, float | None]:
-    return {k: m.number(k, getattr(defaults, k), unit=_unit_of(k), lo=0.0, lo_open=True) for k in keys}
+    return gamma, speed, dataclasses.replace(base, **own)
 
 
 def _read_control(
     cm: _Map,
 ) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None, float | None]:
-    saturation = _positive(cm, _SATURATION_KEYS, SaturationGains())
-    saturation["saturators"] = cm.choice("saturators", _SATURATORS, SaturationGains().saturators)
-    hold = _positive(cm, _HOLD_KEYS, HoldGains())
-    reference = _positive(cm, _REFERENCE_KEYS, ReferenceLimits())
-    observer = cm.number(
-        "observer_bandwidth_rad_s", DEFAULT_OBSERVER_BANDWIDTH_RAD_S, unit="rad/s (0 = off)", lo=0.0, hi=20.0
-    )
-    rate = cm.number("rate_hz", 50.0, unit="Hz", lo=5.0, hi=400.0)
-    recovery = cm.number(
-        "recovery_tilt_share", DEFAULT_RECOVERY_TILT_SHARE, unit="of the lean limit's tilt (0 = off)", lo=0.0, hi=1.0
-    )
+    saturation = {k: cm.value(k) for k in ("saturators", *_SATURATION_KEYS)}
+    hold = {k: cm.value(k) for k in _HOLD_KEYS}
+    reference = {k: cm.value(k) for k in _REFERENCE_KEYS}
     return (
         None if None in saturation.values() else SaturationGains(**saturation),
         None if None in hold.values() else HoldGains(**hold),
         None if None in reference.values() else ReferenceLimits(**reference),
-        observer,
-        rate,
-        recovery,
+        cm.value("observer_bandwidth_rad_s"),
+        cm.value("rate_hz"),
+        cm.value("recovery_tilt_share"),
     )
 
 
 def _read_vehicle(vm: _Map) -> VehicleModel | None:
-    d = VehicleModel()
-    mass = vm.number("mass_kg", d.mass_kg, unit="kg", lo=0.0, lo_open=True)
-    inertia = vm.number_list("inertia_kg_m2", d.inertia_kg_m2, 3, unit="kg m^2 (x, y, z)", lo=0.0, lo_open=True)
-    drag = vm.number("drag_per_s", d.drag_per_s, unit="1/s", lo=0.0)
-    drag2 = vm.number("drag_quadratic_per_m", d.drag_quadratic_per_m, unit="1/m", lo=0.0)
-    parts = (mass, inertia, drag, drag2)
-    return None if None in parts else VehicleModel(mass, tuple(inertia), drag, drag2)
+    parts = {k: vm.value(k) for k in _VEHICLE}
+    return None if None in parts.values() else VehicleModel(**{**parts, "inertia_kg_m2": tuple(parts["inertia_kg_m2"])})
 
 
 def _read_limits(lm: _Map) -> Limits | None:
-    d = Limits()
-    angle = lm.number("angle_max_deg", d.angle_max_deg, unit="deg", lo=_ANGLE_MIN_DEG, hi=_ANGLE_MAX_DEG)
-    speed_max = lm.number("speed_max_m_s", d.speed_max_m_s, unit="m/s", lo=0.0, lo_open=True)
-    clearance = lm.number("min_clearance_m", d.min_clearance_m, unit="m", lo=0.0)
-    timeout = lm.number("telemetry_timeout_s", d.telemetry_timeout_s, unit="s", lo=0.0, lo_open=True)
+    parts = {k: lm.value(k) for k in ("angle_max_deg", "speed_max_m_s", "min_clearance_m", "telemetry_timeout_s")}
     fence = None
-    fm = lm.section("fence", _FENCE_KEYS)
+    fm = lm.section("fence", _FENCE)
     if fm is not None:
-        radius = fm.number("radius_m", d.fence.radius_m, unit="m", lo=0.0, lo_open=True)
-        ceiling = fm.number("alt_max_m", d.fence.alt_max_m, unit="m above home", lo=0.0, lo_open=True)
+        radius, ceiling = fm.value("radius_m"), fm.value("alt_max_m")
         fence = None if None in (radius, ceiling) else Fence(radius, ceiling)
-    parts = (angle, speed_max, clearance, timeout, fence)
-    return None if None in parts else Limits(*parts)
+    if fence is None or None in parts.values():
+        return None
+    return Limits(**parts, fence=fence)
 
 
 def _read_end(top: _Map, read: _Read) -> EndCondition | None:
     if not top.has("end"):
         return EndCondition()
-    read.end = em = top.mapping("end", _END_KEYS)
+    read.end = em = top.mapping("end", _END)
     if em is None:
         return None
-    laps = em.number("laps", None, unit="laps of the circle", lo=0.0, lo_open=True)
-    time_s = em.number("time_s", None, unit="s", lo=0.0, lo_open=True)
-    action = em.choice("action", _ACTIONS, "hold")
+    laps, time_s, action = em.value("laps"), em.value("time_s"), em.value("action")
     if not em.has("laps") and not em.has("time_s"):
         top.file.report(
             em.line,
@@ -247,7 +201,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         if not problems:
             file.report(1, "(top level)", f"the file is empty; a mission is a mapping with keys {', '.join(_TOP_KEYS)}")
         return None
-    top = _mapping(file, root, "", _TOP_KEYS, _line(root), empty_ok=False)
+    top = _mapping(file, root, "", _TOP, _line(root), empty_ok=False)
     if top is None:
         return None
     read = _Read(top)
@@ -255,7 +209,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     mission_name = top.text("name", path.stem)
     if mission_name == "":
         file.report(top.key_line("name"), "name", "must not be empty (omit it to use the file name)")
-    description = top.text("description", "")
+    description = top.value("description")
     home = _home(top)
     if top.has("home") and home is None:
         return None  # every position depends on it; its own problems are reported
@@ -264,17 +218,17 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         top, "start", "where the vehicle starts following, {east_m, north_m} or {lat_deg, lon_deg}"
     )
     start = frame.enu(start_pos) if start_pos is not None else None
-    altitude = top.number("altitude_m", unit="m above home", lo=0.0, lo_open=True)
-    yaw = top.number("yaw_deg", 90.0, unit="deg, clockwise from north")
+    altitude = top.value("altitude_m")
+    yaw = top.value("yaw_deg")
     path_shape = _read_path(top, frame, read)
 
-    fm = read.field_map = top.section("field", _FIELD_KEYS)
+    fm = read.field_map = top.section("field", _FIELD)
     gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
-    cm = top.section("control", _CONTROL_KEYS)
+    cm = top.section("control", _CONTROL)
     gains, hold, reference, observer, rate, recovery = _read_control(cm) if cm is not None else (None,) * 6
-    vm = top.section("vehicle", _VEHICLE_KEYS)
+    vm = top.section("vehicle", _VEHICLE)
     vehicle = _read_vehicle(vm) if vm is not None else None
-    lm = top.section("limits", _LIMITS_KEYS)
+    lm = top.section("limits", _LIMITS)
     limits = _read_limits(lm) if lm is not None else None
     end = _read_end(top, read)
     placed = _read_obstacles(top, path, home, frame)
@@ -308,16 +262,3 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     )
     _check_mission(mission, read, placed, file)
     return None if problems else mission
-
-
-def _unit_of(key: str) -> str:
-    for suffix, unit in (
-        ("_per_s2", "1/s^2"),
-        ("_per_s", "1/s"),
-        ("_rad_s2", "rad/s^2"),
-        ("_rad_s", "rad/s"),
-        ("_m_s", "m/s"),
-    ):
-        if key.endswith(suffix):
-            return unit
-    return ""

@@ -20,17 +20,9 @@ from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 from companion.core.field import Obstacle
 from companion.core.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
 from companion.mission.errors import MissionProblem
-from companion.mission.schema import (
-    _GEODETIC_KEYS,
-    _HOME_KEYS,
-    _LOCAL_KEYS,
-    _OBSTACLE_FILE_KEYS,
-    _OBSTACLE_KEYS,
-    _SENSES,
-)
+from companion.mission.schema import _GEODETIC, _GEODETIC_KEYS, _HOME, _LOCAL, _LOCAL_KEYS, _OBSTACLE, _OBSTACLE_FILE, _SENSES
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
 
-_OBSTACLE_RADIUS_MIN_M = 0.1  # the smallest obstacle a mission may hold (a pole)
 
 
 @dataclass(frozen=True)
@@ -50,7 +42,7 @@ def _position(file: _File, node: Node, field_path: str, line: int) -> _Position 
     if not isinstance(node, MappingNode):
         file.report(line, field_path, f"expected a mapping: {where}; got {_describe(node)}")
         return None
-    m = _Map(file, node, field_path, (*_LOCAL_KEYS, *_GEODETIC_KEYS), line)
+    m = _Map(file, node, field_path, {**_LOCAL, **_GEODETIC}, line)
     local = [k for k in _LOCAL_KEYS if m.has(k)]
     geodetic = [k for k in _GEODETIC_KEYS if m.has(k)]
     if local and geodetic:
@@ -60,11 +52,11 @@ def _position(file: _File, node: Node, field_path: str, line: int) -> _Position 
         file.report(line, field_path, f"no coordinates: {where}")
         return None
     if local:
-        east = m.number("east_m", unit="m")
-        north = m.number("north_m", unit="m")
+        east = m.value("east_m")
+        north = m.value("north_m")
         return None if east is None or north is None else _Position(False, east, north, file, line, field_path)
-    lat = m.number("lat_deg", unit="deg", lo=-90.0, hi=90.0)
-    lon = m.number("lon_deg", unit="deg", lo=-180.0, hi=180.0)
+    lat = m.value("lat_deg")
+    lon = m.value("lon_deg")
     return None if lat is None or lon is None else _Position(True, lat, lon, file, line, field_path)
 
 
@@ -77,12 +69,10 @@ def _position_at(m: _Map, key: str, what: str) -> _Position | None:
 
 
 def _home(m: _Map) -> GeodeticPoint | None:
-    h = m.mapping("home", _HOME_KEYS)
+    h = m.mapping("home", _HOME)
     if h is None:
         return None
-    lat = h.number("lat_deg", unit="deg", lo=-90.0, hi=90.0)
-    lon = h.number("lon_deg", unit="deg", lo=-180.0, hi=180.0)
-    alt = h.number("alt_m", 0.0, unit="m")
+    lat, lon, alt = h.value("lat_deg"), h.value("lon_deg"), h.value("alt_m")
     return None if lat is None or lon is None or alt is None else GeodeticPoint(lat, lon, alt)
 
 
@@ -141,13 +131,13 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
     names: dict[str, int] = {}
     for i, item in enumerate(node.value):
         item_path = f"{field_path}[{i}]"
-        m = _mapping(file, item, item_path, _OBSTACLE_KEYS, _line(item), empty_ok=False)
+        m = _mapping(file, item, item_path, _OBSTACLE, _line(item), empty_ok=False)
         if m is None:
             continue
-        name = m.text("name", "")
+        name = m.value("name")
         centre = _position_at(m, "centre", "the obstacle's centre, a position")
-        radius = m.number("radius_m", unit="m", lo=_OBSTACLE_RADIUS_MIN_M)
-        sense = m.choice("sense", tuple(_SENSES), None)
+        radius = m.value("radius_m")
+        sense = m.value("sense")
         if name:
             if name in names:
                 file.report(
@@ -179,10 +169,10 @@ def _obstacle_file(
         if len(problems) == before:
             file.report(1, "(top level)", "the file is empty; an obstacle file is a mapping {obstacles: [...]}")
         return []
-    top = _mapping(file, root, "", _OBSTACLE_FILE_KEYS, _line(root), empty_ok=False)
+    top = _mapping(file, root, "", _OBSTACLE_FILE, _line(root), empty_ok=False)
     if top is None:
         return []
-    top.text("description", "")
+    top.value("description")
     home = _home(top)
     if top.has("home") and home is None:
         return []

@@ -25,18 +25,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from companion.mission.yaml_nodes import _Map
+from companion.mission.yaml_nodes import _Choice, _Map, _Number, _Section
 
-SIMULATION_KEYS = (
-    "fidelity",
-    "autopilot",
-    "wind_ned_m_s",
-    "gust_std_m_s",
-    "gust_time_constant_s",
-    "sensor_noise",
-    "seed",
-)
-NOISE_KEYS = ("pos_std_m", "vel_std_m_s", "att_std_rad", "rate_std_rad_s")
 FIDELITIES = ("paper", "autopilot")
 AUTOPILOTS = ("ardupilot", "px4", "legacy")
 
@@ -69,28 +59,42 @@ class SimulationEnvironment:
         }
 
 
+_D = SimulationEnvironment()
+NOISE = {
+    k: _Number(unit=u, lo=0.0, default=0.0)
+    for k, u in zip(("pos_std_m", "vel_std_m_s", "att_std_rad", "rate_std_rad_s"), ("m", "m/s", "rad", "rad/s"))
+}
+NOISE_KEYS = tuple(NOISE)
+# The section's keys and the rule of each value (read by _read_simulation and by the JSON Schema).
+SIMULATION = {
+    "fidelity": _Choice(FIDELITIES, _D.fidelity),
+    "autopilot": _Choice(AUTOPILOTS, _D.autopilot, "in autopilot fidelity"),
+    "wind_ned_m_s": _Number(unit="m/s, NED, toward", count=3, default=_D.wind_ned_m_s),
+    "gust_std_m_s": _Number(unit="m/s", lo=0.0, default=_D.gust_std_m_s),
+    "gust_time_constant_s": _Number(unit="s", lo=0.0, lo_open=True, default=_D.gust_time_constant_s),
+    "sensor_noise": _Section(NOISE),
+    "seed": _Number(integer=True, lo=0.0, default=_D.seed),
+}
+SIMULATION_KEYS = tuple(SIMULATION)
+
+
 def _read_simulation(top: _Map) -> SimulationEnvironment | None:
     """The ``simulation:`` section of a mission's top-level mapping: None when absent or unusable
     (its problems reported on their lines)."""
     if not top.has("simulation"):
         return None
-    sm = top.mapping("simulation", SIMULATION_KEYS)
+    sm = top.mapping("simulation", SIMULATION)
     if sm is None:
         return None
-    d = SimulationEnvironment()
-    fidelity = sm.choice("fidelity", FIDELITIES, d.fidelity)
-    autopilot = sm.choice("autopilot", AUTOPILOTS, d.autopilot)
-    wind = sm.number_list("wind_ned_m_s", d.wind_ned_m_s, 3, unit="m/s, NED, toward")
-    gust = sm.number("gust_std_m_s", d.gust_std_m_s, unit="m/s", lo=0.0)
-    tau = sm.number("gust_time_constant_s", d.gust_time_constant_s, unit="s", lo=0.0, lo_open=True)
-    seed = sm.number("seed", d.seed, integer=True, lo=0.0)
-    noise: tuple | None = d.sensor_noise
-    nm = sm.section("sensor_noise", NOISE_KEYS)
+    fidelity, autopilot, wind, gust, tau, seed = (
+        sm.value(k) for k in ("fidelity", "autopilot", "wind_ned_m_s", "gust_std_m_s", "gust_time_constant_s", "seed")
+    )
+    noise: tuple | None = _D.sensor_noise
+    nm = sm.section("sensor_noise", NOISE)
     if nm is None:
         noise = None
     else:
-        units = ("m", "m/s", "rad", "rad/s")
-        values = [nm.number(k, 0.0, unit=u, lo=0.0) for k, u in zip(NOISE_KEYS, units)]
+        values = [nm.value(k) for k in NOISE]
         noise = None if None in values else tuple(values)
     parts = (fidelity, autopilot, wind, gust, tau, noise, seed)
     if None in parts:

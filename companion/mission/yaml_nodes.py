@@ -14,7 +14,8 @@ from __future__ import annotations
 import difflib
 import math
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping, Sequence
 
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
@@ -25,6 +26,73 @@ from companion.mission.errors import MissionProblem
 _TAG = "tag:yaml.org,2002:"
 _CORE_TAGS = tuple(_TAG + t for t in ("str", "int", "float", "bool", "null"))
 _REQUIRED = object()
+
+
+# What a key's value must be: the readers of :class:`_Map` check it, and the JSON Schema generator
+# (:mod:`companion.mission.json_schema`) writes the same rule, from the same object.
+
+
+@dataclass(frozen=True)
+class _Number:
+    """A finite number (``count``: a list of exactly that many) in a range, with its unit (for
+    messages) and default (``_REQUIRED``: the key must be given)."""
+
+    unit: str = ""
+    lo: float | None = None
+    lo_open: bool = False
+    hi: float | None = None
+    hi_open: bool = False
+    integer: bool = False
+    default: Any = _REQUIRED
+    count: int | None = None
+    description: str = ""
+
+    @property
+    def range(self) -> dict[str, Any]:
+        return dict(unit=self.unit, lo=self.lo, lo_open=self.lo_open, hi=self.hi, hi_open=self.hi_open,
+                    integer=self.integer)
+
+
+@dataclass(frozen=True)
+class _Choice:
+    """One of ``choices`` (compared with the type: YAML's ``true`` is not 1)."""
+
+    choices: tuple[Any, ...]
+    default: Any = _REQUIRED
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class _Bool:
+    default: Any = _REQUIRED
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class _Text:
+    default: Any = _REQUIRED
+    non_empty: bool = False
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class _Section:
+    """A mapping of the keys of ``keys`` (key -> rule, in the order messages list them);
+    ``required`` the keys that must be given; ``nullable``: ``key:`` with no value is an empty mapping."""
+
+    keys: Mapping[str, Any]
+    required: tuple[str, ...] = ()
+    nullable: bool = True
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class _Special:
+    """A value read by its own code (a position, the path, the obstacles): ``name`` says which, for
+    the JSON Schema generator."""
+
+    name: str
+    description: str = ""
 
 
 class _File:
@@ -126,10 +194,11 @@ class _Map:
     readers return the converted value, the default when the key is absent, or None (the problem
     reported) when the value is unusable."""
 
-    def __init__(self, file: _File, node: MappingNode, field_path: str, keys: Sequence[str], line: int):
+    def __init__(self, file: _File, node: MappingNode, field_path: str, keys: Mapping[str, Any] | Sequence[str], line: int):
         self.file = file
         self.field = field_path
         self.line = line
+        self.keys = keys
         self.entries: dict[str, tuple[Node, Node]] = {}
         for key_node, value_node in self._pairs(node):
             if not (isinstance(key_node, ScalarNode) and key_node.tag == _TAG + "str"):
@@ -197,6 +266,23 @@ class _Map:
             self.missing(key, what)
             return None, None
         return node, default
+
+    def value(self, key: str, rule: Any = None, default: Any = _REQUIRED) -> Any:
+        """The value under ``key`` read by its rule (``rule``, else the one of this mapping's keys):
+        ``default`` when given overrides the rule's (a field variant's own defaults)."""
+        rule = self.keys[key] if rule is None else rule
+        default = rule.default if default is _REQUIRED else default
+        if isinstance(rule, _Number):
+            if rule.count is not None:
+                return self.number_list(key, default, rule.count, **rule.range)
+            return self.number(key, default, **rule.range)
+        if isinstance(rule, _Choice):
+            return self.choice(key, rule.choices, default)
+        if isinstance(rule, _Bool):
+            return self.boolean(key, default)
+        if isinstance(rule, _Text):
+            return self.text(key, default)
+        raise TypeError(f"{self.path(key)}: {type(rule).__name__} is not read by value()")
 
     def number(self, key: str, default: Any = _REQUIRED, **spec: Any) -> float | None:
         node, value = self._get(key, default, _range_text(**spec))
