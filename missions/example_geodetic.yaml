@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=flowpilot-mission.schema.json
 # Every position in WGS-84 latitude/longitude, converted to local ENU metres through home.
 name: example_geodetic
 description: >-

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=flowpilot-obstacles.schema.json
 # Three virtual obstacles beside the approach to the circle of Sec. 6.2 (Rascon-Enriquez et al.
 # 2020).  Fig. 4 and 7 show three obstacles near the straight approach from (0, 0) but give no
 # coordinates; these positions, 3 to 4 m to either side of that approach, reproduce what Sec. 6.2

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=flowpilot-mission.schema.json
 # Sec. 6.1 of Rascon-Enriquez et al. (2020): follow a circle, no obstacles.
 name: paper_circle
 description: >-

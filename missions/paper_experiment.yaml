@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=flowpilot-mission.schema.json
 # Sec. 6.3 of Rascon-Enriquez et al. (2020): the flight on a 3DR IRIS+ with a virtual obstacle.
 name: paper_experiment
 description: >-

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=flowpilot-mission.schema.json
 # Sec. 6.2 of Rascon-Enriquez et al. (2020): the circle of Sec. 6.1 with three obstacles.
 name: paper_obstacles
 description: >-

@@ -277,6 +277,13 @@ def cmd_fly(args) -> int:
     return 0 if report.get("status") in ("completed",) else 1
 
 
+def cmd_schema(args) -> int:
+    from companion.mission.json_schema import schema_text
+
+    sys.stdout.write(schema_text(obstacles=args.obstacles))
+    return 0
+
+
 def cmd_plot(args) -> int:
     from companion.app import plots
     from companion.app.flightlog import read_flight_log
@@ -421,6 +428,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--speed", type=float, default=4.0, help="simulated time per wall time (default 4)")
     d.add_argument("--out", default="out/demo", metavar="DIR", help="report, figures, logs (default out/demo)")
     d.set_defaults(func=cmd_demo)
+
+    j = sub.add_parser("schema", help="print the JSON Schema of mission files (or of obstacle files)")
+    j.add_argument("--obstacles", action="store_true", help="the schema of obstacle files")
+    j.set_defaults(func=cmd_schema)
 
     p = sub.add_parser("plot", help="draw the figures of a flight log")
     p.add_argument("log", help="a flowpilot CSV log")
