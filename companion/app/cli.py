@@ -284,6 +284,42 @@ def cmd_schema(args) -> int:
     return 0
 
 
+def _home_arg(text: str):
+    from companion.core.frames import GeodeticPoint
+
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values) or abs(values[0]) > 90 or abs(values[1]) > 180:
+        raise argparse.ArgumentTypeError(f"--home LAT,LON[,ALT]: degrees (WGS-84) and metres, got {text!r}")
+    return GeodeticPoint(*values)
+
+
+def cmd_export_plan(args) -> int:
+    from companion.mission.qgc_plan import plan_text
+
+    mission = _load(args.mission)
+    if mission is None:
+        return 2
+    if mission.home is not None and args.home is not None and args.home != mission.home:
+        print(f"export-plan: {args.mission} has its own home; --home is only for a mission without one", file=sys.stderr)
+        return 2
+    try:
+        text = plan_text(mission, args.home)
+    except ValueError as exc:
+        print(f"export-plan: {exc} with --home LAT,LON[,ALT]", file=sys.stderr)
+        return 2
+    if args.output:
+        Path(args.output).write_text(text)
+        n = len(mission.obstacles)
+        print(f"plan: {args.output} ({n} exclusion circle{'s' if n != 1 else ''}, fence radius "
+              f"{mission.limits.fence.radius_m:g} m)")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 def cmd_plot(args) -> int:
     from companion.app import plots
     from companion.app.flightlog import read_flight_log
@@ -428,6 +464,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--speed", type=float, default=4.0, help="simulated time per wall time (default 4)")
     d.add_argument("--out", default="out/demo", metavar="DIR", help="report, figures, logs (default out/demo)")
     d.set_defaults(func=cmd_demo)
+
+    e = sub.add_parser("export-plan", help="write a mission's obstacles and fence as a QGroundControl .plan")
+    e.add_argument("mission", help="mission YAML file")
+    e.add_argument("-o", "--output", metavar="FILE.plan", help="write to FILE.plan (default: standard output)")
+    e.add_argument("--home", type=_home_arg, metavar="LAT,LON[,ALT]",
+                   help="the home of a mission that has none (a plan is in latitude/longitude)")
+    e.set_defaults(func=cmd_export_plan)
 
     j = sub.add_parser("schema", help="print the JSON Schema of mission files (or of obstacle files)")
     j.add_argument("--obstacles", action="store_true", help="the schema of obstacle files")

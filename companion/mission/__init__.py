@@ -43,7 +43,10 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false;
       brake_gain_per_s: 0.5         #   >= 0, 0 = no braking (see companion.core.field);
       upstream_vortex: 2.5          #   >= 0, the circulation where the flow meets a wall, 0 = vortex
-    obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list
+    obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list,
+                                    # or {plan: site.plan}: the exclusion circles of a
+                                    # QGroundControl plan, its inclusion circle the fence radius
+                                    # (needs home; see companion.mission.qgc_plan)
     # obstacles:
     #   - {name: A, centre: POSITION, radius_m: 2, sense: counter-clockwise}
     #                               # name optional (unique when given); radius_m >= 0.1; sense
@@ -153,7 +156,10 @@ underscore are shared between its modules only.
 ``errors``      MissionProblem (file, line, field, message) and MissionError
 ``yaml_nodes``  reading YAML nodes with their lines: a file's root node, mappings against their
                 keys, numbers against their ranges, problems reported rather than raised
-``schema``      the keys each mapping may hold, the allowed values of enumerations, shared ranges
+``schema``      the keys each mapping may hold and the rule of each value (range, unit,
+                enumeration, default), read by the loader and by ``json_schema``
+``json_schema`` the JSON Schema of mission and obstacle files, generated from ``schema``
+``qgc_plan``    QGroundControl .plan files: obstacles and fence read from one, a mission's written
 ``placement``   positions, frames and home, obstacles inline or from an obstacle file
 ``build``       load_mission and load_obstacles: the reader of each section, assembling a Mission
 ``checks``      the whole-mission checks listed above

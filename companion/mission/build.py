@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 from typing import Any, Sequence
 
-from yaml.nodes import ScalarNode
+from yaml.nodes import MappingNode, ScalarNode
 
 from companion.core.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
 from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
@@ -24,7 +24,8 @@ from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.checks import _Read, _check_mission
 from companion.mission.errors import MissionError, MissionProblem
 from companion.mission.model import EndCondition, Fence, Limits, Mission
-from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _position_at
+from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _plan_at, _position_at
+from companion.mission.qgc_plan import PlanFence
 from companion.mission.simulation import _read_simulation
 from companion.mission.schema import (
     _CIRCLE,
@@ -174,12 +175,18 @@ def _read_end(top: _Map, read: _Read) -> EndCondition | None:
     return EndCondition(laps=laps, time_s=time_s, action=action)
 
 
-def _read_obstacles(top: _Map, path: Path, home: GeodeticPoint | None, frame: _Frame) -> list[_Placed]:
+def _read_obstacles(
+    top: _Map, path: Path, home: GeodeticPoint | None, frame: _Frame
+) -> tuple[list[_Placed], PlanFence | None]:
+    """The mission's obstacles (inline, from an obstacle file, or from a QGroundControl plan) and
+    the fence a plan's inclusion circles give."""
     node = top.node("obstacles")
     if node is None:
-        return []
+        return [], None
+    if isinstance(node, MappingNode):
+        return _plan_at(top, path, frame, fence_allowed=True)
     if not (isinstance(node, ScalarNode) and node.tag == _TAG + "str"):
-        return _obstacle_list(top.file, node, "obstacles", frame)
+        return _obstacle_list(top.file, node, "obstacles", frame), None
     target = Path(node.value).expanduser()
     target = target if target.is_absolute() else path.parent / target
 
@@ -191,7 +198,7 @@ def _read_obstacles(top: _Map, path: Path, home: GeodeticPoint | None, frame: _F
             "relative to this mission file, or an inline list of obstacles",
         )
 
-    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable)
+    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable), None
 
 
 def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mission | None:
@@ -231,8 +238,19 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     lm = top.section("limits", _LIMITS)
     limits = _read_limits(lm) if lm is not None else None
     end = _read_end(top, read)
-    placed = _read_obstacles(top, path, home, frame)
+    placed, plan_fence = _read_obstacles(top, path, home, frame)
     simulation = _read_simulation(top)
+    if plan_fence is not None and limits is not None:
+        fence_map = lm.node("fence")
+        if isinstance(fence_map, MappingNode) and any(k.value == "radius_m" for k, _ in fence_map.value):
+            file.report(
+                lm.key_line("fence"),
+                "limits.fence.radius_m",
+                f"the fence radius is also given by the inclusion circle {plan_fence.field} of "
+                f"{plan_fence.file} (line {plan_fence.line}): give it in one place",
+            )
+        else:
+            limits = dataclasses.replace(limits, fence=dataclasses.replace(limits.fence, radius_m=plan_fence.radius_m))
     if problems:
         return None
 

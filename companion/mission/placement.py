@@ -20,7 +20,17 @@ from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 from companion.core.field import Obstacle
 from companion.core.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
 from companion.mission.errors import MissionProblem
-from companion.mission.schema import _GEODETIC, _GEODETIC_KEYS, _HOME, _LOCAL, _LOCAL_KEYS, _OBSTACLE, _OBSTACLE_FILE, _SENSES
+from companion.mission.schema import (
+    _GEODETIC,
+    _GEODETIC_KEYS,
+    _HOME,
+    _LOCAL,
+    _LOCAL_KEYS,
+    _OBSTACLE,
+    _OBSTACLE_FILE,
+    _PLAN,
+    _SENSES,
+)
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
 
 
@@ -192,4 +202,34 @@ def _obstacle_file(
     if node is None:
         top.missing("obstacles", "the list of obstacles, each {name, centre, radius_m, sense}")
         return []
+    if isinstance(node, MappingNode):
+        return _plan_at(top, path, frame, fence_allowed=False)[0]
     return _obstacle_list(file, node, "obstacles", frame)
+
+
+def _plan_at(top: _Map, path: Path, frame: _Frame, fence_allowed: bool) -> tuple[list[_Placed], object]:
+    """The obstacles and fence (a :class:`~companion.mission.qgc_plan.PlanFence` or None) of the
+    QGroundControl plan named by ``obstacles: {plan: FILE}`` of the file at ``path``."""
+    from companion.mission.qgc_plan import _plan_contents  # it reads positions through this module
+
+    pm = top.mapping("obstacles", _PLAN)
+    plan = pm.value("plan") if pm is not None else None
+    if not plan:
+        if pm is not None and plan == "":
+            pm.file.report(pm.key_line("plan"), "obstacles.plan", "must name a .plan file")
+        return [], None
+    if frame.target is None and frame.local_home is None:
+        pm.file.report(
+            pm.key_line("plan"),
+            "obstacles.plan",
+            f"a QGroundControl plan is in latitude/longitude: {frame.hint} to place its obstacles",
+        )
+        return [], None
+    target = Path(plan).expanduser()
+    target = target if target.is_absolute() else path.parent / target
+
+    def unreadable(reason: str) -> None:
+        pm.file.report(pm.key_line("plan"), "obstacles.plan", f"cannot read the plan '{target}': {reason}")
+
+    placed, fence, _ = _plan_contents(target, str(target), top.file.problems, frame, fence_allowed, unreadable)
+    return placed, fence

@@ -1,0 +1,318 @@
+"""QGroundControl ``.plan`` files: the obstacles and the fence of a mission drawn in QGroundControl,
+and a mission's obstacles and fence written for it.
+
+A plan is JSON (QGroundControl's "Plan File Format"): ``{"fileType": "Plan", "version": 1,
+"groundStation": "QGroundControl", "mission": {..., "items": [...], "plannedHomePosition": [lat, lon,
+alt]}, "geoFence": {"circles": [{"circle": {"center": [lat, lon], "radius": m}, "inclusion": bool,
+"version": 1}], "polygons": [{"polygon": [[lat, lon], ...], "inclusion": bool, "version": 1}],
+"version": 2}, "rallyPoints": {"points": [...], "version": 2}}``.
+
+Reading (a mission's ``obstacles: {plan: FILE.plan}``, :func:`read_plan`):
+
+* each exclusion circle is an obstacle of that radius (named ``geoFence.circles[i]``), its centre
+  converted to ENU metres through the mission's home (:mod:`companion.mission.placement`, the
+  project's one geodetic conversion);
+* an inclusion circle is the mission's fence, ``limits.fence.radius_m``: the fence is a circle
+  around home, so an inclusion circle centred elsewhere becomes the largest circle around home
+  inside it (radius minus the distance of its centre from home, noted in the log); several
+  inclusion circles give the smallest such radius; home outside one is refused;
+* an exclusion polygon is approximated by the one circle that covers it (centred at the middle of
+  its vertices' extent, through the farthest vertex), noted in the log with how much larger it is;
+* an inclusion polygon is refused: the mission's fence has no polygon;
+* mission items, rally points and a breach-return point are ignored, noted in the log.
+
+Problems are reported like a YAML file's: the .plan file, the line of the JSON item and its path
+(``geoFence.circles[2].circle.radius``); the JSON is parsed a second time as YAML (JSON is YAML's
+flow style) for the lines.
+
+Writing (``companion export-plan``, :func:`plan_of`): the obstacles as exclusion circles, the fence
+as an inclusion circle about home, home as ``plannedHomePosition``, and no mission items: the
+companion flies the path itself in GUIDED/OFFBOARD, so a plan's waypoints would be a second,
+different mission for the autopilot to fly in AUTO.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+from companion.core.field import Obstacle
+from companion.core.frames import GeodeticPoint, geodetic_from_ned, ned_from_enu
+from companion.mission.errors import MissionError, MissionProblem
+from companion.mission.model import Mission
+from companion.mission.placement import _Frame, _Placed, _Position
+from companion.mission.schema import _LAT, _LON, _OBSTACLE_RADIUS_MIN_M
+from companion.mission.yaml_nodes import _TAG, _File, _describe, _line, _number, _read_file
+
+log = logging.getLogger(__name__)
+
+PLAN_FILE_VERSION = 1
+GEOFENCE_VERSION = 2
+FENCE_ITEM_VERSION = 1
+RALLY_VERSION = 2
+MISSION_VERSION = 2
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # mission.firmwareType: QGroundControl's offline planning for ArduPilot
+MAV_TYPE_QUADROTOR = 2  # mission.vehicleType
+_FENCE_CENTRE_TOLERANCE_M = 0.01  # an inclusion circle this close to home is taken as centred on it
+
+
+@dataclass(frozen=True)
+class PlanFence:
+    """The fence radius a plan's inclusion circles give (metres, about home) and where it was read."""
+
+    radius_m: float
+    file: str
+    line: int
+    field: str
+
+
+@dataclass(frozen=True)
+class PlanContents:
+    """What a plan gives a mission: obstacles (ENU metres from home), the fence, and the notes of
+    what was approximated or ignored (also logged)."""
+
+    obstacles: tuple[Obstacle, ...]
+    fence: PlanFence | None
+    notes: tuple[str, ...]
+
+
+class _Json:
+    """A JSON value's YAML node with its path, for reading and reporting."""
+
+    def __init__(self, file: _File, node: Node, path: str):
+        self.file, self.node, self.path = file, node, path
+
+    @property
+    def line(self) -> int:
+        return _line(self.node)
+
+    def report(self, message: str) -> None:
+        self.file.report(self.line, self.path or "(top level)", message)
+
+    def is_null(self) -> bool:
+        return isinstance(self.node, ScalarNode) and self.node.tag == _TAG + "null"
+
+    def get(self, key: str) -> _Json | None:
+        if not isinstance(self.node, MappingNode):
+            return None
+        for k, v in self.node.value:
+            if isinstance(k, ScalarNode) and k.value == key:
+                return _Json(self.file, v, f"{self.path}.{key}" if self.path else key)
+        return None
+
+    def mapping(self) -> bool:
+        if isinstance(self.node, MappingNode):
+            return True
+        self.report(f"expected a JSON object, got {_describe(self.node)}")
+        return False
+
+    def items(self) -> list[_Json] | None:
+        if not isinstance(self.node, SequenceNode):
+            self.report(f"expected a JSON array, got {_describe(self.node)}")
+            return None
+        return [_Json(self.file, n, f"{self.path}[{i}]") for i, n in enumerate(self.node.value)]
+
+    def boolean(self) -> bool | None:
+        if isinstance(self.node, ScalarNode) and self.node.tag == _TAG + "bool":
+            return self.node.value.lower() == "true"
+        self.report(f"expected true or false, got {_describe(self.node)}")
+        return None
+
+    def number(self, **spec: Any) -> float | None:
+        return _number(self.file, self.node, self.path, **spec)
+
+    def lat_lon(self) -> tuple[float, float] | None:
+        """A ``[lat, lon]`` (or ``[lat, lon, alt]``) array, WGS-84 degrees."""
+        values = self.items()
+        if values is None:
+            return None
+        if len(values) not in (2, 3):
+            self.report(f"expected [latitude, longitude] in degrees, got {len(values)} values")
+            return None
+        lat, lon = values[0].number(**_LAT.range), values[1].number(**_LON.range)
+        return None if lat is None or lon is None else (lat, lon)
+
+
+def _root(path: Path, name: str, problems: list[MissionProblem], unreadable=None) -> _Json | None:
+    before = len(problems)
+    file = _File(name, problems)
+    try:
+        json.loads(path.read_bytes().decode("utf-8-sig"))
+    except (OSError, ValueError) as exc:  # unreadable, not UTF-8 or not JSON: reported below or here
+        if isinstance(exc, json.JSONDecodeError):
+            file.report(exc.lineno, "(syntax)", f"JSON syntax error: {exc.msg} (column {exc.colno})")
+            return None
+    node = _read_file(path, name, problems, unreadable)
+    if node is None:
+        if len(problems) == before:
+            file.report(1, "(top level)", "the file is empty; a QGroundControl plan is a JSON object")
+        return None
+    root = _Json(file, node, "")
+    if not root.mapping():
+        return None
+    kind = root.get("fileType")
+    if kind is None or not (isinstance(kind.node, ScalarNode) and kind.node.value == "Plan"):
+        (kind or root).report('not a QGroundControl plan: expected "fileType": "Plan"')
+        return None
+    return root
+
+
+def _enu(frame: _Frame, at: _Json, lat_lon: tuple[float, float]) -> tuple[float, float] | None:
+    return frame.enu(_Position(True, lat_lon[0], lat_lon[1], at.file, at.line, at.path))
+
+
+def _plan_contents(
+    path: Path, name: str, problems: list[MissionProblem], frame: _Frame, fence_allowed: bool, unreadable=None
+) -> tuple[list[_Placed], PlanFence | None, list[str]]:
+    """The obstacles, fence and notes of a plan, in the frame's ENU metres; problems reported."""
+    root = _root(path, name, problems, unreadable)
+    if root is None:
+        return [], None, []
+    notes: list[str] = []
+    placed: list[_Placed] = []
+    fence: PlanFence | None = None
+    for key, what in (("mission", "items"), ("rallyPoints", "points")):
+        section = root.get(key)
+        entries = section.get(what) if section is not None else None
+        if entries is not None and isinstance(entries.node, SequenceNode) and entries.node.value:
+            notes.append(f"{name}: {len(entries.node.value)} {key}.{what} ignored (the companion flies the mission's path)")
+    geofence = root.get("geoFence")
+    if geofence is None or geofence.is_null() or not geofence.mapping():
+        return placed, fence, notes
+    if geofence.get("breachReturn") is not None:
+        notes.append(f"{name}: geoFence.breachReturn ignored")
+    circles = geofence.get("circles")
+    for item in (circles.items() or []) if circles is not None else []:
+        if not item.mapping():
+            continue
+        circle, inclusion = item.get("circle"), item.get("inclusion")
+        if circle is None or inclusion is None:
+            item.report("a fence circle needs 'circle': {center, radius} and 'inclusion'")
+            continue
+        if not circle.mapping():
+            continue
+        center, radius_item = circle.get("center"), circle.get("radius")
+        if center is None or radius_item is None:
+            circle.report("needs 'center': [latitude, longitude] and 'radius' (metres)")
+            continue
+        inclusive = inclusion.boolean()
+        lat_lon = center.lat_lon()
+        lo = 0.0 if inclusive else _OBSTACLE_RADIUS_MIN_M
+        radius = radius_item.number(unit="m", lo=lo, lo_open=bool(inclusive))
+        enu = _enu(frame, center, lat_lon) if lat_lon is not None else None
+        if inclusive is None or radius is None or enu is None:
+            continue
+        if not inclusive:
+            obstacle = Obstacle(enu, radius, name=item.path)
+            placed.append(_Placed(obstacle, item.file, item.line, item.path, radius_item.line))
+            continue
+        if not fence_allowed:
+            item.report("an inclusion circle is a fence, and an obstacle file has none: name this .plan from the "
+                        "mission (obstacles: {plan: ...}) or remove the inclusion circle")
+            continue
+        offset = math.hypot(*enu)
+        about_home = radius - offset
+        if about_home <= 0.0:
+            item.report(f"home lies outside this inclusion circle (its centre is {offset:.1f} m from home, its radius "
+                        f"{radius:g} m): the mission's fence is a circle around home")
+            continue
+        if offset > _FENCE_CENTRE_TOLERANCE_M:
+            notes.append(f"{name}: {item.path}: inclusion circle centred {offset:.2f} m from home: the fence is "
+                         f"the circle around home inside it, radius {about_home:.2f} m")
+        if fence is None or about_home < fence.radius_m:
+            fence = PlanFence(about_home, item.file.name, item.line, item.path)
+    polygons = geofence.get("polygons")
+    for item in (polygons.items() or []) if polygons is not None else []:
+        if not item.mapping():
+            continue
+        vertices, inclusion = item.get("polygon"), item.get("inclusion")
+        if vertices is None or inclusion is None:
+            item.report("a fence polygon needs 'polygon': [[latitude, longitude], ...] and 'inclusion'")
+            continue
+        inclusive = inclusion.boolean()
+        if inclusive:
+            item.report("an inclusion polygon cannot be this mission's fence, a circle around home "
+                        "(limits.fence.radius_m): draw the fence as an inclusion circle")
+            continue
+        points = vertices.items()
+        if inclusive is None or points is None:
+            continue
+        if len(points) < 3:
+            vertices.report(f"a polygon needs 3 or more vertices, got {len(points)}")
+            continue
+        corners = [p.lat_lon() for p in points]
+        enus = [_enu(frame, p, c) for p, c in zip(points, corners) if c is not None]
+        if len(enus) != len(points) or None in enus:
+            continue
+        xy = np.array(enus, dtype=float)
+        centre = (xy.min(axis=0) + xy.max(axis=0)) / 2.0
+        radius = max(float(np.max(np.hypot(*(xy - centre).T))), _OBSTACLE_RADIUS_MIN_M)
+        area = 0.5 * abs(float(np.dot(xy[:, 0], np.roll(xy[:, 1], 1)) - np.dot(xy[:, 1], np.roll(xy[:, 0], 1))))
+        notes.append(f"{name}: {item.path}: exclusion polygon of {len(points)} vertices approximated by the circle "
+                     f"covering it, radius {radius:.2f} m about ({centre[0]:.2f}, {centre[1]:.2f}) m ENU "
+                     f"({math.pi * radius**2:.0f} m^2 for the polygon's {area:.0f} m^2)")
+        obstacle = Obstacle((float(centre[0]), float(centre[1])), radius, name=item.path)
+        placed.append(_Placed(obstacle, item.file, item.line, item.path, item.line))
+    for note in notes:
+        log.info(note)
+    return placed, fence, notes
+
+
+def read_plan(path: str | Path, home: GeodeticPoint) -> PlanContents:
+    """The obstacles (ENU metres from ``home``), fence and notes of a QGroundControl plan file.
+    Raises :class:`MissionError` naming the file, the line and the JSON item of each problem."""
+    problems: list[MissionProblem] = []
+    frame = _Frame(home, home, "")
+    placed, fence, notes = _plan_contents(Path(path), str(path), problems, frame, fence_allowed=True)
+    if problems:
+        raise MissionError(problems)
+    return PlanContents(tuple(p.obstacle for p in placed), fence, tuple(notes))
+
+
+def _lat_lon(east_north_m: tuple[float, float], home: GeodeticPoint) -> list[float]:
+    point = geodetic_from_ned(ned_from_enu(np.array([east_north_m[0], east_north_m[1], 0.0])), home)
+    return [point.lat_deg, point.lon_deg]
+
+
+def _circle(centre: list[float], radius_m: float, inclusion: bool) -> dict[str, Any]:
+    return {"circle": {"center": centre, "radius": float(radius_m)}, "inclusion": inclusion, "version": FENCE_ITEM_VERSION}
+
+
+def plan_of(mission: Mission, home: GeodeticPoint | None = None) -> dict[str, Any]:
+    """The QGroundControl plan of a mission: its obstacles as exclusion circles, its fence as an
+    inclusion circle about home, home as the planned home; ``home`` places a mission that has none
+    (raises ValueError when neither is given)."""
+    home = mission.home if mission.home is not None else home
+    if home is None:
+        raise ValueError(f"{mission.source}: the mission has no home; a plan is in latitude/longitude: give one")
+    circles = [_circle(_lat_lon(o.centre_enu_m, home), o.radius_m, False) for o in mission.obstacles]
+    circles.append(_circle([home.lat_deg, home.lon_deg], mission.limits.fence.radius_m, True))
+    return {
+        "fileType": "Plan",
+        "geoFence": {"circles": circles, "polygons": [], "version": GEOFENCE_VERSION},
+        "groundStation": "QGroundControl",
+        "mission": {
+            "cruiseSpeed": float(mission.limits.speed_max_m_s),
+            "firmwareType": MAV_AUTOPILOT_ARDUPILOTMEGA,
+            "globalPlanAltitudeMode": 1,
+            "hoverSpeed": float(mission.speed_m_s),
+            "items": [],
+            "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m],
+            "vehicleType": MAV_TYPE_QUADROTOR,
+            "version": MISSION_VERSION,
+        },
+        "rallyPoints": {"points": [], "version": RALLY_VERSION},
+        "version": PLAN_FILE_VERSION,
+    }
+
+
+def plan_text(mission: Mission, home: GeodeticPoint | None = None) -> str:
+    """The plan as QGroundControl writes one: keys sorted, indented 4 spaces."""
+    return json.dumps(plan_of(mission, home), indent=4, sort_keys=True) + "\n"
