@@ -26,11 +26,11 @@ _MAX_SAMPLES = 200_000
 
 def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
     """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
-    ``_MAX_SAMPLES`` of them), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
+    ``_MAX_SAMPLES`` of them, farther apart on a circle or line longer than 10 km), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
     (None when a line has no time to end by; that is reported elsewhere)."""
     path = mission.path
     if isinstance(path, CirclePath):
-        count = max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M))
+        count = min(_MAX_SAMPLES, max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M)))
         angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
         return np.column_stack(
             (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
