@@ -183,3 +183,77 @@ def test_schema_defaults_are_the_dataclasses_defaults():
     assert props["limits"]["properties"]["angle_max_deg"]["default"] == Limits().angle_max_deg
     assert props["limits"]["properties"]["fence"]["properties"]["radius_m"]["default"] == Fence().radius_m
     assert props["limits"]["properties"]["angle_max_deg"]["maximum"] == 80.0
+
+
+# Every key of a mission, each set to a valid value (the defaults where there is one).
+FULL = """\
+name: full
+description: every key
+home: {lat_deg: 19.5, lon_deg: -99.1, alt_m: 2240}
+start: {east_m: 0, north_m: 0}
+altitude_m: 10
+yaw_deg: 90
+path:
+  circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10, direction: counter-clockwise}
+field: {gamma_per_m: 0.4, speed_m_s: 2, variant: default, vortex: 1.5, margin_m: 1, smooth_blend: false,
+        brake_gain_per_s: 0.5, upstream_vortex: 2.5}
+obstacles:
+  - {name: A, centre: {east_m: 4, north_m: 8}, radius_m: 2, sense: clockwise}
+control: {saturators: 3, k1_per_s: 2, k2_per_s: 2, k3_per_s: 2, k4_per_s: 2, b1_rad_s2: 0.08, b2_rad_s2: 0.2,
+          b3_rad_s2: 0.4, b4_rad_s2: 0.8, kp_z_per_s2: 4, kv_z_per_s: 4, kp_yaw_per_s2: 4, kv_yaw_per_s: 4,
+          climb_rate_max_m_s: 2.5, tilt_rate_max_rad_s: 10, tilt_accel_max_rad_s2: 100,
+          observer_bandwidth_rad_s: 3, recovery_tilt_share: 0.5, rate_hz: 50}
+vehicle: {mass_kg: 1.5, inertia_kg_m2: [0.03, 0.03, 0.05], drag_per_s: 0, drag_quadratic_per_m: 0}
+limits: {angle_max_deg: 30, speed_max_m_s: 5, min_clearance_m: 0, telemetry_timeout_s: 0.5,
+         fence: {radius_m: 150, alt_max_m: 60}}
+end: {laps: 2, time_s: 60, action: hold}
+simulation: {fidelity: paper, autopilot: ardupilot, wind_ned_m_s: [0, 1, 0], gust_std_m_s: 0, gust_time_constant_s: 3,
+             sensor_noise: {pos_std_m: 0, vel_std_m_s: 0, att_std_rad: 0, rate_std_rad_s: 0}, seed: 0}
+"""
+CORRUPT = ["ten", -1, 0, 0.5, 1e9, True, None, [], {}, "3"]
+# The words of the loader's per-field messages (type, range, enumeration, key): the schema's rules.
+PER_FIELD = ("expected ", "must be one of", "must be a number", "must be a whole number", "unknown key", "required key")
+
+
+def _leaves(value, path=()):
+    if isinstance(value, dict):
+        for k, v in value.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(value, list) and value and isinstance(value[0], (dict, list)):
+        for i, v in enumerate(value):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path
+
+
+def test_the_schema_never_refuses_what_the_loader_accepts(tmp_path):
+    """Each value of a full mission replaced by each of a set of wrong or edge values: whenever the
+    loader accepts the file the schema does too, and whenever the schema refuses it the loader
+    does (the loader refuses more: the cross-field checks)."""
+    full = yaml.safe_load(FULL)
+    check = validator(mission_schema())
+    assert list(check.iter_errors(full)) == []
+    path = tmp_path / "m.yaml"
+    both_refuse = cross_field = 0
+    for leaf in _leaves(full):
+        for bad in CORRUPT:
+            data = yaml.safe_load(FULL)
+            parent = data
+            for k in leaf[:-1]:
+                parent = parent[k]
+            parent[leaf[-1]] = bad
+            path.write_text(yaml.safe_dump(data))
+            schema_ok = not list(check.iter_errors(yaml.safe_load(path.read_text())))
+            try:
+                load_mission(path)
+                loader_ok = True
+            except MissionError as exc:
+                loader_ok = False
+                if schema_ok:  # only a rule of the whole mission may refuse what the schema accepts
+                    per_field = [p for p in exc.problems if any(w in p.message for w in PER_FIELD)]
+                    assert per_field == [], f"{leaf} = {bad!r}: a per-field rule the schema lacks: {per_field}"
+                    cross_field += 1
+            assert schema_ok or not loader_ok, f"the schema refuses what the loader accepts: {leaf} = {bad!r}"
+            both_refuse += not schema_ok
+    assert both_refuse > 500  # most corruptions are caught by the schema alone, in the editor
+    assert 0 < cross_field < 30  # and the fence, the speed limit, the turn and the clearance by the loader

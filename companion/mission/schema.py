@@ -137,7 +137,7 @@ _OBSTACLE = {
     "radius_m": _Number(unit="m", lo=_OBSTACLE_RADIUS_MIN_M),
     "sense": _Choice(tuple(_SENSES), None, "default: the path's"),
 }
-_PLAN = {"plan": _Text(description="a QGroundControl .plan file, relative to this file")}
+_PLAN = {"plan": _Text(non_empty=True, description="a QGroundControl .plan file, relative to this file")}
 _OBSTACLES = _Special(
     "obstacles", "an obstacle file (relative to this file), an inline list, or {plan: FILE.plan} (QGroundControl)"
 )
