@@ -11,6 +11,7 @@ The defaults are those of the dataclasses built (:mod:`.model`, :mod:`companion.
 from __future__ import annotations
 
 import dataclasses
+from types import MappingProxyType
 from typing import Any
 
 from companion.core.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
@@ -41,24 +42,28 @@ _OBSTACLE_RADIUS_MIN_M = 0.1  # the smallest obstacle a mission may hold (a pole
 
 _LAT = _Number(unit="deg", lo=-90.0, hi=90.0, description="WGS-84 latitude")
 _LON = _Number(unit="deg", lo=-180.0, hi=180.0, description="WGS-84 longitude")
-_HOME = {"lat_deg": _LAT, "lon_deg": _LON, "alt_m": _Number(unit="m", default=0.0, description="altitude of home")}
-_LOCAL = {"east_m": _Number(unit="m", description="east of home"), "north_m": _Number(unit="m", description="north of home")}
-_GEODETIC = {"lat_deg": _LAT, "lon_deg": _LON}
+_HOME = MappingProxyType(
+    {"lat_deg": _LAT, "lon_deg": _LON, "alt_m": _Number(unit="m", default=0.0, description="altitude of home")}
+)
+_LOCAL = MappingProxyType(
+    {"east_m": _Number(unit="m", description="east of home"), "north_m": _Number(unit="m", description="north of home")}
+)
+_GEODETIC = MappingProxyType({"lat_deg": _LAT, "lon_deg": _LON})
 _POSITION = _Special("position", "{east_m, north_m} (metres from home) or {lat_deg, lon_deg} (WGS-84; needs a home)")
 
-_CIRCLE = {
+_CIRCLE = MappingProxyType({
     "centre": _POSITION,
     "radius_m": _Number(unit="m", lo=0.0, lo_open=True),
     "direction": _Choice(tuple(_DIRECTIONS), "counter-clockwise", "seen from above"),
-}
-_LINE = {"point": _POSITION, "heading_deg": _Number(unit="deg, clockwise from north")}
-_PATH = {
+})
+_LINE = MappingProxyType({"point": _POSITION, "heading_deg": _Number(unit="deg, clockwise from north")})
+_PATH = MappingProxyType({
     "circle": _Section(_CIRCLE, required=("centre", "radius_m"), nullable=False),
     "line": _Section(_LINE, required=("point", "heading_deg"), nullable=False),
-}
+})
 
 _FIELD_DEFAULT = FieldOptions.default()
-_FIELD = {
+_FIELD = MappingProxyType({
     "gamma_per_m": _Number(unit="1/m", lo=0.0, lo_open=True, default=_default_of(Mission, "gamma_per_m"),
                            description="eq. (36) gamma"),
     "speed_m_s": _Number(unit="m/s", lo=0.0, lo_open=True, default=_default_of(Mission, "speed_m_s"),
@@ -75,7 +80,7 @@ _FIELD = {
                                 description="0 = no braking; default: the variant's"),
     "upstream_vortex": _Number(lo=0.0, default=_FIELD_DEFAULT.upstream_vortex,
                                description="the circulation where the flow meets a wall, 0 = vortex; default: the variant's"),
-}
+})
 
 
 def _unit_of(key: str) -> str:
@@ -85,15 +90,15 @@ def _unit_of(key: str) -> str:
     return ""
 
 
-def _positive(cls: type, keys: tuple[str, ...]) -> dict[str, _Number]:
-    return {k: _Number(unit=_unit_of(k), lo=0.0, lo_open=True, default=_default_of(cls, k)) for k in keys}
+def _positive(cls: type, keys: tuple[str, ...]) -> MappingProxyType:
+    return MappingProxyType({k: _Number(unit=_unit_of(k), lo=0.0, lo_open=True, default=_default_of(cls, k)) for k in keys})
 
 
 _SATURATION = _positive(SaturationGains, ("k1_per_s", "k2_per_s", "k3_per_s", "k4_per_s",
                                           "b1_rad_s2", "b2_rad_s2", "b3_rad_s2", "b4_rad_s2"))
 _HOLD = _positive(HoldGains, ("kp_z_per_s2", "kv_z_per_s", "kp_yaw_per_s2", "kv_yaw_per_s", "climb_rate_max_m_s"))
 _REFERENCE = _positive(ReferenceLimits, ("tilt_rate_max_rad_s", "tilt_accel_max_rad_s2"))
-_CONTROL = {
+_CONTROL = MappingProxyType({
     "saturators": _Choice(_SATURATORS, _default_of(SaturationGains, "saturators")),
     **_SATURATION,
     **_HOLD,
@@ -103,20 +108,20 @@ _CONTROL = {
     "recovery_tilt_share": _Number(unit="of the lean limit's tilt (0 = off)", lo=0.0, hi=1.0,
                                    default=_default_of(Mission, "recovery_tilt_share")),
     "rate_hz": _Number(unit="Hz", lo=5.0, hi=400.0, default=_default_of(Mission, "control_rate_hz")),
-}
-_VEHICLE = {
+})
+_VEHICLE = MappingProxyType({
     "mass_kg": _Number(unit="kg", lo=0.0, lo_open=True, default=_default_of(VehicleModel, "mass_kg")),
     "inertia_kg_m2": _Number(unit="kg m^2 (x, y, z)", lo=0.0, lo_open=True, count=3,
                              default=_default_of(VehicleModel, "inertia_kg_m2")),
     "drag_per_s": _Number(unit="1/s", lo=0.0, default=_default_of(VehicleModel, "drag_per_s")),
     "drag_quadratic_per_m": _Number(unit="1/m", lo=0.0, default=_default_of(VehicleModel, "drag_quadratic_per_m")),
-}
-_FENCE = {
+})
+_FENCE = MappingProxyType({
     "radius_m": _Number(unit="m", lo=0.0, lo_open=True, default=_default_of(Fence, "radius_m"),
                         description="inclusion cylinder around home"),
     "alt_max_m": _Number(unit="m above home", lo=0.0, lo_open=True, default=_default_of(Fence, "alt_max_m")),
-}
-_LIMITS = {
+})
+_LIMITS = MappingProxyType({
     "angle_max_deg": _Number(unit="deg", lo=_ANGLE_MIN_DEG, hi=_ANGLE_MAX_DEG, default=_default_of(Limits, "angle_max_deg"),
                              description="lean limit (ArduCopter ANGLE_MAX)"),
     "speed_max_m_s": _Number(unit="m/s", lo=0.0, lo_open=True, default=_default_of(Limits, "speed_max_m_s")),
@@ -124,25 +129,25 @@ _LIMITS = {
                                description="failsafe distance to an obstacle's real wall"),
     "telemetry_timeout_s": _Number(unit="s", lo=0.0, lo_open=True, default=_default_of(Limits, "telemetry_timeout_s")),
     "fence": _Section(_FENCE),
-}
+})
 # An absent end: is EndCondition(); a given one has no defaults for laps and time_s.
-_END = {
+_END = MappingProxyType({
     "laps": _Number(unit="laps of the circle", lo=0.0, lo_open=True, default=None, description="circle paths only"),
     "time_s": _Number(unit="s", lo=0.0, lo_open=True, default=None),
     "action": _Choice(_ACTIONS, _default_of(EndCondition, "action")),
-}
-_OBSTACLE = {
+})
+_OBSTACLE = MappingProxyType({
     "name": _Text("", description="unique when given"),
     "centre": _POSITION,
     "radius_m": _Number(unit="m", lo=_OBSTACLE_RADIUS_MIN_M),
     "sense": _Choice(tuple(_SENSES), None, "default: the path's"),
-}
-_PLAN = {"plan": _Text(non_empty=True, description="a QGroundControl .plan file, relative to this file")}
+})
+_PLAN = MappingProxyType({"plan": _Text(non_empty=True, description="a QGroundControl .plan file, relative to this file")})
 _OBSTACLES = _Special(
     "obstacles", "an obstacle file (relative to this file), an inline list, or {plan: FILE.plan} (QGroundControl)"
 )
 
-_TOP = {
+_TOP = MappingProxyType({
     "name": _Text(None, non_empty=True, description="default: the file name without .yaml"),
     "description": _Text(_default_of(Mission, "description")),
     "home": _Section(_HOME, required=("lat_deg", "lon_deg"), nullable=False,
@@ -158,13 +163,13 @@ _TOP = {
     "limits": _Section(_LIMITS),
     "end": _Section(_END, nullable=False, description="default when absent: {time_s: 60, action: hold}"),
     "simulation": _Section(SIMULATION, nullable=True),
-}
+})
 _TOP_REQUIRED = ("start", "altitude_m", "path")
-_OBSTACLE_FILE = {
+_OBSTACLE_FILE = MappingProxyType({
     "description": _Text(""),
     "home": _TOP["home"],
     "obstacles": _OBSTACLES,
-}
+})
 _OBSTACLE_FILE_REQUIRED = ("obstacles",)
 
 # The key lists, in the order messages list them.

@@ -23,6 +23,8 @@ saves.  The flags of ``companion simulate`` override it; ``companion fly`` ignor
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 from dataclasses import dataclass
 
 from companion.mission.yaml_nodes import _Choice, _Map, _Number, _Section
@@ -60,13 +62,13 @@ class SimulationEnvironment:
 
 
 _D = SimulationEnvironment()
-NOISE = {
+NOISE = MappingProxyType({
     k: _Number(unit=u, lo=0.0, default=0.0)
     for k, u in zip(("pos_std_m", "vel_std_m_s", "att_std_rad", "rate_std_rad_s"), ("m", "m/s", "rad", "rad/s"))
-}
+})
 NOISE_KEYS = tuple(NOISE)
 # The section's keys and the rule of each value (read by _read_simulation and by the JSON Schema).
-SIMULATION = {
+SIMULATION = MappingProxyType({
     "fidelity": _Choice(FIDELITIES, _D.fidelity),
     "autopilot": _Choice(AUTOPILOTS, _D.autopilot, "in autopilot fidelity"),
     "wind_ned_m_s": _Number(unit="m/s, NED, toward", count=3, default=_D.wind_ned_m_s),
@@ -74,7 +76,7 @@ SIMULATION = {
     "gust_time_constant_s": _Number(unit="s", lo=0.0, lo_open=True, default=_D.gust_time_constant_s),
     "sensor_noise": _Section(NOISE),
     "seed": _Number(integer=True, lo=0.0, default=_D.seed),
-}
+})
 SIMULATION_KEYS = tuple(SIMULATION)
 
 
