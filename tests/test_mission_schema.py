@@ -20,9 +20,9 @@ MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 MARK = "# yaml-language-server: $schema="
 
 
-def validator(schema: dict) -> jsonschema.Draft202012Validator:
-    jsonschema.Draft202012Validator.check_schema(schema)
-    return jsonschema.Draft202012Validator(schema)
+def validator(schema: dict) -> jsonschema.Draft7Validator:
+    jsonschema.Draft7Validator.check_schema(schema)
+    return jsonschema.Draft7Validator(schema)
 
 
 def schema_errors(schema: dict, text: str) -> list[str]:

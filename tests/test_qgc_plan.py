@@ -155,11 +155,10 @@ def test_inclusion_circle_off_home_gives_the_circle_about_home_inside_it(tmp_pat
 
 def test_home_outside_an_inclusion_circle_is_refused_naming_the_item(tmp_path):
     path = _site(tmp_path, [_circle(0, 0, 2), _circle(300, 0, 100, inclusion=True)])
-    problems = _problems(_mission(tmp_path))
-    assert len(problems) == 1
-    line = next(i for i, t in enumerate(path.read_text().splitlines(), 1) if t.strip() == "{") + 0
-    assert problems[0].startswith(f"{path}:") and "geoFence.circles[1]: home lies outside this inclusion circle" in problems[0]
-    assert int(problems[0].split(":")[1]) > line  # the second circle's line, not the file's first
+    (problem,) = _problems(_mission(tmp_path))
+    # the item's line: the "{" opening the second circle, the line before its "circle" key
+    line = [i for i, t in enumerate(path.read_text().splitlines(), 1) if '"circle": {' in t][1] - 1
+    assert problem.startswith(f"{path}:{line}: geoFence.circles[1]: home lies outside this inclusion circle")
 
 
 def test_bad_radius_names_the_plan_file_line_and_json_item(tmp_path):
