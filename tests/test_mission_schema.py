@@ -5,7 +5,6 @@ the loader agreeing on bad and edge files."""
 from __future__ import annotations
 
 import json
-import textwrap
 from pathlib import Path
 
 import jsonschema

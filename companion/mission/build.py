@@ -14,7 +14,6 @@ import dataclasses
 import math
 import os
 from pathlib import Path
-from typing import Any, Sequence
 
 from yaml.nodes import MappingNode, ScalarNode
 
@@ -117,7 +116,10 @@ def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | No
     variant = fm.value("variant")
     base = _VARIANTS[variant]() if variant is not None else FieldOptions.default()
     # the variant's own options are the defaults of the keys that override them
-    own = {k: fm.value(k, default=getattr(base, k)) for k in ("vortex", "margin_m", "smooth_blend", "brake_gain_per_s", "upstream_vortex")}
+    own = {
+        k: fm.value(k, default=getattr(base, k))
+        for k in ("vortex", "margin_m", "smooth_blend", "brake_gain_per_s", "upstream_vortex")
+    }
     if variant is None or None in own.values():
         return gamma, speed, None
     return gamma, speed, dataclasses.replace(base, **own)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
@@ -32,6 +32,9 @@ from companion.mission.schema import (
     _SENSES,
 )
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
+
+if TYPE_CHECKING:
+    from companion.mission.qgc_plan import PlanFence
 
 
 
@@ -207,7 +210,7 @@ def _obstacle_file(
     return _obstacle_list(file, node, "obstacles", frame)
 
 
-def _plan_at(top: _Map, path: Path, frame: _Frame, fence_allowed: bool) -> tuple[list[_Placed], object]:
+def _plan_at(top: _Map, path: Path, frame: _Frame, fence_allowed: bool) -> tuple[list[_Placed], PlanFence | None]:
     """The obstacles and fence (a :class:`~companion.mission.qgc_plan.PlanFence` or None) of the
     QGroundControl plan named by ``obstacles: {plan: FILE}`` of the file at ``path``."""
     from companion.mission.qgc_plan import _plan_contents  # it reads positions through this module
