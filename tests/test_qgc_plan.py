@@ -207,6 +207,13 @@ def test_json_syntax_error_and_a_file_that_is_not_a_plan(tmp_path):
     assert "obstacles.plan: cannot read the plan" in _problems(_mission(tmp_path))[0]
 
 
+def test_an_old_geofence_version_is_refused_rather_than_read_as_empty(tmp_path):
+    old = {"fileType": "Plan", "version": 1, "geoFence": {"polygon": [_at(0, 0), _at(9, 0), _at(0, 9)], "version": 1}}
+    path = _site(tmp_path, text=json.dumps(old, indent=4))
+    (problem,) = _problems(_mission(tmp_path))
+    assert problem.startswith(f"{path}:") and "geoFence.version: geoFence version 1: this reader knows version 2" in problem
+
+
 def test_a_plan_needs_the_missions_home(tmp_path):
     _site(tmp_path, [_circle(20, 0, 2)])
     problems = _problems(_mission(tmp_path, MISSION.replace("home: {lat_deg: 47.0, lon_deg: 8.0}\n", "")))

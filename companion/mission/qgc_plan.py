@@ -186,6 +186,12 @@ def _plan_contents(
     geofence = root.get("geoFence")
     if geofence is None or geofence.is_null() or not geofence.mapping():
         return placed, fence, notes
+    version = geofence.get("version")
+    if version is not None and not (isinstance(version.node, ScalarNode) and version.node.value == str(GEOFENCE_VERSION)):
+        version.report(f"geoFence version {version.node.value if isinstance(version.node, ScalarNode) else '?'}: "
+                       f"this reader knows version {GEOFENCE_VERSION} (lists of circles and polygons); open the plan in "
+                       "a current QGroundControl and save it again")
+        return placed, fence, notes
     if geofence.get("breachReturn") is not None:
         notes.append(f"{name}: geoFence.breachReturn ignored")
     circles = geofence.get("circles")
