@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
@@ -21,16 +21,21 @@ from companion.core.field import Obstacle
 from companion.core.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
 from companion.mission.errors import MissionProblem
 from companion.mission.schema import (
+    _GEODETIC,
     _GEODETIC_KEYS,
-    _HOME_KEYS,
+    _HOME,
+    _LOCAL,
     _LOCAL_KEYS,
-    _OBSTACLE_FILE_KEYS,
-    _OBSTACLE_KEYS,
+    _OBSTACLE,
+    _OBSTACLE_FILE,
+    _PLAN,
     _SENSES,
 )
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
 
-_OBSTACLE_RADIUS_MIN_M = 0.1  # the smallest obstacle a mission may hold (a pole)
+if TYPE_CHECKING:
+    from companion.mission.qgc_plan import PlanFence
+
 
 
 @dataclass(frozen=True)
@@ -50,7 +55,7 @@ def _position(file: _File, node: Node, field_path: str, line: int) -> _Position 
     if not isinstance(node, MappingNode):
         file.report(line, field_path, f"expected a mapping: {where}; got {_describe(node)}")
         return None
-    m = _Map(file, node, field_path, (*_LOCAL_KEYS, *_GEODETIC_KEYS), line)
+    m = _Map(file, node, field_path, {**_LOCAL, **_GEODETIC}, line)
     local = [k for k in _LOCAL_KEYS if m.has(k)]
     geodetic = [k for k in _GEODETIC_KEYS if m.has(k)]
     if local and geodetic:
@@ -60,11 +65,11 @@ def _position(file: _File, node: Node, field_path: str, line: int) -> _Position 
         file.report(line, field_path, f"no coordinates: {where}")
         return None
     if local:
-        east = m.number("east_m", unit="m")
-        north = m.number("north_m", unit="m")
+        east = m.value("east_m")
+        north = m.value("north_m")
         return None if east is None or north is None else _Position(False, east, north, file, line, field_path)
-    lat = m.number("lat_deg", unit="deg", lo=-90.0, hi=90.0)
-    lon = m.number("lon_deg", unit="deg", lo=-180.0, hi=180.0)
+    lat = m.value("lat_deg")
+    lon = m.value("lon_deg")
     return None if lat is None or lon is None else _Position(True, lat, lon, file, line, field_path)
 
 
@@ -77,12 +82,10 @@ def _position_at(m: _Map, key: str, what: str) -> _Position | None:
 
 
 def _home(m: _Map) -> GeodeticPoint | None:
-    h = m.mapping("home", _HOME_KEYS)
+    h = m.mapping("home", _HOME)
     if h is None:
         return None
-    lat = h.number("lat_deg", unit="deg", lo=-90.0, hi=90.0)
-    lon = h.number("lon_deg", unit="deg", lo=-180.0, hi=180.0)
-    alt = h.number("alt_m", 0.0, unit="m")
+    lat, lon, alt = h.value("lat_deg"), h.value("lon_deg"), h.value("alt_m")
     return None if lat is None or lon is None or alt is None else GeodeticPoint(lat, lon, alt)
 
 
@@ -141,13 +144,13 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
     names: dict[str, int] = {}
     for i, item in enumerate(node.value):
         item_path = f"{field_path}[{i}]"
-        m = _mapping(file, item, item_path, _OBSTACLE_KEYS, _line(item), empty_ok=False)
+        m = _mapping(file, item, item_path, _OBSTACLE, _line(item), empty_ok=False)
         if m is None:
             continue
-        name = m.text("name", "")
+        name = m.value("name")
         centre = _position_at(m, "centre", "the obstacle's centre, a position")
-        radius = m.number("radius_m", unit="m", lo=_OBSTACLE_RADIUS_MIN_M)
-        sense = m.choice("sense", tuple(_SENSES), None)
+        radius = m.value("radius_m")
+        sense = m.value("sense")
         if name:
             if name in names:
                 file.report(
@@ -179,10 +182,10 @@ def _obstacle_file(
         if len(problems) == before:
             file.report(1, "(top level)", "the file is empty; an obstacle file is a mapping {obstacles: [...]}")
         return []
-    top = _mapping(file, root, "", _OBSTACLE_FILE_KEYS, _line(root), empty_ok=False)
+    top = _mapping(file, root, "", _OBSTACLE_FILE, _line(root), empty_ok=False)
     if top is None:
         return []
-    top.text("description", "")
+    top.value("description")
     home = _home(top)
     if top.has("home") and home is None:
         return []
@@ -202,4 +205,34 @@ def _obstacle_file(
     if node is None:
         top.missing("obstacles", "the list of obstacles, each {name, centre, radius_m, sense}")
         return []
+    if isinstance(node, MappingNode):
+        return _plan_at(top, path, frame, fence_allowed=False)[0]
     return _obstacle_list(file, node, "obstacles", frame)
+
+
+def _plan_at(top: _Map, path: Path, frame: _Frame, fence_allowed: bool) -> tuple[list[_Placed], PlanFence | None]:
+    """The obstacles and fence (a :class:`~companion.mission.qgc_plan.PlanFence` or None) of the
+    QGroundControl plan named by ``obstacles: {plan: FILE}`` of the file at ``path``."""
+    from companion.mission.qgc_plan import _plan_contents  # it reads positions through this module
+
+    pm = top.mapping("obstacles", _PLAN)
+    plan = pm.value("plan") if pm is not None else None
+    if not plan:
+        if pm is not None and plan == "":
+            pm.file.report(pm.key_line("plan"), "obstacles.plan", "must name a .plan file")
+        return [], None
+    if frame.target is None and frame.local_home is None:
+        pm.file.report(
+            pm.key_line("plan"),
+            "obstacles.plan",
+            f"a QGroundControl plan is in latitude/longitude: {frame.hint} to place its obstacles",
+        )
+        return [], None
+    target = Path(plan).expanduser()
+    target = target if target.is_absolute() else path.parent / target
+
+    def unreadable(reason: str) -> None:
+        pm.file.report(pm.key_line("plan"), "obstacles.plan", f"cannot read the plan '{target}': {reason}")
+
+    placed, fence, _ = _plan_contents(target, str(target), top.file.problems, frame, fence_allowed, unreadable)
+    return placed, fence
