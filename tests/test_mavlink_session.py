@@ -395,3 +395,31 @@ def test_an_error_text_during_the_takeoff_ends_it_at_once(tmp_path):
     flight, report = _takeoff_flight(tmp_path, [StatusText(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied, disarm and re-try")])
     assert "Takeoff denied, disarm and re-try" in report["refused"]
     assert report["phase"] == "aborted" and not flight.rows
+
+
+def test_a_packet_cut_short_at_the_end_of_a_datagram_does_not_swallow_the_next_datagram():
+    """A damaged length byte makes the last packet of a UDP datagram look longer than it is: on a
+    datagram link the incomplete packet is dropped and counted, and the next datagram's position
+    and attitude are read (on a byte stream they would be taken as its missing bytes)."""
+    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    hb = vehicle.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(vehicle)
+
+    def frame(t_ms: int) -> bytes:
+        pos = vehicle.local_position_ned_encode(t_ms, 1.0, 2.0, -10.0, 0.0, 0.0, 0.0).pack(vehicle)
+        att = vehicle.attitude_quaternion_encode(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(vehicle)
+        return pos + att
+
+    for datagram, samples_expected in ((True, 1), (False, 0)):
+        s = MavlinkSession()
+        s.receive(hb, datagram=datagram)
+        s.receive(frame(1000), datagram=datagram)
+        damaged = bytearray(frame(1020))
+        # the attitude packet starts after the position packet: its length byte made 255
+        pos_len = 12 + damaged[1]
+        damaged[pos_len + 1] = 255
+        s.receive(bytes(damaged), datagram=datagram)
+        events = s.receive(frame(1040), datagram=datagram)
+        samples = [e for e in events if isinstance(e, Sample)]
+        assert len(samples) == samples_expected, (datagram, events)
+        if datagram:
+            assert s.counters.bad_packets >= 1

@@ -36,6 +36,8 @@ log = logging.getLogger(__name__)
 class Transport:
     """The common face of every transport."""
 
+    datagram = False  # recv() gives whole datagrams (UDP), not pieces of a byte stream
+
     def __init__(self) -> None:
         self._queue: asyncio.Queue[tuple[bytes, float]] = asyncio.Queue()
         self.bytes_in = 0
@@ -77,6 +79,8 @@ class UdpTransport(Transport):
     is read at each wake-up (so a companion that fell behind sees the newest telemetry at once,
     not one datagram per loop iteration), each stamped with the kernel's arrival time
     (SO_TIMESTAMPNS) where the platform has it."""
+
+    datagram = True
 
     def __init__(self, sock: socket.socket) -> None:
         super().__init__()

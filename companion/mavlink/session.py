@@ -346,17 +346,24 @@ class MavlinkSession:
 
     # --- input --------------------------------------------------------------------------------
 
-    def receive(self, data: bytes, received_s: float | None = None) -> list[Event]:
+    def receive(self, data: bytes, received_s: float | None = None, datagram: bool = False) -> list[Event]:
         """Parse bytes from the link; return the events they carry (possibly none).  `received_s`:
         when the bytes arrived (time.perf_counter(); the socket's own timestamp where the
-        transport has one), else now."""
+        transport has one), else now.  With `datagram` the bytes are one whole UDP datagram: a
+        packet left incomplete at its end (a damaged length byte, a datagram cut short) is counted
+        and dropped, not completed with the next datagram's bytes (which would lose those too)."""
         events: list[Event] = []
         self._received_s = time.perf_counter() if received_s is None else received_s
         try:
             messages = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
             self.counters.bad_packets += 1
-            return events
+            messages = []
+        if datagram and self._mav.buf_len() > 0:
+            self.counters.bad_packets += 1
+            self._mav.buf = bytearray()
+            self._mav.buf_index = 0
+            self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         for msg in messages:
             if msg.get_type() == "BAD_DATA":
                 self.counters.bad_packets += 1
