@@ -129,6 +129,7 @@ class PymavlinkBackend:
         self._reader: asyncio.Task | None = None
         self.last_refusal = ""  # what the last refused or unanswered command got
         self.last_attempts = 0  # how many times the last command was sent
+        self.resent = 0  # requests of any kind that had to be sent again (the link loses packets)
 
     @property
     def counters(self):
@@ -192,6 +193,7 @@ class PymavlinkBackend:
         loop = asyncio.get_running_loop()
         for attempt in range(self.retries):
             self.last_attempts = attempt + 1
+            self.resent += attempt > 0
             waiter = loop.create_future()
             self._acks[command] = waiter
             self._send(encode())
@@ -227,15 +229,15 @@ class PymavlinkBackend:
         """Each name's value (None: never answered).  Asked in rounds, every name still unanswered
         at once, a round per ``command_timeout_s``.  An autopilot does not answer a name it does
         not have, and a lossy link loses requests and answers: a name is given up after
-        ``retries`` unanswered requests while every answer so far came at its first request, after
-        ``lossy_tries`` once one did not (a link losing half the packets each way answers a quarter
-        of the requests: 25 unanswered in a row happen 0.08 % of the time)."""
+        ``retries`` unanswered requests while no request of this session had to be sent again,
+        after ``lossy_tries`` once one had (a command or a parameter answered only at a resend: a
+        link losing half the packets each way answers a quarter of the requests, and 25
+        unanswered in a row happen 0.08 % of the time)."""
         loop = asyncio.get_running_loop()
         out: dict = {name: None for name in names}
         asked = {name: 0 for name in names}
-        lossy = False
         while True:
-            patience = lossy_tries if lossy else self.retries
+            patience = lossy_tries if self.resent else self.retries
             missing = [n for n in names if out[n] is None and asked[n] < patience]
             if not missing:
                 return out
@@ -252,7 +254,7 @@ class PymavlinkBackend:
             for n, w in waiters.items():
                 if w.done() and not w.cancelled():
                     out[n] = w.result()
-                    lossy |= asked[n] > 1
+                    self.resent += asked[n] > 1
 
     async def set_mode(self, name: str) -> bool:
         return await self._command(lambda: self.session.encode_set_mode(name), mavlink.MAV_CMD_DO_SET_MODE)
