@@ -29,9 +29,11 @@ from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+
+from sim.mavlink.framing import Counters
 
 REORDER_HOLD_S = 0.03  # how long a reordered packet is held back
 QUEUE_LIMIT_S = 1.0  # a bandwidth-capped link loses what would wait longer than this
@@ -81,7 +83,7 @@ class FaultSpec:
 
 
 @dataclass
-class FaultCounters:
+class FaultCounters(Counters):
     """What a pipe did (a plain record)."""
 
     packets: int = 0
@@ -91,9 +93,6 @@ class FaultCounters:
     corrupted: int = 0
     duplicated: int = 0
     reordered: int = 0
-
-    def snapshot(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @property
     def spoiled(self) -> int:

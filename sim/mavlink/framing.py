@@ -14,8 +14,15 @@ from dataclasses import dataclass, fields
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 
+class Counters:
+    """A record of counts whose snapshot is a plain dict (what the logs and the status print)."""
+
+    def snapshot(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
 @dataclass
-class LinkCounters:
+class LinkCounters(Counters):
     """What a link received (a plain record; :meth:`snapshot` gives a frozen copy as a dict)."""
 
     packets: int = 0
@@ -32,9 +39,6 @@ class LinkCounters:
     bad_params: int = 0
     handler_errors: int = 0
     sent_packets: int = 0
-
-    def snapshot(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     @property
     def bad_packets(self) -> int:
