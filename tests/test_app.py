@@ -665,6 +665,44 @@ def test_a_takeoff_refused_at_its_first_try_ends_the_takeoff(tmp_path, caplog):
     assert any(m.startswith("takeoff -> aborted: take-off refused") for m in moves), moves
 
 
+class CountingBackend(ScriptedBackend):
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[str] = []
+
+    async def arm(self):
+        self.calls.append("arm")
+        return True
+
+    async def takeoff(self, alt):
+        self.calls.append("takeoff")
+        return True
+
+
+def test_a_restart_with_takeoff_over_a_vehicle_already_flying_takes_control_at_its_altitude(tmp_path, caplog):
+    """`companion fly --arm --takeoff` run again after it was killed: the autopilot's failsafe holds
+    the vehicle in the air (LOITER here).  No arming, no NAV_TAKEOFF (PX4 would climb from there,
+    ArduCopter refuses): the control mode is selected and the flight goes on from that altitude."""
+    backend = CountingBackend()
+
+    async def feed(q):
+        q.put_nowait(heartbeat("LOITER", armed=True))
+        q.put_nowait(PrearmStatus(True))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_IN_AIR))
+        q.put_nowait(sample(1000, up=9.8))
+        for k in range(1, 40):
+            await asyncio.sleep(0.02)
+            q.put_nowait(sample(1000 + 20 * k, up=9.8))
+
+    caplog.set_level("INFO", logger="companion.fly")
+    run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
+    moves = [r.getMessage() for r in caplog.records if "takeoff ->" in r.getMessage() or "already flying" in r.getMessage()]
+    assert backend.calls == [] and backend.modes[:1] == ["GUIDED"], (backend.calls, backend.modes)
+    assert any("no take-off" in m for m in moves) and any(m.startswith("takeoff -> follow") for m in moves), moves
+
+
 # --- home distance and rate limits ----------------------------------------------------------------
 
 

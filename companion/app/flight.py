@@ -551,12 +551,7 @@ class Flight(TakeoffMixin):
     # --- engaged flight -------------------------------------------------------------------------
 
     def _ready_to_engage(self) -> bool:
-        st = self.backend.status
-        if not (st.armed and st.mode == CONTROL_MODE[self.pre.firmware] and st.last_sample is not None):
-            return False
-        altitude = float(self._state(st.last_sample).pos_enu_m[2])
-        airborne = st.in_air if st.in_air is not None else altitude > 0.5
-        return bool(airborne and altitude > 0.3 * self.mission.altitude_m)
+        return self.backend.status.mode == CONTROL_MODE[self.pre.firmware] and self._airborne()
 
     async def _fly(self) -> None:
         fw = self.pre.firmware

@@ -52,18 +52,10 @@ class TakeoffMixin:
             if self.phase is not Phase.TAKEOFF:
                 return False
 
-    async def _takeoff(self) -> bool:
-        fw = self.pre.firmware
+    async def _arm_and_climb(self) -> bool:
+        """Arm (with retries) and NAV_TAKEOFF to the mission's altitude, watching the climb."""
         st = self.backend.status
         alt = self.mission.altitude_m
-        if fw == "ardupilot":
-            log.info("selecting GUIDED")
-            if not await self.backend.set_mode("GUIDED") or not await self._wait_for(
-                    lambda: st.mode == "GUIDED", 5.0, "selecting GUIDED"):
-                if self.phase is Phase.TAKEOFF:
-                    self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
-                return False
-        self._takeoff_mode_set = True
         log.info("arming")
         if not st.armed and not await self._arm():
             if self.phase is Phase.TAKEOFF:
@@ -115,6 +107,34 @@ class TakeoffMixin:
             return False
         if not reached:
             self._move(Ev.TAKEOFF_FAILED, f"did not reach {alt:g} m in {TAKEOFF_TIMEOUT_S:g} s")
+            return False
+        return True
+
+    def _airborne(self) -> bool:
+        """Armed and in the air above a third of the mission's altitude (a restart after the
+        companion was killed: the autopilot's own failsafe holds it there)."""
+        st = self.backend.status
+        if not st.armed or st.last_sample is None:
+            return False
+        altitude = float(self._state(st.last_sample).pos_enu_m[2])
+        in_air = st.in_air if st.in_air is not None else altitude > 0.5
+        return bool(in_air and altitude > 0.3 * self.mission.altitude_m)
+
+    async def _takeoff(self) -> bool:
+        fw = self.pre.firmware
+        st = self.backend.status
+        if fw == "ardupilot":
+            log.info("selecting GUIDED")
+            if not await self.backend.set_mode("GUIDED") or not await self._wait_for(
+                    lambda: st.mode == "GUIDED", 5.0, "selecting GUIDED"):
+                if self.phase is Phase.TAKEOFF:
+                    self._move(Ev.TAKEOFF_FAILED, "GUIDED refused")
+                return False
+        self._takeoff_mode_set = True
+        if self._airborne():
+            log.info("the vehicle is already flying (%.1f m, %s): no take-off, taking control at its altitude",
+                     self._state(st.last_sample).pos_enu_m[2], st.mode)
+        elif not await self._arm_and_climb():
             return False
         if fw == "px4":
             log.info("streaming setpoints, then selecting OFFBOARD")

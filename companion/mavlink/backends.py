@@ -31,7 +31,6 @@ tlog), ``await close()``
 from __future__ import annotations
 
 import asyncio
-import math
 import collections
 import logging
 
