@@ -423,3 +423,27 @@ def test_a_packet_cut_short_at_the_end_of_a_datagram_does_not_swallow_the_next_d
         assert len(samples) == samples_expected, (datagram, events)
         if datagram:
             assert s.counters.bad_packets >= 1
+
+
+@pytest.mark.parametrize("loss, own_attitude_share", [(0.2, 1.0), (0.5, 0.95)])
+def test_a_lossy_stream_gives_a_sample_for_every_frame_that_arrives(loss, own_attitude_share):
+    """Whole frames lost at random (position and attitude together, as one datagram), 3,000 frames
+    at 50 Hz: every frame that arrives gives its sample (a frame unanswered stalls a lockstep
+    simulator and, on a vehicle, costs a control period), nearly always with the attitude stamped
+    with its position (sent after it).  The period taken as the median interval (40 ms once
+    enough were lost) gave up 18 of 2,373 frames at 20 % loss and 91 of 1,474 at 50 %."""
+    from companion.mavlink.session import StreamPairer
+
+    rng = np.random.default_rng(7)
+    pairer = StreamPairer()
+    samples, arrived = [], 0
+    for k in range(3000):
+        if rng.random() < loss:
+            continue
+        arrived += 1
+        t = 1000 + 20 * k
+        samples += pairer.push_position(t, (0.0,) * 6, 0.0)
+        samples += pairer.push_attitude(t, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0)
+    assert len(samples) == arrived
+    own = sum(s.time_boot_ms == s.attitude_time_boot_ms for s in samples)
+    assert own >= own_attitude_share * arrived, (own, arrived)

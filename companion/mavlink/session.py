@@ -205,13 +205,14 @@ class StreamPairer:
     position's time:
 
     * its attitude is the one nearest in time among those received (ties: the earlier), if it
-      is within ``max_gap_ms`` (0.75 of the position period, the median interval of the stream;
-      20 ms until known) of the position: never across a gap in either stream;
+      is within ``max_gap_ms`` (0.75 of the position period, the lower quartile of the stream's
+      intervals, which lost messages do not lengthen; 20 ms until known) of the position: never
+      across a gap in either stream;
     * the sample is emitted as soon as no closer attitude can still come: at once when an
-      attitude at or after the position's time is known, or when the previous attitude is at
-      least as close as the next one is expected to be (previous attitude + the attitude period);
-      otherwise it waits for the next attitude, or is emitted with the best one known when the
-      next position arrives first;
+      attitude at or after the position's time is known, or when the previous attitude is near
+      enough and at least as close as the next one is expected to be (previous attitude + the
+      attitude period); otherwise it waits for the next attitude, or is emitted with the best one
+      known when the next position arrives first;
     * a position not newer than the last one paired (a duplicate, or one arriving late out of
       order) gives nothing, so no instant is emitted twice and time never runs backwards.
 
@@ -235,12 +236,15 @@ class StreamPairer:
 
     @staticmethod
     def _period(intervals: list, interval_ms: float) -> float:
-        """The stream's period: the median of its last 9 intervals between messages (intervals
-        outside 2..500 ms are duplicates or outages, not the period; the median ignores gaps)."""
+        """The stream's period: the lower quartile of its last 9 intervals between messages
+        (intervals outside 2..500 ms are duplicates or outages, not the period).  A lost message
+        only lengthens an interval, so a low quantile keeps the period while up to three quarters
+        of them are lost; the median took 40 ms for 20 on a link losing a fifth, and then gave up
+        positions whose attitude was still coming."""
         if 2.0 <= interval_ms <= 500.0:
             intervals.append(interval_ms)
             del intervals[:-9]
-        return float(np.median(intervals)) if intervals else StreamPairer.DEFAULT_PERIOD_MS
+        return float(np.percentile(intervals, 25)) if intervals else StreamPairer.DEFAULT_PERIOD_MS
 
     @property
     def max_gap_ms(self) -> float:
@@ -296,8 +300,8 @@ class StreamPairer:
         before, after = self._neighbours(pos.time_boot_ms)
         if after is not None:
             return True
-        if before is None:
-            return False
+        if before is None or pos.time_boot_ms - before.time_boot_ms > self.max_gap_ms:
+            return False  # nothing near enough yet: wait for the next attitude (or position)
         expected_next = before.time_boot_ms + self.att_period_ms
         return pos.time_boot_ms - before.time_boot_ms <= expected_next - pos.time_boot_ms
 
