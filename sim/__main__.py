@@ -2,7 +2,7 @@
 
     flowpilot-sim [--listen URL ...] [--speed N | --lockstep] [--home LAT,LON,ALT]
                   [--wind N,E,D[,GUST_STD]] [--seed N] [--params FILE] [--param NAME=VALUE ...]
-                  [--autopilot ardupilot|px4] [--fault [LINK:][in:|out:]SPEC ...]
+                  [--autopilot ardupilot|px4] [--fault [LINK:][in:|out:]SPEC ...] [--signing-key FILE]
 
 Links (``--listen``, repeatable; default ``tcpin:0.0.0.0:5760`` and ``udpout:127.0.0.1:14550``,
 like ArduPilot SITL): ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcpin:HOST:PORT``,
@@ -36,6 +36,10 @@ duplication, reordering, blackouts (once or periodic), byte corruption and a ban
 and direction, in simulated time and seeded by ``--seed``: ``--fault 0:loss=20``, ``--fault
 out:bandwidth=5760`` (a 57600-baud radio), ``--fault 0:blackout=3@40``.  The counters of what each
 fault did are logged at exit with the link's own.
+
+Signing (``--signing-key FILE``, :mod:`flowpilot.signing`): every message sent is signed, and
+unsigned, wrongly signed, replayed or stale messages are refused and counted (RADIO_STATUS and
+RADIO pass unsigned); a SETUP_SIGNING on a trusted link changes the key.
 
 Start: before it opens any link the simulator compiles its kernels (numba), flying a throwaway copy
 of the vehicle in memory (:func:`sim.runner.warm_up`); on the first run after an install or an
@@ -138,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="personality: ArduCopter (default) or PX4")
     p.add_argument("--gps-delay", type=float, default=3.0, metavar="S",
                    help="simulated seconds until the GPS fix (default 3)")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key file (64 hex digits, mode 0600; companion signing-key new FILE): sign "
+                        "everything sent, refuse unsigned, wrongly signed and replayed messages (RADIO_STATUS excepted)")
     p.add_argument("--status-interval", type=float, default=1.0, metavar="S", help="status line period (wall s)")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     p.add_argument("-q", "--quiet", action="store_true", help="warnings only")
@@ -182,6 +189,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.lockstep_link is not None and not 0 <= args.lockstep_link < len(urls):
         log.error("--lockstep-link %d: there are %d links (0..%d)", args.lockstep_link, len(urls), len(urls) - 1)
         return 2
+    signing_key = None
+    if args.signing_key:
+        from flowpilot.signing import KeyFileError, load_key_file
+
+        try:
+            signing_key = load_key_file(args.signing_key)
+        except KeyFileError as exc:
+            log.error("--signing-key: %s", exc)
+            return 2
     wind = Wind()
     if args.wind:
         w = args.wind
@@ -192,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
                            param_overrides=tuple(args.param), wind=wind, noise=noise, seed=args.seed,
                            gps_fix_delay_s=args.gps_delay,
                            lockstep_link=args.lockstep_link if args.lockstep else None,
-                           unix_epoch_usec=int(time.time() * 1e6))
+                           unix_epoch_usec=int(time.time() * 1e6), signing_key=signing_key)
         sim = MavlinkVehicle(config)
         pacing = Pacing(speed=args.speed, lockstep=args.lockstep, grace_s=args.lockstep_grace)
     except (ValueError, KeyError, OSError) as exc:

@@ -398,7 +398,7 @@ def warm_up(config: SimConfig) -> int:
     wind and noise) in memory, as a companion and a pilot would: telemetry at 50 Hz, arming,
     take-off, the zero-velocity stream, GUIDED/OFFBOARD, attitude setpoints with and without body
     rates, hold, return and land.  Nothing goes on any real link.  Returns the frames simulated."""
-    endpoint = MavlinkVehicle(replace(config, lockstep_link=None))
+    endpoint = MavlinkVehicle(replace(config, lockstep_link=None, signing_key=None))  # (the client signs nothing)
     link = endpoint.add_link("warm-up", datagram=True)
     px4 = config.personality.name == "px4"
     client = _WarmUpClient(endpoint.sysid, px4)

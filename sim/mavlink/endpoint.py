@@ -26,6 +26,12 @@ Contracts
   counted there (:mod:`sim.mavlink.framing`); here unknown message ids (``unknown_messages``),
   messages addressed to another system (``wrong_target``), mission protocol violations
   (``protocol_errors``), and any exception of a handler (``handler_errors``, logged).
+* **Signing** (``SimConfig.signing_key``, or a SETUP_SIGNING on a trusted link): every frame sent
+  is signed (each link its own link id), every frame received is checked by
+  :mod:`flowpilot.signing`'s rules; what they refuse is not handled but counted by kind
+  (``unsigned_refused``, ``bad_signature``, ``replayed``, ``stale_signature``; the commands and
+  setpoints among them in ``refused_commands``, an untrusted SETUP_SIGNING in
+  ``setup_signing_refused``).  RADIO_STATUS and RADIO pass unsigned (ArduPilot's list).
 * **Events** of the vehicle (status texts, mode and arming changes, a new home) are sent after
   every handled message and every frame: a STATUSTEXT, a HEARTBEAT or a HOME_POSITION on every
   link.  STATUSTEXTs longer than 50 characters go in chunks with an id, as MAVLink 2 allows.
@@ -36,6 +42,8 @@ Sources
        MissionItemProtocol*.cpp (mission/fence transfers).
 [ACG]  ArduCopter/GCS_Mavlink.cpp (setpoint rules, stream groups, base_mode, commands).
 [PX4]  PX4 mavlink_receiver.cpp / commander (custom_mode, DO_SET_MODE, bytewise parameters).
+[SGN]  ArduPilot libraries/GCS_MAVLink/GCS_Signing.cpp (SETUP_SIGNING stores the key for every
+       link, a zero key turns signing off, accept_unsigned_callback); mavlink.io "Message signing".
 """
 
 from __future__ import annotations
@@ -47,6 +55,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.core.frames import GeodeticPoint
+from flowpilot.signing import EPOCH_2015_UNIX_S, SigningState, Verdict, message_id, timestamp_from_unix
 from flowpilot.statemachine import IllegalTransition
 from sim.physics.environment import SensorNoise, Wind
 from sim.mavlink.commands import COMMAND_HANDLERS, COMMANDS, CommandsMixin
@@ -67,6 +76,14 @@ M = mavlink2  # enums and message classes
 
 COMP_ID = M.MAV_COMP_ID_AUTOPILOT1
 DATAGRAM_MAX = 1400  #: bytes per UDP datagram when a frame's output is split
+#: with signing on, what is still taken unsigned: ArduPilot's accept_unsigned_callback list (a
+#: radio's own reports, injected without the key).  ArduPilot also takes anything on channel 0
+#: (USB, assumed secure); no link of the simulator is trusted that way.
+UNSIGNED_ALLOWED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
+#: what a refused message must not do: command, steer, reconfigure (counted as refused_commands)
+CONTROL_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED",
+                              "SET_POSITION_TARGET_GLOBAL_INT", "SET_MODE", "PARAM_SET", "MISSION_COUNT",
+                              "MISSION_CLEAR_ALL", "SETUP_SIGNING"})
 
 
 # --- configuration -------------------------------------------------------------------------------
@@ -83,7 +100,9 @@ class SimConfig:
     wind, noise, seed   environment (see :mod:`sim.physics.environment`)
     gps_fix_delay_s  simulated seconds until the GPS fix
     lockstep_link    index of the link that is the lockstep peer from the start (else detected)
-    unix_epoch_usec  wall-clock time of the start, for SYSTEM_TIME (0: report 0)
+    unix_epoch_usec  wall-clock time of the start, for SYSTEM_TIME (0: report 0) and the signing
+                     timestamps (0: 2015-01-01 plus the simulated time)
+    signing_key      the 32-byte MAVLink 2 signing key (None: signing off until a SETUP_SIGNING)
     """
 
     personality: Personality = ARDUPILOT
@@ -97,6 +116,7 @@ class SimConfig:
     lockstep_link: int | None = None
     unix_epoch_usec: int = 0
     quad: QuadParams = QuadParams()
+    signing_key: bytes | None = None
 
 
 # --- links -------------------------------------------------------------------------------------------
@@ -157,6 +177,9 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         self._tm: Telemetry | None = None  # this frame's snapshot (sim.mavlink.telemetry)
         self._tm_geo: tuple | None = None
         self._statustext_id = 0
+        self.signing: SigningState | None = None  # one for every link, each signing with its own link id
+        if config.signing_key is not None:
+            self.signing = SigningState(config.signing_key, timestamp=self.signing_now())
 
     # --- links ---------------------------------------------------------------------------------
 
@@ -188,7 +211,57 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         message is handled at once (at the current simulated time); replies are queued."""
         link = self.links[index]
         for msg in link.framer.feed(data, datagram=link.datagram):
-            self._handle(link, msg)
+            if self.signing is None or self._signature_ok(link, msg):
+                self._handle(link, msg)
+
+    # --- signing ---------------------------------------------------------------------------------
+
+    def signing_now(self) -> int:
+        """The signing clock: the start's wall-clock time plus the simulated time."""
+        epoch_s = self.config.unix_epoch_usec / 1e6 if self.config.unix_epoch_usec else EPOCH_2015_UNIX_S
+        return timestamp_from_unix(epoch_s + self.vehicle.time_usec / 1e6)
+
+    def _signature_ok(self, link: Link, msg) -> bool:
+        """With signing on, whether a message passes :mod:`flowpilot.signing`'s rules; a refused
+        one is counted by kind, and a refused command, setpoint or SETUP_SIGNING besides."""
+        verdict = self.signing.check(msg.get_msgbuf(), msg.get_msgId() in UNSIGNED_ALLOWED, self.signing_now())
+        if verdict.ok:
+            return True
+        c = link.counters
+        if verdict is Verdict.UNSIGNED:
+            c.unsigned_refused += 1
+        elif verdict is Verdict.BAD_SIGNATURE:
+            c.bad_signature += 1
+        elif verdict is Verdict.REPLAYED:
+            c.replayed += 1
+        else:
+            c.stale_signature += 1
+        mtype = msg.get_type()
+        if mtype == "SETUP_SIGNING":
+            c.setup_signing_refused += 1
+        if mtype in CONTROL_MESSAGES:
+            c.refused_commands += 1
+            if c.refused_commands == 1 or log.isEnabledFor(logging.DEBUG):
+                log.warning("link %s: refused %s from system %d component %d: %s", link.name, mtype,
+                            msg.get_srcSystem(), msg.get_srcComponent(), verdict.value)
+        return False
+
+    def _h_setup_signing(self, link: Link, msg) -> None:
+        """SETUP_SIGNING, reached only on a trusted link (signed with the current key, or any link
+        while signing is off): the new key for every link, as ArduPilot stores it; an all-zero
+        key and timestamp turns signing off."""
+        if not self._for_us(link, msg):
+            return
+        key = bytes(msg.secret_key)
+        link.counters.setup_signing_accepted += 1
+        if not any(key) and msg.initial_timestamp == 0:
+            self.signing = None
+            log.info("link %s: signing off (SETUP_SIGNING with a zero key)", link.name)
+            return
+        timestamp = max(int(msg.initial_timestamp), self.signing_now(),
+                        self.signing.timestamp if self.signing is not None else 0)
+        self.signing = SigningState(key, timestamp=timestamp)
+        log.info("link %s: signing key set by SETUP_SIGNING from system %d", link.name, msg.get_srcSystem())
 
     def _handle(self, link: Link, msg) -> None:
         c = link.counters
@@ -230,7 +303,11 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
 
     def _send(self, link: Link, msg) -> None:
         mav = link.mav
-        link.outbox.append(msg if isinstance(msg, bytes) else msg.pack(mav))
+        data = msg if isinstance(msg, bytes) else msg.pack(mav)
+        if self.signing is not None and data[0] == 0xFD:  # (a MAVLink 1 frame cannot be signed)
+            crc_extra = M.mavlink_map[message_id(data)].crc_extra
+            data = self.signing.sign(data, crc_extra, self.signing_now(), link_id=link.index)
+        link.outbox.append(data)
         mav.seq = (mav.seq + 1) % 256  # pack() does not count, MAVLink.send() would
         link.counters.sent_packets += 1
 
@@ -311,12 +388,14 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         return (f"{tm.mode.name:<12} {'ARMED' if tm.armed else 'disarmed':<8} alt {-d:6.1f} m  "
                 f"N {n:7.1f} E {e:7.1f}  t {tm.time_usec / 1e6:7.1f} s  "
                 f"rx {c['packets']} bad {bad} junk {c['junk_bytes']}B rej {c['rejected_setpoints']} "
-                f"unk-cmd {c['unknown_commands']}")
+                f"unk-cmd {c['unknown_commands']}"
+                + (f" sig-rej {c['unsigned_refused'] + c['bad_signature'] + c['replayed'] + c['stale_signature']}"
+                   if self.signing is not None else ""))
 
     # --- dispatch tables (each concern's, composed) -------------------------------------------------------
 
     _HANDLERS: dict[str, Callable] = {
         **SETPOINT_HANDLERS, **PARAM_HANDLERS, **STREAM_HANDLERS, **COMMAND_HANDLERS, **MISSION_HANDLERS,
-        "TIMESYNC": _h_timesync,
+        "TIMESYNC": _h_timesync, "SETUP_SIGNING": _h_setup_signing,
     }
     _COMMANDS: dict[int, Callable[..., Outcome]] = {**COMMANDS, **STREAM_COMMANDS}

@@ -32,6 +32,15 @@ class LinkCounters:
     bad_params: int = 0
     handler_errors: int = 0
     sent_packets: int = 0
+    # with a signing key (flowpilot.signing): what the rules refused, by kind; the refused
+    # commands and setpoints among them; SETUP_SIGNING taken (a trusted link) and refused
+    unsigned_refused: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    stale_signature: int = 0
+    refused_commands: int = 0
+    setup_signing_accepted: int = 0
+    setup_signing_refused: int = 0
 
     def snapshot(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
@@ -40,12 +49,16 @@ class LinkCounters:
     def bad_packets(self) -> int:
         return self.bad_crc + self.truncated + self.unknown_messages
 
+    @property
+    def signing_refused(self) -> int:
+        return self.unsigned_refused + self.bad_signature + self.replayed + self.stale_signature
+
 
 class MavlinkFramer:
     """Splits a byte stream into MAVLink 1/2 packets and decodes them with pymavlink's
     ``MAVLink.decode`` (CRC and length checked).  A packet that fails is dropped and the search
     for the next start byte resumes one byte after the failed one's start, so a truncated or
-    corrupted packet costs only itself.  Signatures are not checked."""
+    corrupted packet costs only itself.  Signatures are not checked here (the endpoint checks them)."""
 
     def __init__(self, mav: mavlink2.MAVLink, counters: LinkCounters) -> None:
         self._mav = mav
