@@ -395,3 +395,60 @@ def test_an_error_text_during_the_takeoff_ends_it_at_once(tmp_path):
     flight, report = _takeoff_flight(tmp_path, [StatusText(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied, disarm and re-try")])
     assert "Takeoff denied, disarm and re-try" in report["refused"]
     assert report["phase"] == "aborted" and not flight.rows
+
+
+# --- sequence gaps --------------------------------------------------------------------------------
+
+
+def seq_packet(m: mavlink.MAVLink, seq: int, t_ms: int = 0) -> bytes:
+    """A SYSTEM_TIME with header sequence number `seq`."""
+    m.seq = seq % 256
+    return bytes(m.system_time_encode(0, t_ms).pack(m))
+
+
+def test_sequence_gaps_count_lost_packets_across_the_wrap_at_255():
+    s = MavlinkSession()
+    v = peer()
+    s.receive(heartbeat(v))  # seq 0
+    for seq in list(range(1, 250)) + [252, 253, 254, 255, 0, 1, 5, 6]:  # 250, 251 lost; wrap; 2, 3, 4 lost
+        s.receive(seq_packet(v, seq))
+    q = s.link_quality()["1:1"]
+    assert q["lost"] == 5 and q["duplicates"] == 0 and q["late"] == 0
+    assert q["received"] == 1 + 249 + 8
+    stats = s.autopilot_quality()
+    assert stats.quality == pytest.approx(258 / 263)
+    # the recent window (200 packets) holds the same 5 gaps
+    assert stats.recent_quality == pytest.approx(200 / 205)
+
+
+def test_duplicates_and_reordering_are_not_counted_as_huge_gaps():
+    s = MavlinkSession()
+    v = peer()
+    for seq in (10, 11, 11, 13, 12, 14, 14, 15):  # a duplicate, 12 and 13 swapped, a duplicate
+        s.receive(seq_packet(v, seq))
+    q = s.link_quality()["1:1"]
+    assert (q["received"], q["lost"], q["duplicates"], q["late"]) == (6, 0, 2, 1)
+    assert q["loss_pct"] == 0.0
+    # wrap-around while reordered: 255 arrives after 0
+    for seq in range(16, 254):
+        s.receive(seq_packet(v, seq))
+    s.receive(seq_packet(v, 254) + seq_packet(v, 0) + seq_packet(v, 255) + seq_packet(v, 1))
+    q = s.link_quality()["1:1"]
+    assert q["lost"] == 0 and q["late"] == 2
+
+
+def test_sequence_gaps_are_counted_per_system_and_component():
+    s = MavlinkSession()
+    autopilot, gimbal, gcs = peer(1, 1), peer(1, 154), peer(255, 190)
+    s.receive(heartbeat(autopilot))
+    for k in range(1, 101):
+        if k % 10:  # every tenth lost from the autopilot
+            s.receive(seq_packet(autopilot, k))
+        s.receive(seq_packet(gimbal, k))  # none lost from the gimbal (its own counter)
+        if k % 2:
+            s.receive(seq_packet(gcs, k))  # every other one from the ground station
+    q = s.link_quality()
+    assert q["1:1"]["lost"] == 10 - 1 and q["1:1"]["received"] == 91  # (seq 100 never came: not yet a gap)
+    assert q["1:154"]["lost"] == 0 and q["1:154"]["received"] == 100
+    assert q["255:190"]["lost"] == 49 and q["255:190"]["loss_pct"] == pytest.approx(100 * 49 / 99, abs=0.01)
+    assert s.autopilot_quality() is s.sequences.senders[(1, 1)]

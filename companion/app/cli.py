@@ -213,6 +213,35 @@ def _noise_arg(text: str) -> list[float]:
     return values
 
 
+def _signing_key(args) -> tuple[bytes | None, str | None]:
+    """(the key of --signing-key, None) or (None, why it cannot be used)."""
+    if not getattr(args, "signing_key", None):
+        return None, None
+    from flowpilot.signing import KeyFileError, load_key_file
+
+    if args.backend == "mavsdk":
+        from companion.mavlink.backends import MAVSDK_NO_SIGNING
+
+        return None, f"--signing-key with --backend mavsdk: {MAVSDK_NO_SIGNING}"
+    try:
+        return load_key_file(args.signing_key), None
+    except KeyFileError as exc:
+        return None, f"--signing-key: {exc}"
+
+
+def cmd_signing_key(args) -> int:
+    from flowpilot.signing import KeyFileError, new_key_file
+
+    try:
+        new_key_file(args.file)
+    except KeyFileError as exc:
+        print(f"signing-key new: {exc}", file=sys.stderr)
+        return 2
+    print(f"{args.file}: a new signing key (mode 0600); give it to both sides: flowpilot-sim --signing-key "
+          f"{args.file}, companion fly ... --signing-key {args.file}")
+    return 0
+
+
 def cmd_check(args) -> int:
     from companion.mission.layout import describe_layout
 
@@ -226,13 +255,17 @@ def cmd_check(args) -> int:
         print(f"  {line}")
     if not args.connect:
         return 0
+    key, problem = _signing_key(args)
+    if problem:
+        print(problem, file=sys.stderr)
+        return 2
     import asyncio
 
     from companion.app.flight import Flight, FlyOptions
 
     flight = Flight(mission, FlyOptions(connect=args.connect, backend=args.backend, check_only=True,
                                         status_line=False, connect_timeout_s=args.timeout,
-                                        ready_timeout_s=args.ready_timeout))
+                                        ready_timeout_s=args.ready_timeout, signing_key=key))
     report = asyncio.run(flight.run())
     if report.get("refused"):
         print(f"{args.connect}: refused: {report['refused']}", file=sys.stderr)
@@ -254,6 +287,10 @@ def cmd_fly(args) -> int:
     if args.takeoff and not args.arm:
         print("--takeoff needs --arm: the companion takes off only when it also arms (asked explicitly)", file=sys.stderr)
         return 2
+    key, problem = _signing_key(args)
+    if problem:
+        print(problem, file=sys.stderr)
+        return 2
     options = FlyOptions(
         connect=args.connect,
         backend=args.backend,
@@ -265,6 +302,7 @@ def cmd_fly(args) -> int:
         status_line=not args.quiet,
         ready_timeout_s=args.ready_timeout,
         handback_timeout_s=args.handback_timeout,
+        signing_key=key,
     )
     flight = Flight(mission, options)
     report = asyncio.run(flight.run())
@@ -335,6 +373,10 @@ READY_HELP = (f"preflight waits this long (default {READY_TIMEOUT_S:g}) for the 
               "refusal names it")
 
 
+SIGNING_HELP = ("MAVLink 2 signing key file (64 hex digits, mode 0600; create one with: companion signing-key new "
+                "FILE): sign every message sent, refuse unsigned or wrongly signed telemetry (pymavlink backend only)")
+
+
 def _seconds(text: str) -> float:
     try:
         v = float(text)
@@ -394,6 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--backend", choices=("pymavlink", "mavsdk"), default="pymavlink")
     c.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
     c.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
+    c.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
     c.set_defaults(func=cmd_check)
 
     f = sub.add_parser("fly", help="fly a mission over MAVLink")
@@ -413,8 +456,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "select GUIDED/OFFBOARD again, then exit leaving the vehicle in the mode it is in "
                         f"(default {HANDBACK_TIMEOUT_S:g}; 0: exit at once; inf: wait for ever). The companion "
                         "also exits as soon as the vehicle is disarmed (landed) while it waits")
+    f.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
     f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
     f.set_defaults(func=cmd_fly)
+
+    g = sub.add_parser("signing-key", help="MAVLink 2 signing keys")
+    gs = g.add_subparsers(dest="action", required=True)
+    gn = gs.add_parser("new", help="write a new random key into FILE (mode 0600; never overwrites)")
+    gn.add_argument("file", metavar="FILE")
+    gn.set_defaults(func=cmd_signing_key)
 
     d = sub.add_parser("demo", help="start the simulator and fly a mission against it over UDP")
     d.add_argument("mission", nargs="?", default="missions/paper_obstacles.yaml")

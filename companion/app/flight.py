@@ -61,7 +61,7 @@ import os
 import signal
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +82,7 @@ from companion.mavlink.tlog import TlogWriter
 log = logging.getLogger("companion.fly")
 
 LINK_TIMEOUT_S = 3.0
+SIGNING_GRACE_S = 2.0  # connecting: refused packets only, this long, and the key is named as the reason
 MAX_STEP_S = 0.1  # the longest step the law integrates at once (5 periods at 50 Hz; stable for its observer)
 MAX_GAP_S = 1.0  # a longer gap between answered samples restarts the law
 END_TIMEOUT_S = 180.0
@@ -106,6 +107,7 @@ class FlyOptions:
     ready_timeout_s: float = READY_TIMEOUT_S  # preflight waits this long for the vehicle to be ready
     handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
     warm_up: bool = True  # compile the kernels before the link is opened (companion.app.warmup)
+    signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing (flowpilot.signing)
 
 
 def _fmt(v: float, nd: int = 2) -> str:
@@ -116,7 +118,7 @@ class Flight(TakeoffMixin):
     def __init__(self, mission: Mission, options: FlyOptions, backend=None) -> None:
         self.mission = mission
         self.options = options
-        self.backend = backend or make_backend(options.backend)
+        self.backend = backend or make_backend(options.backend, options.signing_key)
         self.phase = Phase.CONNECTING
         self.pre = Preflight()
         self.rows: list = []
@@ -235,7 +237,18 @@ class Flight(TakeoffMixin):
                 self.csv.close()
             if self.options.status_line and sys.stderr.isatty():
                 sys.stderr.write("\n")
+            self._log_link()
         return self.report()
+
+    def _log_link(self) -> None:
+        c = self.backend.counters
+        if getattr(c, "signing_refused", 0) or getattr(c, "spoofed_heartbeats", 0):
+            log.warning("signing refused %d messages: %d unsigned, %d bad signature, %d replayed, %d stale; "
+                        "%d heartbeats claiming to be the autopilot", c.signing_refused, c.unsigned_refused,
+                        c.bad_signature, c.replayed, c.stale_signature, c.spoofed_heartbeats)
+        for sender, q in (getattr(self.backend, "link_quality", lambda: {})() or {}).items():
+            log.info("link from %s: %d received, %d lost (%s %%), %d duplicates, %d late", sender, q["received"],
+                     q["lost"], q["loss_pct"], q["duplicates"], q["late"])
 
     def _on_signal(self, sig) -> None:
         log.warning("%s received", signal.Signals(sig).name)
@@ -287,7 +300,7 @@ class Flight(TakeoffMixin):
         self._samples_window = [t for t in self._samples_window if now - t < 1.0]
         text = f"{self.phase.value:<10} {st.mode or '-':<8} {'armed' if st.armed else 'disarmed'}"
         if self.phase in (Phase.CONNECTING, Phase.PREFLIGHT) and self.missing:
-            return text + " | waiting for: " + ", ".join(self.missing)
+            return text + " | waiting for: " + ", ".join(self.missing) + self._link_text()
         if self.phase in (Phase.STOOD_DOWN, Phase.FAILSAFE) and math.isfinite(self._handback_deadline):
             text += f" | waiting for the pilot to select {CONTROL_MODE.get(self.pre.firmware, '-')}: " \
                     f"{max(0.0, self._handback_deadline - now):.0f} s left"
@@ -298,6 +311,17 @@ class Flight(TakeoffMixin):
             if self.mission.obstacles:
                 text += f" | obstacle {_fmt(row[47])} m"
         text += f" | {len(self._samples_window)} Hz | laps {self.progress.laps:.2f}"
+        return text + self._link_text()
+
+    def _link_text(self) -> str:
+        """The autopilot link's recent loss (sequence gaps) and, with signing, what was refused."""
+        text = ""
+        stats = getattr(self.backend, "autopilot_link", lambda: None)()
+        if stats is not None and stats.recent_quality is not None:
+            text += f" | loss {100.0 * (1.0 - stats.recent_quality):.0f} %"
+        refused = getattr(self.backend.counters, "signing_refused", 0)
+        if refused:
+            text += f" | refused {refused} (signing)"
         return text
 
     # --- the flight ---------------------------------------------------------------------------
@@ -354,18 +378,28 @@ class Flight(TakeoffMixin):
             self._over = True
 
     async def _connect(self) -> None:
-        log.info("connecting to %s (%s backend)", self.options.connect, self.backend.name)
-        deadline = time.monotonic() + self.options.connect_timeout_s
+        log.info("connecting to %s (%s backend%s)", self.options.connect, self.backend.name,
+                 ", signed" if self.options.signing_key is not None else "")
+        started = time.monotonic()
+        deadline = started + self.options.connect_timeout_s
         self.missing = ["heartbeat"]
+        signing_problem = getattr(self.backend, "signing_problem", lambda: None)
         while True:
-            event = await self._next(max(0.0, deadline - time.monotonic()))
+            # in slices of a second: packets the signing rules refuse make no event to wake this up
+            event = await self._next(max(0.0, min(1.0, deadline - time.monotonic())))
             if event == "interrupt":
                 self._move(Ev.INTERRUPT)
                 raise PreflightError("interrupted while connecting")  # phase is ABORTED already
+            problem = signing_problem()
+            if problem is not None and time.monotonic() - started >= SIGNING_GRACE_S:
+                raise PreflightError(f"{self.options.connect}: {problem}")
+            if event == "timeout" and time.monotonic() < deadline:
+                continue
             if event in (None, "timeout"):
                 raise PreflightError(
                     f"no autopilot heartbeat on {self.options.connect} within {self.options.connect_timeout_s:g} s: "
                     "is the vehicle on, and is the connection string right (udpin: to listen, udpout:/tcp: to reach it)?"
+                    + (f" ({problem})" if problem else "")
                 )
             if isinstance(event, Heartbeat):
                 self.pre.firmware = event.firmware
@@ -803,6 +837,8 @@ class Flight(TakeoffMixin):
             "failsafes": list(self.failsafes),
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
+            "link_quality": getattr(self.backend, "link_quality", lambda: None)(),
+            "signed": self.options.signing_key is not None,
             "latency_ms": self.latency_ms(),
             "sample_age_ms": self.sample_age_ms(),
             "samples_skipped": getattr(self.backend.counters, "samples_skipped", 0),

@@ -24,6 +24,8 @@ The face (what :mod:`companion.app.flight` uses):
 ``heartbeat()``                     the companion's own heartbeat
 ``status``                          a VehicleStatus the *app* updates as it consumes events (so
                                     it never runs ahead of the events not yet handled)
+``link_quality()``                  every sender's packets and sequence gaps (pymavlink backend)
+``signing_problem()``               why nothing is taken when signing is the reason (pymavlink backend)
 ``counters`` (a LinkCounters; a backend may add fields), ``on_packet`` (callback(bytes) for the
 tlog), ``await close()``
 """
@@ -38,6 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.mavlink.link import Transport, open_transport
 from companion.mavlink.session import CommandAck, LinkCounters, MavlinkSession, ParamValue, Sample, VehicleStatus
+from flowpilot.signing import SigningState
 
 log = logging.getLogger(__name__)
 
@@ -115,8 +118,8 @@ class EventQueue:
 class PymavlinkBackend:
     name = "pymavlink"
 
-    def __init__(self, command_timeout_s: float = 1.0, retries: int = 3) -> None:
-        self.session = MavlinkSession()
+    def __init__(self, command_timeout_s: float = 1.0, retries: int = 3, signing_key: bytes | None = None) -> None:
+        self.session = MavlinkSession(signing=SigningState(signing_key) if signing_key is not None else None)
         self.status = VehicleStatus()
         self.transport: Transport | None = None
         self.command_timeout_s = command_timeout_s
@@ -132,6 +135,26 @@ class PymavlinkBackend:
     @property
     def counters(self):
         return self.session.counters
+
+    def link_quality(self) -> dict[str, dict]:
+        """Every sender's packets and sequence gaps, "SYSTEM:COMPONENT" -> figures."""
+        return self.session.link_quality()
+
+    def autopilot_link(self):
+        """The autopilot component's SequenceStats (None before it is known)."""
+        return self.session.autopilot_quality()
+
+    def signing_problem(self) -> str | None:
+        """Why nothing the autopilot sends is taken, when signing is the reason (else None)."""
+        c = self.session.counters
+        if self.session.signing is None or c.received or not c.signing_refused:
+            return None
+        if c.bad_signature or c.stale_signature or c.replayed:
+            return (f"the autopilot's messages are signed with another key ({c.bad_signature} with a bad signature, "
+                    f"{c.stale_signature + c.replayed} with an old timestamp, none accepted): --signing-key does not "
+                    "hold the vehicle's key")
+        return (f"the autopilot does not sign its messages ({c.unsigned_refused} unsigned refused, none accepted): "
+                "is signing set up on the vehicle (flowpilot-sim --signing-key FILE, MAVProxy signing setup)?")
 
     def messages_seen(self) -> dict[str, int]:
         """How many messages of each type the autopilot has sent so far (preflight names what is missing)."""
@@ -277,10 +300,18 @@ class PymavlinkBackend:
             self.transport.close()
 
 
-def make_backend(name: str):
+MAVSDK_NO_SIGNING = ("MAVSDK-Python (v4) has no MAVLink 2 signing: it can neither sign what it sends nor refuse "
+                     "unsigned messages; fly a signed link with --backend pymavlink")
+
+
+def make_backend(name: str, signing_key: bytes | None = None):
+    """The backend `name`; with a signing key it signs and checks every message (pymavlink
+    only: ValueError for mavsdk, :data:`MAVSDK_NO_SIGNING`)."""
     if name == "pymavlink":
-        return PymavlinkBackend()
+        return PymavlinkBackend(signing_key=signing_key)
     if name == "mavsdk":
+        if signing_key is not None:
+            raise ValueError(MAVSDK_NO_SIGNING)
         from companion.mavlink.mavsdk_backend import MavsdkBackend
 
         return MavsdkBackend()

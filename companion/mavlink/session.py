@@ -34,9 +34,11 @@ Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm`
 
 from __future__ import annotations
 
+import collections
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 from pymavlink import mavutil
@@ -44,7 +46,11 @@ from pymavlink import mavutil
 # CURRENT_MODE, which PX4 1.15 sends
 from pymavlink.dialects.v20 import all as mavlink
 
+from flowpilot.signing import SigningState, Verdict, timestamp_from_unix
+
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+# what the signing specification lets through unsigned: a radio's own reports, injected without the key
+UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS, mavlink.MAVLINK_MSG_ID_RADIO})
 _NOT_AUTOPILOTS = {
     mavlink.MAV_TYPE_GCS,
     mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -152,7 +158,10 @@ Event = Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition
 @dataclass
 class LinkCounters:
     """What the session has seen: messages accepted from the autopilot, bad packets dropped,
-    messages ignored (other systems or components), messages sent."""
+    messages ignored (other systems or components), messages sent; with a signing key, the
+    messages refused by the signing rules (:mod:`flowpilot.signing`), each kind on its own, and
+    among them the heartbeats that claimed to be the autopilot (or, before it is known, any
+    autopilot)."""
 
     received: int = 0
     bad_packets: int = 0
@@ -160,6 +169,98 @@ class LinkCounters:
     sent: int = 0
     samples: int = 0
     samples_skipped: int = 0  # samples superseded by a newer one before the app took them
+    unsigned_refused: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    stale_signature: int = 0
+    spoofed_heartbeats: int = 0
+
+    @property
+    def signing_refused(self) -> int:
+        return self.unsigned_refused + self.bad_signature + self.replayed + self.stale_signature
+
+
+# --- sequence gaps ----------------------------------------------------------------------------------
+
+
+@dataclass
+class SequenceStats:
+    """One sender's packets, from the MAVLink header's sequence number (one counter per sender,
+    modulo 256): ``received`` packets, ``lost`` (the gaps), ``duplicates`` (the same number again)
+    and ``late`` (a number a little behind the newest: it arrived out of order, and fills a gap
+    counted before).  ``window`` holds, for the last ``WINDOW`` packets, the gap before each."""
+
+    WINDOW = 200  # packets (at 100 packets/s: the last 2 s)
+    LATE = 32  # a number at most this far behind the newest is late, not a jump ahead
+
+    received: int = 0
+    lost: int = 0
+    duplicates: int = 0
+    late: int = 0
+    last_seq: int | None = None
+    window: collections.deque = field(default_factory=lambda: collections.deque(maxlen=SequenceStats.WINDOW))
+
+    def push(self, seq: int) -> None:
+        if self.last_seq is None:
+            self.received, self.last_seq = 1, seq
+            self.window.append(0)
+            return
+        ahead = (seq - self.last_seq) % 256
+        if ahead == 0:
+            self.duplicates += 1
+            return
+        self.received += 1
+        if ahead > 256 - self.LATE:
+            self.late += 1
+            if self.lost > 0:  # it was counted lost when the ones after it came
+                self.lost -= 1
+                for i in range(len(self.window) - 1, -1, -1):
+                    if self.window[i] > 0:
+                        self.window[i] -= 1
+                        break
+            self.window.append(0)
+            return
+        self.lost += ahead - 1
+        self.window.append(ahead - 1)
+        self.last_seq = seq
+
+    @staticmethod
+    def _quality(received: int, lost: int) -> float | None:
+        return received / (received + lost) if received + lost else None
+
+    @property
+    def quality(self) -> float | None:
+        """received / (received + lost) since the first packet."""
+        return self._quality(self.received, self.lost)
+
+    @property
+    def recent_quality(self) -> float | None:
+        """received / (received + lost) over the last WINDOW packets."""
+        return self._quality(len(self.window), sum(self.window))
+
+    def summary(self) -> dict:
+        q, r = self.quality, self.recent_quality
+        return {"received": self.received, "lost": self.lost, "duplicates": self.duplicates, "late": self.late,
+                "loss_pct": None if q is None else round(100.0 * (1.0 - q), 2),
+                "recent_loss_pct": None if r is None else round(100.0 * (1.0 - r), 2)}
+
+
+class SequenceCounter:
+    """:class:`SequenceStats` per sender, (system id, component id) (pure: feed it headers)."""
+
+    def __init__(self) -> None:
+        self.senders: dict[tuple[int, int], SequenceStats] = {}
+
+    def push(self, system: int, component: int, seq: int) -> SequenceStats:
+        stats = self.senders.get((system, component))
+        if stats is None:
+            stats = self.senders[(system, component)] = SequenceStats()
+        stats.push(seq)
+        return stats
+
+    def summary(self) -> dict[str, dict]:
+        """{"SYSTEM:COMPONENT": SequenceStats.summary()}, the senders in order of id."""
+        return {f"{s}:{c}": self.senders[(s, c)].summary() for s, c in sorted(self.senders)}
 
 
 def firmware_of(autopilot: int) -> str:
@@ -330,8 +431,12 @@ class MavlinkSession:
     learned from its heartbeat, as a companion on the same vehicle is); its component is
     MAV_COMP_ID_ONBOARD_COMPUTER (191)."""
 
-    def __init__(self, system_id: int | None = None, component_id: int = COMPANION_COMPONENT) -> None:
+    def __init__(self, system_id: int | None = None, component_id: int = COMPANION_COMPONENT,
+                 signing: SigningState | None = None, clock_unix_s: Callable[[], float] = time.time) -> None:
         self._mav = mavlink.MAVLink(None, srcSystem=system_id or 255, srcComponent=component_id)
+        self.signing = signing  # with a key: sign what is sent, refuse what the rules refuse
+        self._clock_unix_s = clock_unix_s  # the signing timestamps' clock (only with a key)
+        self.sequences = SequenceCounter()  # every sender's sequence gaps
         self._mav.robust_parsing = True
         self._own_system_fixed = system_id is not None
         self.target_system: int | None = None
@@ -361,13 +466,52 @@ class MavlinkSession:
             if msg.get_type() == "BAD_DATA":
                 self.counters.bad_packets += 1
                 continue
-            self.raw_in.append(bytes(msg.get_msgbuf()))
+            raw = bytes(msg.get_msgbuf())
+            if self.signing is not None and not self._signature_ok(msg, raw):
+                continue
+            self.sequences.push(msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq())
+            self.raw_in.append(raw)
             event = self._accept(msg)
             if isinstance(event, list):
                 events.extend(event)
             elif event is not None:
                 events.append(event)
         return events
+
+    def signing_now(self) -> int:
+        return timestamp_from_unix(self._clock_unix_s())
+
+    def _signature_ok(self, msg, raw: bytes) -> bool:
+        """The signing rules' verdict on one message; a refusal is counted by kind (and as a
+        spoofed heartbeat when it is a HEARTBEAT claiming to be the autopilot)."""
+        verdict = self.signing.check(raw, msg.get_msgId() in UNSIGNED_ALLOWED, self.signing_now())
+        if verdict.ok:
+            return True
+        c = self.counters
+        if verdict is Verdict.UNSIGNED:
+            c.unsigned_refused += 1
+        elif verdict is Verdict.BAD_SIGNATURE:
+            c.bad_signature += 1
+        elif verdict is Verdict.REPLAYED:
+            c.replayed += 1
+        else:
+            c.stale_signature += 1
+        if msg.get_type() == "HEARTBEAT":
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if (src == (self.target_system, self.target_component) if self.target_system is not None
+                    else msg.type not in _NOT_AUTOPILOTS):
+                c.spoofed_heartbeats += 1
+        return False
+
+    def link_quality(self) -> dict[str, dict]:
+        """Every sender's packets and sequence gaps (:meth:`SequenceCounter.summary`)."""
+        return self.sequences.summary()
+
+    def autopilot_quality(self) -> SequenceStats | None:
+        """The autopilot component's sequence statistics (None before it is known)."""
+        if self.target_system is None:
+            return None
+        return self.sequences.senders.get((self.target_system, self.target_component))
 
     def take_raw(self) -> list[bytes]:
         raw, self.raw_in = self.raw_in, []
@@ -456,6 +600,8 @@ class MavlinkSession:
 
     def _pack(self, msg) -> bytes:
         data = msg.pack(self._mav)
+        if self.signing is not None:
+            data = self.signing.sign(data, msg.crc_extra, self.signing_now())
         self._mav.seq = (self._mav.seq + 1) % 256
         self.counters.sent += 1
         return bytes(data)
