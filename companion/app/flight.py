@@ -402,6 +402,9 @@ class Flight(TakeoffMixin):
                     + (f" ({problem})" if problem else "")
                 )
             if isinstance(event, Heartbeat):
+                problem = signing_problem()
+                if problem is not None:
+                    raise PreflightError(f"{self.options.connect}: {problem}")
                 self.pre.firmware = event.firmware
                 log.info("autopilot found: %s, mode %s, %s", event.firmware, event.mode,
                          "armed" if event.armed else "disarmed")

@@ -147,7 +147,12 @@ class PymavlinkBackend:
     def signing_problem(self) -> str | None:
         """Why nothing the autopilot sends is taken, when signing is the reason (else None)."""
         c = self.session.counters
-        if self.session.signing is None or c.received or not c.signing_refused:
+        if self.session.signing is None:
+            if c.signed_unchecked and c.received:
+                return (f"the autopilot signs its messages ({c.signed_unchecked} signed so far) and will refuse the "
+                        "companion's unsigned commands: give --signing-key FILE with the vehicle's key")
+            return None
+        if c.received or not c.signing_refused:
             return None
         if c.bad_signature or c.stale_signature or c.replayed:
             return (f"the autopilot's messages are signed with another key ({c.bad_signature} with a bad signature, "
@@ -166,6 +171,8 @@ class PymavlinkBackend:
 
     async def open(self, url: str) -> None:
         self.transport = await open_transport(url)
+        # signed: a datagram whose messages are all refused does not become where replies go
+        self.transport.confirm_peers = self.session.signing is not None
         self._reader = asyncio.create_task(self._read(), name="mavlink-reader")
 
     async def _read(self) -> None:
@@ -175,7 +182,10 @@ class PymavlinkBackend:
             if not data:
                 self._events.put_nowait(None)
                 return
+            taken = self.session.counters.received
             events = self.session.receive(data, self.transport.last_received_s)
+            if self.session.counters.received != taken:  # the autopilot's: replies go there
+                self.transport.confirm_sender()
             if self.on_packet is not None:
                 for raw in self.session.take_raw():
                     self.on_packet(raw)

@@ -37,27 +37,34 @@ class Transport:
     """The common face of every transport."""
 
     def __init__(self) -> None:
-        self._queue: asyncio.Queue[tuple[bytes, float]] = asyncio.Queue()
+        self._queue: asyncio.Queue[tuple[bytes, float, object]] = asyncio.Queue()
         self.bytes_in = 0
         self.bytes_out = 0
         self.closed = False
         self.last_received_s = 0.0  # when the chunk recv() returned last arrived (time.perf_counter())
+        self.last_sender = None  # who sent it (UDP: the address)
+        # UDP udpin: replies go to the last sender, or (True) only to one the caller confirmed
+        # (confirm_sender: a signed link must not follow a datagram whose messages it refused)
+        self.confirm_peers = False
 
-    def _received(self, data: bytes, received_s: float | None = None) -> None:
+    def _received(self, data: bytes, received_s: float | None = None, sender=None) -> None:
         self.bytes_in += len(data)
-        self._queue.put_nowait((data, time.perf_counter() if received_s is None else received_s))
+        self._queue.put_nowait((data, time.perf_counter() if received_s is None else received_s, sender))
 
     def _lost(self) -> None:
         self.closed = True
-        self._queue.put_nowait((b"", time.perf_counter()))
+        self._queue.put_nowait((b"", time.perf_counter(), None))
 
     async def recv(self) -> bytes:
         """The next chunk received; b"" when the transport is closed.  ``last_received_s`` is then
-        when it arrived."""
+        when it arrived, ``last_sender`` who sent it."""
         if self.closed and self._queue.empty():
             return b""
-        data, self.last_received_s = await self._queue.get()
+        data, self.last_received_s, self.last_sender = await self._queue.get()
         return data
+
+    def confirm_sender(self) -> None:
+        """The chunk recv() returned last was the peer's: replies go to its sender (UDP)."""
 
     def send(self, data: bytes) -> bool:
         """Send now; False when there is nowhere to send yet (no peer) or the link is closed."""
@@ -110,8 +117,15 @@ class UdpTransport(Transport):
                 if level == socket.SOL_SOCKET and kind == socket.SO_TIMESTAMPNS and len(raw) >= 16:
                     sec, nsec = struct.unpack("qq", raw[:16])
                     received_s = min(sec + nsec * 1e-9 + offset, time.perf_counter())
-            self.peer = addr
-            self._received(data, received_s)
+            if not self.confirm_peers:
+                self.peer = addr
+            self._received(data, received_s, addr)
+
+    def confirm_sender(self) -> None:
+        if self.last_sender is not None and not self._fixed_peer:
+            self.peer = self.last_sender
+
+    _fixed_peer = False  # udpout: the peer is the URL's, whoever sends
 
     def send(self, data: bytes) -> bool:
         if self.closed or self.peer is None:
@@ -226,6 +240,7 @@ async def open_transport(endpoint: Endpoint | str) -> Transport:
             t = UdpTransport(sock)
             if ep.kind == "udpout":
                 t.peer = (ep.host, ep.port)
+                t._fixed_peer = True
             return t
         if ep.kind == "tcp":
             s = StreamTransport()

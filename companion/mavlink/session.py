@@ -174,6 +174,7 @@ class LinkCounters:
     replayed: int = 0
     stale_signature: int = 0
     spoofed_heartbeats: int = 0
+    signed_unchecked: int = 0  # signed messages taken without a key (the autopilot signs, the companion does not)
 
     @property
     def signing_refused(self) -> int:
@@ -469,6 +470,8 @@ class MavlinkSession:
             raw = bytes(msg.get_msgbuf())
             if self.signing is not None and not self._signature_ok(msg, raw):
                 continue
+            if self.signing is None and raw[0] == 0xFD and raw[2] & 0x01:
+                self.counters.signed_unchecked += 1
             self.sequences.push(msg.get_srcSystem(), msg.get_srcComponent(), msg.get_seq())
             self.raw_in.append(raw)
             event = self._accept(msg)
