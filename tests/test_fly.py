@@ -227,13 +227,18 @@ def test_a_link_blackout_trips_the_failsafe_half_a_second_in_and_nothing_follows
 
 def test_a_lossy_link_still_flies_the_mission(tmp_path):
     """20 % of the packets lost each way on the companion's link: the mission completes, no
-    failsafe, and while following the companion answers the samples that reach it (a position
+    failsafe, the report's sequence gaps of the autopilot's packets say 20 % lost, and while following the companion answers the samples that reach it (a position
     whose attitude was lost makes none)."""
     mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 25\n  action: hold")
     with following(tmp_path, mission, SPEED, "--fault", "0:loss=20") as (sim, proc, ground, out):
         assert proc.wait(90) == 0, out.read_text()[-3000:]
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "completed" and report["failsafes"] == [], report
+    # the sequence gaps of the autopilot's packets measure the loss the link was given
+    quality = report["link_quality"]["1:1"]
+    assert quality["loss_pct"] == pytest.approx(20.0, abs=3.0), quality
+    assert quality["received"] > 2000 and quality["duplicates"] == 0
+    print("lossy link:", quality)
     packets = read_tlog(only_tlog(tmp_path))
     sent = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET"]
     received = [t for t, d, m in packets if d == "in" and m.get_type() == "LOCAL_POSITION_NED" and sent[0] <= t <= sent[-1]]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import stat
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
@@ -306,3 +307,49 @@ def test_setup_signing_from_a_trusted_link_sets_the_key_and_an_untrusted_one_is_
     forger.mav.signing.timestamp = sim.signing.timestamp + 1
     forger.send(forger.mav.setup_signing_encode(1, 1, [0] * 32, 0))
     assert sim.signing is None
+
+
+# --- the command line ------------------------------------------------------------------------------------
+
+
+def test_companion_signing_key_new_writes_a_private_key_and_refuses_to_overwrite(tmp_path, capsys):
+    from companion.app.cli import main
+
+    path = tmp_path / "fleet.key"
+    assert main(["signing-key", "new", str(path)]) == 0
+    key = load_key_file(path)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert main(["signing-key", "new", str(path)]) == 2
+    assert "never overwritten" in capsys.readouterr().err
+    assert load_key_file(path) == key
+
+
+def test_fly_refuses_a_key_with_the_mavsdk_backend_or_a_readable_key_file(tmp_path, capsys):
+    from companion.app.cli import main
+
+    path = tmp_path / "fleet.key"
+    new_key_file(path)
+    mission = str(Path(__file__).resolve().parent.parent / "missions" / "paper_circle.yaml")
+    for command in ("fly", "check"):
+        assert main([command, mission, "--connect", "udpin:127.0.0.1:14599", "--backend", "mavsdk",
+                     "--signing-key", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert "MAVSDK-Python" in err and "no MAVLink 2 signing" in err and "--backend pymavlink" in err
+    os.chmod(path, 0o644)
+    assert main(["fly", mission, "--connect", "udpin:127.0.0.1:14599", "--signing-key", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and "0644" in err
+    from companion.mavlink.backends import make_backend
+
+    with pytest.raises(ValueError, match="no MAVLink 2 signing"):
+        make_backend("mavsdk", KEY)
+
+
+def test_flowpilot_sim_refuses_a_bad_key_file(tmp_path, caplog):
+    from sim.__main__ import main
+
+    path = tmp_path / "k"
+    path.write_text("not a key\n")
+    os.chmod(path, 0o600)
+    assert main(["--listen", "udpout:127.0.0.1:14598", "--signing-key", str(path)]) == 2
+    assert "64 hex digits" in caplog.text and str(path) in caplog.text
