@@ -174,3 +174,63 @@ def test_attackers_on_both_links_are_ignored_and_counted_while_a_signed_flight_c
     print("attack:", sent, "| companion refused", {k: link[k] for k in ("unsigned_refused", "bad_signature",
           "spoofed_heartbeats")}, "| vehicle link 1 refused", {k: attacked[k] for k in (
           "unsigned_refused", "bad_signature", "replayed", "refused_commands")})
+
+
+MAVPROXY = Path(__import__("sys").executable).parent / "mavproxy.py"
+
+
+def mavproxy(tmp: Path, master: str, commands: str, name: str):
+    """MAVProxy (non-interactive) on `master`, running `commands` at start."""
+    import subprocess
+
+    log = tmp / f"{name}.out"
+    proc = subprocess.Popen([str(MAVPROXY), "--master", master, "--non-interactive",
+                             "--cmd", commands], cwd=tmp, stdout=open(log, "w"), stderr=subprocess.STDOUT)
+    return proc, log
+
+
+@pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is not installed in this environment")
+def test_mavproxy_signs_with_the_simulators_key_and_sets_one_up_with_setup_signing(tmp_path):
+    """MAVProxy's ``signing key PASSPHRASE`` uses SHA-256(passphrase) as the key: the key file holds
+    its hex, and MAVProxy downloads the parameters over the signed link; without the key its
+    requests are refused.  ``signing setup PASSPHRASE`` on a simulator without a key sends
+    SETUP_SIGNING (an unsigned link is trusted while no key is set) and both sides sign from then on.
+    (MAVProxy runs --cmd before it has heard the vehicle, so for ``setup`` it sends to the
+    simulator's udpin link: a udpin MAVProxy has nowhere to send yet and drops SETUP_SIGNING.)"""
+    import hashlib
+
+    key = tmp_path / "mavproxy.key"
+    fd = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    os.write(fd, (hashlib.sha256(b"flowpilot-test").hexdigest() + "\n").encode())
+    os.close(fd)
+    results = {}
+    for name, sim_key, commands in (("keyed", True, "signing key flowpilot-test"),
+                                    ("unkeyed", True, "status"),
+                                    ("setup", False, "signing setup flowpilot-test")):
+        port = free_port()
+        sim_log = tmp_path / f"sim-{name}.out"
+        work = tmp_path / name
+        work.mkdir()
+        sim_url, master = ((f"udpin:127.0.0.1:{port}", f"udpout:127.0.0.1:{port}") if name == "setup"
+                           else (f"udpout:127.0.0.1:{port}", f"udpin:127.0.0.1:{port}"))
+        with simulator("--listen", sim_url, *(("--signing-key", str(key)) if sim_key else ()), log_path=sim_log):
+            assert wait_for(lambda: "link 0:" in sim_log.read_text(), 60), sim_log.read_text()
+            proc, log = mavproxy(work, master, commands, name)
+            try:
+                got = wait_for(lambda: re.search(r"Received (\d+) parameters", log.read_text()), 20 if name != "unkeyed" else 12)
+            finally:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except Exception:
+                    proc.kill()
+        results[name] = (got, sim_link_counters(sim_log)[0], log.read_text())
+    got, c, out = results["keyed"]
+    assert got and int(got.group(1)) > 100, out[-2000:]
+    assert c["unsigned_refused"] == c["bad_signature"] == c["replayed"] == 0 and c["packets"] > 0, c
+    got, c, out = results["unkeyed"]
+    assert got is None and c["unsigned_refused"] > 0 and c["packets"] == 0, c
+    got, c, out = results["setup"]
+    assert got and c["setup_signing_accepted"] == 1 and c["unsigned_refused"] == 0, (c, out[-2000:])
+    print("MAVProxy:", {k: (bool(v[0]), {x: v[1][x] for x in ("packets", "unsigned_refused", "bad_signature",
+                                                              "setup_signing_accepted")}) for k, v in results.items()})
