@@ -65,6 +65,7 @@ def test_a_signed_flight_completes_with_nothing_refused_and_every_packet_signed(
                               "--signing-key", str(key), "--handback-timeout", "0")
     assert rc == 0 and report["status"] == "completed", out[-3000:]
     assert report["signed"] is True and report["failsafes"] == []
+    assert report["t_velocity_converged_s"] is not None and report["collided"] is False
     link = report["link"]
     assert link["unsigned_refused"] == link["bad_signature"] == link["replayed"] == link["stale_signature"] == 0
     assert link["received"] > 1000
