@@ -8,6 +8,16 @@ ground station, a camera) are ignored and counted.  The autopilot is the first s
 HEARTBEAT names a real autopilot (not a GCS, not an onboard computer); from then on only its
 autopilot component is listened to.
 
+Sequence gaps and signing
+-------------------------
+Every sender's packets are counted with the gaps in their header sequence numbers
+(:class:`SequenceCounter`: loss overall and over the last 200 packets).  With a
+:class:`~flowpilot.signing.SigningState` the session signs every message it encodes and refuses
+what the signing rules refuse (unsigned, wrongly signed, replayed, stale: each counted in
+:class:`LinkCounters`, heartbeats claiming to be the autopilot once more as spoofed); a refused
+packet makes no event and counts in no sequence.  The signing timestamps come from
+``clock_unix_s`` (``time.time`` unless given).
+
 Telemetry samples
 -----------------
 The control loop runs once per :class:`Sample`: the autopilot's LOCAL_POSITION_NED (position and
