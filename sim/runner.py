@@ -116,8 +116,10 @@ class SimRunner:
 
     # --- transports --------------------------------------------------------------------------
 
-    def _on_data_for(self, index: int) -> Callable[[bytes], None]:
-        def on_data(data: bytes) -> None:
+    def _on_data_for(self, index: int) -> Callable[[bytes], bool]:
+        def on_data(data: bytes) -> bool:
+            """Hand the vehicle what arrived; False when signing refused all of it (so a udpin
+            link does not turn to its sender)."""
             sim = self.sim
             link = sim.links[index]
             before = link.messages_received
@@ -129,10 +131,11 @@ class SimRunner:
                 for packet in incoming.pop_due(sim.vehicle.time_s):
                     sim.receive(index, packet)
             self._flush()
+            taken = sim.signing is None or link.messages_received != before or incoming is not None
             # the lockstep peer answered when it sent something, whether or not the link lost it
             answered = link.messages_received != before or (incoming is not None and index == sim.lockstep_peer)
             if index != sim.lockstep_peer or not answered:
-                return
+                return taken
             if self._lock is Lock.LOCKSTEP and self._awaiting:
                 # the peer answered the frame: the next one, right here (no task switch per frame)
                 self._awaiting = False
@@ -141,6 +144,7 @@ class SimRunner:
                 w = self._peer_waiter
                 if w is not None and not w.done():
                     w.set_result(True)
+            return taken
         return on_data
 
     def _on_reset_for(self, index: int) -> Callable[[], None]:

@@ -235,3 +235,42 @@ def test_mavproxy_signs_with_the_simulators_key_and_sets_one_up_with_setup_signi
     assert got and c["setup_signing_accepted"] == 1 and c["unsigned_refused"] == 0, (c, out[-2000:])
     print("MAVProxy:", {k: (bool(v[0]), {x: v[1][x] for x in ("packets", "unsigned_refused", "bad_signature",
                                                               "setup_signing_accepted")}) for k, v in results.items()})
+
+
+def test_a_refused_datagram_does_not_take_over_the_simulators_udpin_link(tmp_path):
+    """A udpin link answers its last sender; with signing on, not a sender whose datagrams were
+    all refused: the keyed peer keeps its telemetry, the attacker gets none once it stops."""
+    key_path = tmp_path / "fleet.key"
+    key = new_key_file(key_path)
+    port = free_port()
+    sim_log = tmp_path / "sim.out"
+    owner, attacker = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (owner, attacker):
+        s.bind(("127.0.0.1", 0))
+        s.settimeout(0.05)
+
+    def drain(sock: socket.socket, seconds: float) -> int:
+        n, end = 0, time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                sock.recvfrom(65536)
+                n += 1
+            except socket.timeout:
+                pass
+        return n
+
+    keyed, plain, forged = attacker_mav(255, 190, key=key), attacker_mav(255, 190), attacker_mav(255, 190, key=os.urandom(32))
+    hb = lambda m: packed(m, m.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE))
+    with simulator("--listen", f"udpin:127.0.0.1:{port}", "--signing-key", str(key_path), log_path=sim_log):
+        assert wait_for(lambda: "link 0:" in sim_log.read_text(), 60), sim_log.read_text()
+        owner.sendto(hb(keyed), ("127.0.0.1", port))
+        assert drain(owner, 1.5) >= 1  # the link answers the keyed peer
+        for _ in range(5):
+            attacker.sendto(hb(plain), ("127.0.0.1", port))
+            attacker.sendto(hb(forged), ("127.0.0.1", port))
+            time.sleep(0.05)
+        drain(attacker, 0.2)  # (what was flushed while its datagrams were being handled)
+        after_owner, after_attacker = drain(owner, 2.5), drain(attacker, 0.1)
+    counters = sim_link_counters(sim_log)[0]
+    assert counters["unsigned_refused"] == 5 and counters["bad_signature"] == 5, counters
+    assert after_owner >= 2 and after_attacker == 0, (after_owner, after_attacker)

@@ -4,7 +4,9 @@ Connection URLs, as MAVProxy and pymavlink users write them:
 
 ``udpout:HOST:PORT``  send to a ground station listening there (SITL's 14550); its replies come
                       back to our source port
-``udpin:HOST:PORT``   listen there; answer whoever sent the last datagram (also ``udp:``)
+``udpin:HOST:PORT``   listen there; answer whoever sent the last datagram (also ``udp:``), except
+                      one ``on_data`` refused (returned False: with signing on, a datagram
+                      whose messages were all refused does not take the link over)
 ``tcpin:HOST:PORT``   a TCP server (SITL's 5760); one client at a time, a new client replaces the
                       old one (the link's state is reset)
 ``tcp:HOST:PORT``     connect to a TCP server (retrying every second)
@@ -31,7 +33,7 @@ from flowpilot.endpoints import parse_url as _parse_url
 
 log = logging.getLogger(__name__)
 
-OnData = Callable[[bytes], None]
+OnData = Callable[[bytes], "bool | None"]  # False: nothing in it was taken
 OnReset = Callable[[], None]
 
 
@@ -103,12 +105,15 @@ class UdpTransport(Transport):
         self._local = f"{sockname[0]}:{sockname[1]}"
 
     def _received(self, data: bytes, addr) -> None:
-        if self.url.kind == "udpin":
-            if self._remote != addr:
-                if self._remote is not None:
-                    log.info("%s: peer is now %s:%s", self.url.text, *addr)
-                self._remote = addr
-        self._on_data(data)
+        if self.url.kind != "udpin" or self._remote == addr:
+            self._on_data(data)
+            return
+        previous, self._remote = self._remote, addr  # (replies made while handling it go to it)
+        if self._on_data(data) is False and previous is not None:
+            self._remote = previous  # refused: the link stays with its peer
+            log.debug("%s: refused datagram from %s:%s", self.url.text, *addr)
+        elif previous is not None:
+            log.info("%s: peer is now %s:%s", self.url.text, *addr)
 
     def send(self, chunks: list[bytes]) -> None:
         if self._t is None or self._remote is None:
