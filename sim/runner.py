@@ -120,8 +120,10 @@ class SimRunner:
 
     # --- transports --------------------------------------------------------------------------
 
-    def _on_data_for(self, index: int) -> Callable[[bytes], None]:
-        def on_data(data: bytes) -> None:
+    def _on_data_for(self, index: int) -> Callable[[bytes], bool]:
+        def on_data(data: bytes) -> bool:
+            """Hand the vehicle what arrived; False when signing refused all of it (so a udpin
+            link does not turn to its sender)."""
             sim = self.sim
             link = sim.links[index]
             before = link.messages_received
@@ -133,11 +135,12 @@ class SimRunner:
                 for packet in incoming.pop_due(sim.vehicle.time_s):
                     sim.receive(index, packet)
             self._flush()
+            taken = sim.signing is None or link.messages_received != before or incoming is not None
             # the lockstep peer answered when it sent something, whether or not the link lost or
             # holds it back
             answered = link.messages_received != before or incoming is not None
             if index != sim.lockstep_peer or not answered:
-                return
+                return taken
             if self._lock is Lock.LOCKSTEP and self._awaiting:
                 # the peer answered the frame: the next one, right here (no task switch per frame)
                 self._awaiting = False
@@ -146,6 +149,7 @@ class SimRunner:
                 w = self._peer_waiter
                 if w is not None and not w.done():
                     w.set_result(True)
+            return taken
         return on_data
 
     def _on_reset_for(self, index: int) -> Callable[[], None]:
@@ -426,7 +430,7 @@ def warm_up(config: SimConfig) -> int:
     wind and noise) in memory, as a companion and a pilot would: telemetry at 50 Hz, arming,
     take-off, the zero-velocity stream, GUIDED/OFFBOARD, attitude setpoints with and without body
     rates, hold, return and land.  Nothing goes on any real link.  Returns the frames simulated."""
-    endpoint = MavlinkVehicle(replace(config, lockstep_link=None))
+    endpoint = MavlinkVehicle(replace(config, lockstep_link=None, signing_key=None))  # (the client signs nothing)
     link = endpoint.add_link("warm-up", datagram=True)
     px4 = config.personality.name == "px4"
     client = _WarmUpClient(endpoint.sysid, px4)
