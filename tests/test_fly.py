@@ -252,7 +252,8 @@ def test_a_lossy_link_still_flies_the_mission(tmp_path):
     packets = read_tlog(only_tlog(tmp_path))
     sent = [t for t, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET"]
     received = [t for t, d, m in packets if d == "in" and m.get_type() == "LOCAL_POSITION_NED" and sent[0] <= t <= sent[-1]]
-    assert 0.95 * len(received) <= len(sent) <= len(received), (len(sent), len(received))
+    # (the first setpoint answers a position received just before it: +1)
+    assert 0.95 * len(received) <= len(sent) <= len(received) + 1, (len(sent), len(received))
 
 
 def test_sigterm_in_flight_hands_back_to_loiter_and_exits(tmp_path):
