@@ -77,3 +77,27 @@ def test_a_clean_link_reads_in_one_round_and_gives_up_on_a_missing_name_after_th
     values, sent = asyncio.run(_read(0.0, 0))
     assert values["ANGLE_MAX"] == pytest.approx(3000.0) and values["NOT_A_PARAMETER"] is None
     assert sent == len(NAMES) + 2  # every name once, the missing one three times in all
+
+
+async def _streams_after_params(loss_pct: float, seed: int) -> tuple[dict, bool]:
+    backend = PymavlinkBackend(command_timeout_s=0.05)
+    backend.transport = transport = LossyVehicleTransport(loss_pct, seed)
+    backend._reader = asyncio.create_task(backend._read())
+    while backend.session.target_system is None:
+        transport.vehicle.send_heartbeats()
+        transport.answer()
+        await asyncio.sleep(0.01)
+    try:
+        return await backend.read_params(NAMES), await backend.request_streams(50.0)
+    finally:
+        await backend.close()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_every_stream_rate_is_set_over_a_link_losing_a_third_of_the_packets_each_way(seed):
+    """Once a request has needed a resend, commands are tried LOSSY_COMMAND_TRIES times: every
+    SET_MESSAGE_INTERVAL of the preflight is acknowledged over a link losing 35 % each way (the
+    heartbeat's among them: at the default 1 Hz a lossy link soon goes 3 s without one).  With
+    three tries 8 of 10 seeds left one unacknowledged."""
+    values, accepted = asyncio.run(_streams_after_params(35.0, seed))
+    assert accepted and values["ANGLE_MAX"] is not None

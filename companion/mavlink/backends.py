@@ -220,10 +220,16 @@ class PymavlinkBackend:
     def heartbeat(self) -> None:
         self._send(self.session.encode_heartbeat())
 
+    LOSSY_COMMAND_TRIES = 8  # a link losing half the packets each way acknowledges 9 commands in 10 by then
+
     async def _command(self, encode, command: int) -> bool:
-        """Send a command, resending up to `retries` times until a COMMAND_ACK arrives."""
+        """Send a command, resending until a COMMAND_ACK arrives: up to `retries` times, or
+        ``LOSSY_COMMAND_TRIES`` once any request of the session has needed a resend (the link loses
+        packets; the commands the companion sends are safe to repeat: a mode, arming, a stream
+        rate; a repeated NAV_TAKEOFF refused is handled by the take-off)."""
         loop = asyncio.get_running_loop()
-        for attempt in range(self.retries):
+        tries = self.LOSSY_COMMAND_TRIES if self.resent else self.retries
+        for attempt in range(tries):
             self.last_attempts = attempt + 1
             self.resent += attempt > 0
             waiter = loop.create_future()
@@ -239,7 +245,7 @@ class PymavlinkBackend:
                 self.last_refusal = f"command {command} refused (MAV_RESULT {ack.result})"
                 log.debug("%s", self.last_refusal)
             return ack.accepted
-        self.last_refusal = f"command {command}: no COMMAND_ACK after {self.retries} tries"
+        self.last_refusal = f"command {command}: no COMMAND_ACK after {tries} tries"
         return False
 
     async def request_streams(self, rate_hz: float) -> bool:
