@@ -399,3 +399,60 @@ def test_a_mavlink1_client_is_understood():
     c.send_raw(v1.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0).pack(v1))
     assert [a.result for a in c.take("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
     assert len(c.take("AUTOPILOT_VERSION")) == 1
+
+
+# --- values a fuzzer sent (tests/test_fuzz_sim.py): refused, never a handler's exception ----------------
+
+
+def test_stream_requests_with_impossible_numbers_are_refused_and_change_nothing():
+    sim = make()
+    c = MemClient(sim)
+    run_frames(sim, 1.2, c)
+    counters = sim.links[c.link].counters
+    before = (sim.params["SR0_EXTRA1"], dict(sim.links[c.link].intervals_us))
+    # a rate the SRn parameters (INT16) cannot hold: refused before the schedule changes
+    c.send(c.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 65535, 1))
+    assert (sim.params["SR0_EXTRA1"], dict(sim.links[c.link].intervals_us)) == before
+    assert counters.bad_params == 1
+    inf, nan = float("inf"), float("nan")
+    for command, params in [
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (inf, 20000)),
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (nan, 20000)),
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (M.MAVLINK_MSG_ID_ATTITUDE, 3e38)),  # MESSAGE_INTERVAL is int32 us
+        (M.MAV_CMD_GET_MESSAGE_INTERVAL, (-inf,)),
+        (M.MAV_CMD_GET_MESSAGE_INTERVAL, (70000,)),  # MESSAGE_INTERVAL's message_id is 16 bits
+        (M.MAV_CMD_REQUEST_MESSAGE, (nan,)),
+        (M.MAV_CMD_REQUEST_MESSAGE, (M.MAVLINK_MSG_ID_PARAM_VALUE, inf)),
+    ]:
+        assert c.command(command, *params).result == M.MAV_RESULT_FAILED, (command, params)
+    assert dict(sim.links[c.link].intervals_us) == before[1]
+    assert counters.handler_errors == 0
+
+
+def test_a_home_too_high_for_home_position_is_refused():
+    sim = make()
+    c = MemClient(sim)
+    run_frames(sim, 1.2, c)
+    for alt in (3e38, -3e6):  # HOME_POSITION carries millimetres in an int32: +-2147 km
+        c.inbox.clear()
+        sim.receive(c.link, c.mav.command_int_encode(1, 1, M.MAV_FRAME_GLOBAL, M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, 0, 0,
+                                                     int(HOME.lat_deg * 1e7), int(HOME.lon_deg * 1e7), alt).pack(c.mav))
+        assert [a.result for a in c.take("COMMAND_ACK")] == [M.MAV_RESULT_FAILED]
+    assert sim.vehicle.home == HOME
+    assert sim.links[c.link].counters.handler_errors == 0
+    run_frames(sim, 1.0, c)
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == M.MAV_RESULT_ACCEPTED
+
+
+def test_a_mission_item_with_a_non_finite_position_is_refused():
+    sim = make()
+    c = MemClient(sim)
+    run_frames(sim, 1.2, c)
+    for x, y, result in [(float("nan"), HOME.lon_deg, M.MAV_MISSION_INVALID_PARAM5_X),
+                         (HOME.lat_deg, float("inf"), M.MAV_MISSION_INVALID_PARAM6_Y)]:
+        c.send(c.mav.mission_count_encode(1, 1, 1, M.MAV_MISSION_TYPE_FENCE))
+        c.take("MISSION_REQUEST_INT")
+        c.send(c.mav.mission_item_encode(1, 1, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1,
+                                         100.0, 0, 0, 0, x, y, 0, M.MAV_MISSION_TYPE_FENCE))
+        assert [a.type for a in c.take("MISSION_ACK")] == [result]
+    assert sim.vehicle.fence_zones.circles == () and sim.links[c.link].counters.handler_errors == 0

@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 
 M = mavlink2
 
+HOME_ALT_MAX_M = (2**31 - 1) / 1000.0  # HOME_POSITION carries the altitude in mm in an int32
+
 
 class CommandsMixin:
     """The command handlers of :class:`MavlinkVehicle`.  Uses the endpoint's ``vehicle``,
@@ -196,6 +198,8 @@ class CommandsMixin:
             return Outcome(Result.ACCEPTED)
         lat, lon = (p[4] / 1e7, p[5] / 1e7) if frame is not None else (p[4], p[5])
         if not (all_finite(lat, lon, p[6]) and abs(lat) <= 90.0 and abs(lon) <= 180.0):
+            return Outcome(Result.FAILED)
+        if not abs(p[6]) < HOME_ALT_MAX_M:
             return Outcome(Result.FAILED)
         v.set_home(GeodeticPoint(lat, lon, p[6]))
         return Outcome(Result.ACCEPTED)

@@ -39,6 +39,18 @@ if TYPE_CHECKING:
 
 M = mavlink2
 
+_SR_MAX_HZ = 2**15 - 1  # the SRn_* parameters are INT16
+_MESSAGE_ID_MAX = 2**16 - 1  # MESSAGE_INTERVAL's message_id (and every message this vehicle sends)
+_INTERVAL_MAX_US = 2**31 - 1  # MESSAGE_INTERVAL's interval_us (int32)
+
+
+def whole_number(value: float, lo: int, hi: int) -> int | None:
+    """A COMMAND_* float parameter that must hold a whole number in ``lo..hi`` (a message id,
+    an index), truncated as ArduPilot casts it; None for NaN, infinities and values outside."""
+    if not (math.isfinite(value) and lo <= value <= hi):
+        return None
+    return int(value)
+
 # ArduCopter's stream groups (MAV_DATA_STREAM id -> messages), as in its GCS_Mavlink.cpp
 STREAM_MESSAGES: dict[str, tuple[int, ...]] = {
     "RAW_SENS": (),
@@ -133,6 +145,9 @@ class StreamsMixin:
         if not self._for_us(link, msg):
             return
         rate = msg.req_message_rate if msg.start_stop else 0
+        if rate > _SR_MAX_HZ:  # refused before anything changes: the SRn_ parameter cannot hold it
+            link.counters.bad_params += 1
+            return
         groups = [g for g, sid in STREAM_GROUPS if sid] if msg.req_stream_id == 0 else \
             [g for g in (_GROUP_OF_STREAM_ID.get(msg.req_stream_id),) if g]
         for g in groups:
@@ -144,8 +159,8 @@ class StreamsMixin:
         return mid in TELEMETRY_BUILDERS or mid == M.MAVLINK_MSG_ID_HEARTBEAT
 
     def _cmd_set_message_interval(self, link: Link, msg, p, frame=None) -> Outcome:
-        mid, iv = int(p[0]), p[1]
-        if not self._supported_message(mid) or not math.isfinite(iv):
+        mid, iv = whole_number(p[0], 0, _MESSAGE_ID_MAX), p[1]
+        if mid is None or not self._supported_message(mid) or not (math.isfinite(iv) and iv <= _INTERVAL_MAX_US):
             return Outcome(Result.FAILED)
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             return Outcome(Result.ACCEPTED)  # always 1 Hz, as ArduPilot's
@@ -158,7 +173,9 @@ class StreamsMixin:
         return Outcome(Result.ACCEPTED)
 
     def _cmd_get_message_interval(self, link: Link, msg, p, frame=None) -> Outcome:
-        mid = int(p[0])
+        mid = whole_number(p[0], 0, _MESSAGE_ID_MAX)
+        if mid is None:
+            return Outcome(Result.FAILED)
         if not self._supported_message(mid):
             iv = 0
         elif mid == M.MAVLINK_MSG_ID_HEARTBEAT:
@@ -169,13 +186,16 @@ class StreamsMixin:
         return Outcome(Result.ACCEPTED)
 
     def _cmd_request_message(self, link: Link, msg, p, frame=None) -> Outcome:
-        mid = int(p[0])
+        mid = whole_number(p[0], 0, _MESSAGE_ID_MAX)
+        if mid is None:
+            return Outcome(Result.FAILED)
         tm = self.telemetry()
         if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
             self._send(link, self._heartbeat(link, tm))
             return Outcome(Result.ACCEPTED)
         if mid == M.MAVLINK_MSG_ID_PARAM_VALUE:
-            return self._cmd_request_param(link, int(p[1]))
+            index = whole_number(p[1], 0, _MESSAGE_ID_MAX)  # PARAM_VALUE's param_index is 16 bits
+            return Outcome(Result.FAILED) if index is None else self._cmd_request_param(link, index)
         b = TELEMETRY_BUILDERS.get(mid)
         if b is None:
             return Outcome(Result.FAILED)

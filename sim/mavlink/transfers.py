@@ -222,6 +222,12 @@ class MissionTransfersMixin:
             self._mission_ack(link, msg, M.MAV_MISSION_INVALID_SEQUENCE, mt)
             link.counters.protocol_errors += 1
             return
+        if scale != 1.0 and not (abs(msg.x * scale) < 2**31 and abs(msg.y * scale) < 2**31):
+            # MISSION_ITEM's float x/y stored as MISSION_ITEM_INT's int32 (NaN fails too)
+            self._mission_ack(link, msg, M.MAV_MISSION_INVALID_PARAM5_X if not abs(msg.x * scale) < 2**31
+                              else M.MAV_MISSION_INVALID_PARAM6_Y, mt)
+            self._mission_move(link, TransferEvent.FAIL)
+            return
         x, y = (msg.x, msg.y) if scale == 1.0 else (int(round(msg.x * 1e7)), int(round(msg.y * 1e7)))
         item = MissionItem(msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2, msg.param3,
                            msg.param4, x, y, msg.z)
