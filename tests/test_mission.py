@@ -279,6 +279,34 @@ def test_yaml_anchors_merges_and_exponent_numbers_are_accepted(tmp_path):
     assert m.obstacles[0].centre_enu_m == (10.0, 0.0)
 
 
+@pytest.mark.timeout(30)
+def test_a_mapping_merged_many_times_over_loads_at_once(tmp_path):
+    # each anchor merges the one before twice: merged naively, 2**30 copies of the two keys
+    anchors = ["  - &l0 {east_m: 1, north_m: 2}"] + [f"  - &l{i} {{<<: [*l{i - 1}, *l{i - 1}]}}" for i in range(1, 31)]
+    path = write(tmp_path, "anchors:\n" + "\n".join(anchors) + "\n" + BASE.replace("{east_m: 0, north_m: 0}", "*l30"))
+    err = errors(path)
+    assert [p.field for p in err.problems] == ["anchors"]  # the unknown key only: start read as (1, 2)
+
+
+@pytest.mark.parametrize("opener, closer", [("[", "]"), ("{a: ", "}"), ("- ", "")])
+def test_a_document_nested_too_deeply_is_reported_on_its_line(tmp_path, opener, closer):
+    path = write(tmp_path, BASE + "description:\n  " + opener * 5000 + "1" + closer * 5000 + "\n")
+    reported(path, line_of(path, "description") + 1, "(syntax)", "nested too deeply")
+
+
+def test_a_character_yaml_refuses_is_reported_on_its_line(tmp_path):
+    path = base_with(tmp_path, "altitude_m: 10", "altitude_m: 10\x00")
+    line = reported(path, line_of(path, "altitude_m"), "(syntax)", "U+0000", "not allowed")
+    assert str(errors(path)).splitlines() == [line]  # one problem, on one line
+
+
+@pytest.mark.parametrize("key, field", [("''", "''"), ("' '", "' '"), ('"a\\nb"', "'a\\nb'")])
+def test_an_unknown_key_with_no_visible_name_is_quoted(tmp_path, key, field):
+    path = base_with(tmp_path, "altitude_m: 10", f"altitude_m: 10\n{key}: 1")
+    line = reported(path, line_of(path, key), field, f"unknown key {field}")
+    assert "\n" not in line and line in str(errors(path)).splitlines()
+
+
 def test_obstacle_file_with_its_own_home_is_re_expressed_in_the_mission_frame(tmp_path):
     home = GeodeticPoint(19.5105, -99.1290, 2240.0)
     write(

@@ -89,8 +89,9 @@ def _read_file(
         line = raw[: exc.start].count(b"\n") + 1
         file.report(line, "(file)", f"not UTF-8 text (byte 0x{raw[exc.start]:02x}); save the file as UTF-8")
         return None
-    loader = yaml.SafeLoader(text)
+    loader = None
     try:
+        loader = yaml.SafeLoader(text)  # checks every character first (ReaderError)
         return loader.get_single_node()
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
@@ -101,11 +102,20 @@ def _read_file(
         if "\\t" in message or "\t" in message:
             message += "; indent with spaces, YAML does not allow tabs"
         file.report(line, "(syntax)", message)
-    except yaml.YAMLError as exc:  # ReaderError: a character YAML does not accept
-        position = getattr(exc, "position", 0) or 0
-        file.report(text[:position].count("\n") + 1, "(syntax)", f"YAML syntax error: {exc}")
+    except yaml.reader.ReaderError as exc:  # a character YAML does not accept
+        position = exc.position or 0
+        code = ord(exc.character) if isinstance(exc.character, str) else exc.character  # PyYAML gives its code
+        what = f"U+{code:04X}" if isinstance(code, int) else repr(code)
+        file.report(text[:position].count("\n") + 1, "(syntax)",
+                    f"YAML syntax error: the character {what} is not allowed in YAML ({exc.reason})")
+    except yaml.YAMLError as exc:
+        file.report(1, "(syntax)", f"YAML syntax error: {' '.join(str(exc).split())}")
+    except RecursionError:  # PyYAML composes nested collections recursively
+        file.report(loader.get_mark().line + 1, "(syntax)",
+                    "nested too deeply: lists and mappings inside each other some hundreds of levels down")
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return None
 
 
@@ -141,16 +151,24 @@ class _Map:
                 continue
             name = key_node.value
             if name not in keys:
-                file.report(_line(key_node), _join(self.field, name), f"unknown key '{name}'; {_suggest(name, keys)}")
+                plain = bool(name.strip()) and name.isprintable()
+                shown = name if plain else repr(name)  # '', ' ' and 'a\nb' quoted: a field, on one line
+                quoted = f"'{name}'" if plain else shown
+                file.report(_line(key_node), _join(self.field, shown), f"unknown key {quoted}; {_suggest(name, keys)}")
             elif name in self.entries:
                 first = _line(self.entries[name][0])
                 file.report(_line(key_node), _join(self.field, name), f"duplicate key (first given on line {first})")
             else:
                 self.entries[name] = (key_node, value_node)
 
-    def _pairs(self, node: MappingNode, depth: int = 0) -> list[tuple[Node, Node]]:
+    def _pairs(self, node: MappingNode, depth: int = 0, seen: set[int] | None = None) -> list[tuple[Node, Node]]:
         """The mapping's pairs with ``<<`` merges applied: its own keys win, then the merged
-        mappings in the order given; duplicates among its own keys are kept for reporting."""
+        mappings in the order given; duplicates among its own keys are kept for reporting.
+
+        A mapping merged a second time (through aliases, anywhere below this one) adds nothing
+        the first merge did not, so it is skipped: each mapping is expanded once, and anchors that
+        merge the one before twice over load in linear time instead of doubling with each level."""
+        seen = {id(node)} if seen is None else seen
         own: list[tuple[Node, Node]] = []
         merged: list[tuple[Node, Node]] = []
         for key_node, value_node in node.value:
@@ -159,8 +177,11 @@ class _Map:
                 continue
             sources = value_node.value if isinstance(value_node, SequenceNode) else [value_node]
             for source in sources:
+                if isinstance(source, MappingNode) and id(source) in seen:
+                    continue
                 if isinstance(source, MappingNode) and depth < 32:
-                    merged.extend(self._pairs(source, depth + 1))
+                    seen.add(id(source))
+                    merged.extend(self._pairs(source, depth + 1, seen))
                 else:
                     self.file.report(
                         _line(source),
