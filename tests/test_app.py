@@ -139,6 +139,10 @@ def run(coro):
         ({**ARDU, "ANGLE_MAX": 2000.0}, "ANGLE_MAX is 20 deg but the mission's limits.angle_max_deg is 30"),
         ({**ARDU, "MOT_THST_HOVER": None}, "MOT_THST_HOVER is None: the thrust law needs the hover thrust"),
         ({**ARDU, "FENCE_ENABLE": 1.0, "FENCE_RADIUS": 50.0}, "larger than the vehicle's FENCE_RADIUS (50 m)"),
+        # the climb-rate thrust divides by these: a negative speed turned a climb into a descent
+        ({**ARDU, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_UP": -100.0}, "WPNAV_SPEED_UP is -100 cm/s"),
+        ({**ARDU, "GUID_OPTIONS": 0.0, "WPNAV_SPEED_DN": 1e-40}, "WPNAV_SPEED_DN is 1e-40 cm/s"),
+        ({**ARDU, "GUID_OPTIONS": float("nan")}, "GUID_OPTIONS is nan: not a bitmask"),
     ],
 )
 def test_preflight_refuses_a_vehicle_that_does_not_fit(tmp_path, params, expected):

@@ -148,6 +148,24 @@ def test_non_unit_or_non_finite_telemetry_is_not_a_sample():
     assert s.counters.bad_packets == 2
 
 
+def test_a_non_finite_home_or_parameter_is_dropped_and_counted():
+    s = MavlinkSession()
+    v = peer()
+    s.receive(heartbeat(v))
+    nan = float("nan")
+    bad = [
+        v.home_position_encode(195105000, -991290000, 2240000, nan, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0),
+        v.home_position_encode(-2147483648, 0, 0, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0),  # latitude -214 deg
+        v.param_value_encode(b"WPNAV_SPEED_UP", nan, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0),
+    ]
+    for msg in bad:
+        assert s.receive(packed(v, msg)) == []
+    assert s.counters.bad_packets == len(bad)
+    home = s.receive(packed(v, v.home_position_encode(195105000, -991290000, 2240000, 1.0, 2.0, -0.5, [1, 0, 0, 0],
+                                                      0, 0, 0)))
+    assert len(home) == 1 and list(home[0].pos_ned_m) == [1.0, 2.0, -0.5]
+
+
 def test_setpoint_and_commands_encode_what_the_autopilot_reads():
     s = MavlinkSession()
     v = peer(3, 1)

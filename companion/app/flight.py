@@ -61,13 +61,13 @@ import os
 import signal
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
-from companion.app.preflight import Preflight, PreflightError, fit_vehicle, parameter_names
+from companion.app.preflight import Preflight, PreflightError, fit_vehicle, mission_state, parameter_names, thrust_setpoint
 from companion.app.takeoff import TakeoffMixin
 from companion.core.control import LawState, VehicleState, control_step
 from companion.mavlink.backends import make_backend
@@ -181,9 +181,7 @@ class Flight(TakeoffMixin):
 
     def _state(self, s: Sample) -> VehicleState:
         """The vehicle in the mission's frame: ENU from the mission's home."""
-        rel_ned = s.pos_ned_m - self.pre.home_local_ned_m
-        state = VehicleState.from_ned(rel_ned, s.vel_ned_m_s, s.quat_ned_frd, s.rate_frd_rad_s)
-        return replace(state, pos_enu_m=state.pos_enu_m + self.pre.home_offset_enu_m)
+        return mission_state(self.pre, s)
 
     # --- the run ------------------------------------------------------------------------------
 
@@ -641,12 +639,6 @@ class Flight(TakeoffMixin):
         self._handback_deadline = math.inf
         log.info("engaged at E %.1f N %.1f: following %s", *self._state(s).pos_enu_m[:2], self.mission.name)
 
-    def _thrust(self, out) -> float:
-        if self.pre.thrust_mode == "thrust":
-            return out.thrust_norm
-        climb = out.climb_rate_m_s
-        return 0.5 + 0.5 * (climb / self.pre.climb_up_m_s if climb >= 0 else climb / self.pre.climb_down_m_s)
-
     async def _control(self, s: Sample) -> None:
         if s.received_s and s.received_s < self._engaged_at:
             return  # queued while the companion was busy engaging (take-off, mode change): too old
@@ -683,14 +675,15 @@ class Flight(TakeoffMixin):
             return
         try:
             out, law = control_step(self.config, self.law, state, dt)
-            finite = np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s)) and math.isfinite(out.thrust_norm)
+            thrust = thrust_setpoint(self.pre, out)  # what is sent: the climb rate's level on ArduCopter
+            finite = np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s)) and math.isfinite(thrust)
             if not finite:
                 raise FloatingPointError("non-finite setpoint")
         except Exception as e:  # noqa: BLE001 - any failure of the computation is a failsafe
             await self._trip(Failsafe(f"setpoint computation failed: {e!r}"))
             return
         self.law = law
-        self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, self._thrust(out))
+        self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, thrust)
         if s.received_s:
             self.latencies_s.append(time.perf_counter() - s.received_s)
         newest_ms = getattr(self.backend, "newest_sample_ms", None)

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from companion.core import frames
-from companion.mavlink.session import HomePosition
+from companion.core.control import ControlOutput, VehicleState
+from companion.mavlink.session import HomePosition, Sample
 from companion.mission import Mission
 
 log = logging.getLogger("companion.fly")
@@ -69,7 +70,9 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
         guid = params.get("GUID_OPTIONS")
         angle = params.get("ANGLE_MAX")
         hover = params.get("MOT_THST_HOVER")
-        if guid is not None and int(guid) & 8:
+        if guid is not None and not math.isfinite(guid):
+            problems.append(f"GUID_OPTIONS is {guid}: not a bitmask")
+        elif guid is not None and int(guid) & 8:
             pre.thrust_mode = "thrust"
             if hover is None or not 0.05 <= hover <= 0.95:
                 problems.append(f"MOT_THST_HOVER is {hover}: the thrust law needs the hover thrust (0.05..0.95)")
@@ -80,6 +83,10 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
             up, dn = params.get("WPNAV_SPEED_UP"), params.get("WPNAV_SPEED_DN")
             pre.climb_up_m_s = (up or 250.0) / 100.0
             pre.climb_down_m_s = (dn or 150.0) / 100.0
+            for name, speed in (("WPNAV_SPEED_UP", pre.climb_up_m_s), ("WPNAV_SPEED_DN", pre.climb_down_m_s)):
+                if not (math.isfinite(speed) and speed >= 0.1):
+                    problems.append(f"{name} is {speed * 100:g} cm/s: the climb-rate thrust is scaled by it "
+                                    "(10 cm/s or more; ArduCopter's range is 10..1000)")
             log.warning("GUID_OPTIONS bit 3 (8) is not set: ArduCopter reads thrust as a climb rate, so the "
                         "altitude is held by ArduCopter, not by the paper's thrust law (8); set GUID_OPTIONS "
                         "to 8 to fly the law as published")
@@ -117,3 +124,22 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
     # ATC_ANGLE_BOOST is 0 (its default is 1); PX4 does not
     pre.autopilot_boosts = pre.firmware == "ardupilot" and params.get("ATC_ANGLE_BOOST", 1.0) not in (0, 0.0)
     return problems
+
+
+def mission_state(pre: Preflight, s: Sample) -> VehicleState:
+    """A sample of the vehicle (NED from its EKF origin) in the mission's frame: ENU from the
+    mission's home, through the vehicle's home learned at preflight."""
+    rel_ned = s.pos_ned_m - pre.home_local_ned_m
+    state = VehicleState.from_ned(rel_ned, s.vel_ned_m_s, s.quat_ned_frd, s.rate_frd_rad_s)
+    return replace(state, pos_enu_m=state.pos_enu_m + pre.home_offset_enu_m)
+
+
+def thrust_setpoint(pre: Preflight, out: ControlOutput) -> float:
+    """SET_ATTITUDE_TARGET's thrust field for a control tick's output: the normalised thrust, or
+    (ArduCopter without GUID_OPTIONS bit 3) the climb rate as 0..1, 0.5 holding the altitude and
+    0 / 1 WPNAV_SPEED_DN down / WPNAV_SPEED_UP up, clamped to 0..1."""
+    if pre.thrust_mode == "thrust":
+        return out.thrust_norm
+    climb = out.climb_rate_m_s
+    level = 0.5 + 0.5 * (climb / pre.climb_up_m_s if climb >= 0 else climb / pre.climb_down_m_s)
+    return min(max(level, 0.0), 1.0)  # a climb faster than the autopilot's limit asks for its limit (NaN stays)

@@ -3,7 +3,9 @@
 :class:`MavlinkSession` owns no socket and no clock (h11-style).  ``receive(data)`` parses bytes
 from the autopilot link with pymavlink's MAVLink 2 codec and returns :mod:`events <Event>`; the
 ``encode_*`` methods return the bytes of the messages the companion sends.  Bad packets (wrong
-CRC, truncated, garbage) are dropped and counted; messages from other systems or components (a
+CRC, truncated, garbage) are dropped and counted, and so are messages whose numbers no autopilot
+sends (a non-finite position, velocity, home or parameter value, a quaternion not of unit norm,
+a home outside latitude/longitude's range): no event carries a NaN; messages from other systems or components (a
 ground station, a camera) are ignored and counted.  The autopilot is the first system whose
 HEARTBEAT names a real autopilot (not a GCS, not an onboard computer); from then on only its
 autopilot component is listened to.
@@ -432,7 +434,10 @@ class MavlinkSession:
     def _on_COMMAND_ACK(self, msg) -> Event:
         return CommandAck(msg.command, msg.result)
 
-    def _on_PARAM_VALUE(self, msg) -> Event:
+    def _on_PARAM_VALUE(self, msg) -> Event | None:
+        if not math.isfinite(msg.param_value):  # no parameter holds NaN: a broken sender
+            self.counters.bad_packets += 1
+            return None
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
         return ParamValue(name.rstrip("\x00"), float(msg.param_value))
 
@@ -440,8 +445,13 @@ class MavlinkSession:
         text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
         return StatusText(msg.severity, text.rstrip("\x00"))
 
-    def _on_HOME_POSITION(self, msg) -> Event:
-        return HomePosition(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3, np.array([msg.x, msg.y, msg.z]))
+    def _on_HOME_POSITION(self, msg) -> Event | None:
+        lat, lon = msg.latitude * 1e-7, msg.longitude * 1e-7
+        local = (msg.x, msg.y, msg.z)
+        if not (abs(lat) <= 90.0 and abs(lon) <= 180.0 and all(math.isfinite(v) for v in local)):
+            self.counters.bad_packets += 1  # every sample is taken relative to it: never a NaN home
+            return None
+        return HomePosition(lat, lon, msg.altitude * 1e-3, np.array(local))
 
     def _on_GPS_RAW_INT(self, msg) -> Event:
         return GpsStatus(msg.fix_type, msg.satellites_visible)
