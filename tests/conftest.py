@@ -6,14 +6,25 @@ it through :func:`flights` instead of flying it again."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from companion.mission import Mission, load_mission
 from companion.app.simulate import SimulationResult, SimulationSetup, simulate
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
+
+# The fuzz tests (tests/test_fuzz_*.py): a modest number of examples in the normal suite (the
+# whole set in well under a minute); bench/fuzz.py runs them for a long budget.  An example that
+# takes longer than the deadline fails as a hang would (pytest-timeout catches one that never ends).
+# FLOWPILOT_FUZZ_PROFILE selects another profile, e.g. "long" for a few thousand examples per test.
+settings.register_profile("ci", max_examples=75, deadline=10_000, database=None,
+                          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.register_profile("long", parent=settings.get_profile("ci"), max_examples=5000)
+settings.load_profile(os.environ.get("FLOWPILOT_FUZZ_PROFILE", "ci"))
 
 
 def shipped_mission(name: str) -> Mission:
