@@ -74,8 +74,9 @@ def run_target(fn, seconds: float | None, examples: int | None, chunk: int) -> d
             n = chunk if examples is None else min(chunk, examples - done)
             if n <= 0 or (seconds is not None and time.perf_counter() - t0 >= seconds):
                 break
-            settings(max_examples=n, deadline=10_000, database=None, derandomize=False,
-                     suppress_health_check=list(HealthCheck))(fn)
+            # the test's settings, read by hypothesis at each call (the decorator may be applied once)
+            fn._hypothesis_internal_use_settings = settings(
+                max_examples=n, deadline=10_000, database=None, derandomize=False, suppress_health_check=list(HealthCheck))
             try:
                 fn()
             except Exception as exc:  # a finding: hypothesis has shrunk it to a minimal example
