@@ -889,6 +889,13 @@ def test_published_variant_accepts_the_same_layouts(tmp_path):
     reported(path, line_of(path, "radius_m"), "path.circle.radius_m", "too tight for the lean limit")
 
 
+def test_a_speed_near_the_float_range_is_reported_not_overflowed(tmp_path):
+    path = base_with(tmp_path, "  speed_m_s: 2", "  speed_m_s: 1.5e300")  # Kv^2 overflows to inf
+    reported(path, line_of(path, "speed_m_s"), "field.speed_m_s", "above limits.speed_max_m_s")
+    line = reported(path, line_of(path, "radius_m"), "path.circle.radius_m", "too tight", "lower field.speed_m_s")
+    assert "make radius_m" not in line  # no radius is wide enough
+
+
 def test_a_larger_lean_limit_allows_the_tighter_turn(tmp_path):
     path = write(
         tmp_path,

@@ -165,10 +165,10 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
     def lean_advice(radius: float, what: str) -> str:
         speed_ok = math.sqrt(a_max * radius)
         angle_ok = math.degrees(math.atan(speed * speed / radius / (_LEAN_SHARE * G_M_S2)))
-        options = [
-            f"lower field.speed_m_s to <= {math.floor(speed_ok * 100) / 100:g} m/s",
-            f"make {what} >= {math.ceil(speed * speed / a_max * 100) / 100:g} m",
-        ]
+        options = [f"lower field.speed_m_s to <= {math.floor(speed_ok * 100) / 100:g} m/s"]
+        radius_ok = speed * speed / a_max * 100  # inf for a speed near the float range: no radius helps
+        if math.isfinite(radius_ok):
+            options.append(f"make {what} >= {math.ceil(radius_ok) / 100:g} m")
         if angle_ok <= _ANGLE_MAX_DEG:
             options.append(f"raise limits.angle_max_deg to >= {math.ceil(angle_ok * 10) / 10:g} deg")
         return ", ".join(options[:-1]) + " or " + options[-1]
