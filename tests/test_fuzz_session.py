@@ -95,21 +95,21 @@ def test_random_bytes_give_no_usable_event_and_never_raise(chunks):
 
 
 @given(msg=telemetry, damage=st.sampled_from(("truncated", "bit flipped")), data=st.data())
-def test_a_damaged_frame_is_counted_and_gives_nothing(msg, damage, data):
+def test_a_damaged_datagram_is_counted_and_costs_only_itself(msg, damage, data):
     session, vehicle = found()
     frame = pack(vehicle, msg)
     damaged = data.draw(truncated(frame) if damage == "truncated" else bit_flipped(frame))
     seen, bad = dict(session.seen), session.counters.bad_packets
-    events = session.receive(damaged, received_s=1.0)
+    events = session.receive(damaged, received_s=1.0, datagram=True)
     assert events == []
     # nothing read as a message the session knows (a flipped id may name one nobody knows: its
     # CRC cannot be checked, and it is passed over as any unknown message is)
     assert all(k.startswith("UNKNOWN") for k in session.seen if session.seen[k] != seen.get(k)), session.seen
-    if damage == "bit flipped":
-        # pymavlink's parser counts a frame with a bad CRC; a flipped start byte or length makes
-        # the frame junk or leaves it incomplete, and then it is the next frame that resyncs
-        nxt = session.receive(pack(vehicle, vehicle.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 3, 209, 4, 4)) * 2)
-        assert session.counters.bad_packets > bad or nxt, "a damaged frame left no trace and stalled the stream"
+    assert session.counters.bad_packets > bad, f"a {damage} datagram left no count"
+    # the next datagram is read whole: a damaged length byte does not swallow it
+    after = session.receive(pack(vehicle, vehicle.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 3, 209, 4, 4)),
+                            received_s=1.0, datagram=True)
+    assert [type(e).__name__ for e in after] == ["Heartbeat"]
 
 
 # --- valid telemetry with random values, through to a setpoint -------------------------------------------------

@@ -138,6 +138,18 @@ def test_bad_packets_are_dropped_and_counted():
     assert [e.time_boot_ms for e in events if isinstance(e, Sample)] == [140]
 
 
+def test_a_datagram_with_a_damaged_length_costs_only_itself():
+    s = MavlinkSession()
+    v = peer()
+    s.receive(heartbeat(v))
+    damaged = bytearray(position(v, 100))
+    damaged[1] |= 0x40  # the length byte now claims 64 more bytes than the datagram holds
+    assert s.receive(bytes(damaged), datagram=True) == []
+    assert s.counters.bad_packets == 1
+    events = s.receive(position(v, 120), datagram=True) + s.receive(attitude(v, 120), datagram=True)
+    assert [e.time_boot_ms for e in events if isinstance(e, Sample)] == [120]  # the next datagrams are read whole
+
+
 def test_non_unit_or_non_finite_telemetry_is_not_a_sample():
     s = MavlinkSession()
     v = peer()

@@ -152,7 +152,7 @@ class PymavlinkBackend:
             if not data:
                 self._events.put_nowait(None)
                 return
-            events = self.session.receive(data, self.transport.last_received_s)
+            events = self.session.receive(data, self.transport.last_received_s, datagram=self.transport.datagram)
             if self.on_packet is not None:
                 for raw in self.session.take_raw():
                     self.on_packet(raw)

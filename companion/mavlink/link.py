@@ -34,7 +34,10 @@ log = logging.getLogger(__name__)
 
 
 class Transport:
-    """The common face of every transport."""
+    """The common face of every transport.  ``datagram``: each chunk received is a whole datagram
+    (UDP), so a packet cannot continue into the next one."""
+
+    datagram = False
 
     def __init__(self) -> None:
         self._queue: asyncio.Queue[tuple[bytes, float]] = asyncio.Queue()
@@ -77,6 +80,8 @@ class UdpTransport(Transport):
     is read at each wake-up (so a companion that fell behind sees the newest telemetry at once,
     not one datagram per loop iteration), each stamped with the kernel's arrival time
     (SO_TIMESTAMPNS) where the platform has it."""
+
+    datagram = True
 
     def __init__(self, sock: socket.socket) -> None:
         super().__init__()

@@ -348,17 +348,23 @@ class MavlinkSession:
 
     # --- input --------------------------------------------------------------------------------
 
-    def receive(self, data: bytes, received_s: float | None = None) -> list[Event]:
+    def receive(self, data: bytes, received_s: float | None = None, datagram: bool = False) -> list[Event]:
         """Parse bytes from the link; return the events they carry (possibly none).  `received_s`:
         when the bytes arrived (time.perf_counter(); the socket's own timestamp where the
-        transport has one), else now."""
+        transport has one), else now.  With `datagram` the data is a whole UDP datagram: a packet
+        left incomplete at its end (truncated, or a damaged length byte claiming more) is dropped
+        and counted, instead of swallowing the packets of the datagrams that follow."""
         events: list[Event] = []
         self._received_s = time.perf_counter() if received_s is None else received_s
         try:
             messages = self._mav.parse_buffer(data) or []
         except mavlink.MAVError:
             self.counters.bad_packets += 1
-            return events
+            messages = []
+        if datagram and self._mav.buf_len() > 0:
+            self.counters.bad_packets += 1
+            self._mav.buf, self._mav.buf_index = bytearray(), 0
+            self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2  # pymavlink's state for a new packet
         for msg in messages:
             if msg.get_type() == "BAD_DATA":
                 self.counters.bad_packets += 1
