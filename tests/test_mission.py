@@ -896,6 +896,20 @@ def test_a_speed_near_the_float_range_is_reported_not_overflowed(tmp_path):
     assert "make radius_m" not in line  # no radius is wide enough
 
 
+@pytest.mark.parametrize("old, new, field", [
+    ("radius_m: 10}", "radius_m: 1e300}", "path.circle"),  # 2 pi R / 5 cm: more points than numpy can hold
+    ("  time_s: 60", "  time_s: 1e300", "end.time_s"),  # a line flown for 1e300 s at 1e300 m/s: an infinite stretch
+])
+def test_a_path_of_any_length_is_checked_with_a_bounded_number_of_points(tmp_path, old, new, field):
+    text = BASE.replace(old, new)
+    if field == "end.time_s":
+        text = text.replace("circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}",
+                            "line: {point: {east_m: 40, north_m: 30}, heading_deg: 45}").replace(
+                            "speed_m_s: 2", "speed_m_s: 1e300")
+    path = write(tmp_path, text)
+    reported(path, line_of(path, new.strip()), field, "outside the fence")
+
+
 def test_a_larger_lean_limit_allows_the_tighter_turn(tmp_path):
     path = write(
         tmp_path,

@@ -26,11 +26,17 @@ _MAX_SAMPLES = 200_000
 
 def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
     """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
-    ``_MAX_SAMPLES`` of them), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
+    ``_MAX_SAMPLES`` of them, further apart on a longer path), as an array (N, 2): the whole circle, or the stretch of line from the foot of the start flown in ``end.time_s``
     (None when a line has no time to end by; that is reported elsewhere)."""
     path = mission.path
+
+    def count_for(length_m: float) -> int:
+        # bounded before it is rounded: a radius or a stretch of 10,000 km would ask for billions
+        # of points (and one near the float range for an infinite number)
+        return int(max(_MIN_SAMPLES, min(_MAX_SAMPLES, math.ceil(min(length_m / _SAMPLE_SPACING_M, _MAX_SAMPLES)))))
+
     if isinstance(path, CirclePath):
-        count = max(_MIN_SAMPLES, math.ceil(2.0 * math.pi * path.radius_m / _SAMPLE_SPACING_M))
+        count = count_for(2.0 * math.pi * path.radius_m)
         angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
         return np.column_stack(
             (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
@@ -41,7 +47,7 @@ def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
     point = np.array(path.point_enu_m, dtype=float)
     foot = point + float((np.array(mission.start_enu_m) - point) @ direction) * direction
     length = mission.speed_m_s * mission.end.time_s
-    count = min(_MAX_SAMPLES, max(_MIN_SAMPLES, math.ceil(length / _SAMPLE_SPACING_M) + 1))
+    count = count_for(length + _SAMPLE_SPACING_M)
     return foot + np.linspace(0.0, length, count)[:, None] * direction
 
 
