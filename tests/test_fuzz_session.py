@@ -99,13 +99,13 @@ def test_a_damaged_datagram_is_counted_and_costs_only_itself(msg, damage, data):
     session, vehicle = found()
     frame = pack(vehicle, msg)
     damaged = data.draw(truncated(frame) if damage == "truncated" else bit_flipped(frame))
-    seen, bad = dict(session.seen), session.counters.bad_packets
+    seen, bad, ignored = dict(session.seen), session.counters.bad_packets, session.counters.ignored
     events = session.receive(damaged, received_s=1.0, datagram=True)
     assert events == []
     # nothing read as a message the session knows (a flipped id may name one nobody knows: its
     # CRC cannot be checked, and it is passed over as any unknown message is)
     assert all(k.startswith("UNKNOWN") for k in session.seen if session.seen[k] != seen.get(k)), session.seen
-    assert session.counters.bad_packets > bad, f"a {damage} datagram left no count"
+    assert session.counters.bad_packets > bad or session.counters.ignored > ignored, f"a {damage} datagram left no count"
     # the next datagram is read whole: a damaged length byte does not swallow it
     after = session.receive(pack(vehicle, vehicle.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, 3, 209, 4, 4)),
                             received_s=1.0, datagram=True)
