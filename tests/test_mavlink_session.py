@@ -138,6 +138,18 @@ def test_bad_packets_are_dropped_and_counted():
     assert [e.time_boot_ms for e in events if isinstance(e, Sample)] == [140]
 
 
+def test_a_datagram_with_a_damaged_length_costs_only_itself():
+    s = MavlinkSession()
+    v = peer()
+    s.receive(heartbeat(v))
+    damaged = bytearray(position(v, 100))
+    damaged[1] |= 0x40  # the length byte now claims 64 more bytes than the datagram holds
+    assert s.receive(bytes(damaged), datagram=True) == []
+    assert s.counters.bad_packets == 1
+    events = s.receive(position(v, 120), datagram=True) + s.receive(attitude(v, 120), datagram=True)
+    assert [e.time_boot_ms for e in events if isinstance(e, Sample)] == [120]  # the next datagrams are read whole
+
+
 def test_non_unit_or_non_finite_telemetry_is_not_a_sample():
     s = MavlinkSession()
     v = peer()
@@ -146,6 +158,24 @@ def test_non_unit_or_non_finite_telemetry_is_not_a_sample():
     assert s.receive(attitude(v, 100, q=(0.5, 0.0, 0.0, 0.0))) == []
     assert s.receive(position(v, 120, x=float("nan"))) == []
     assert s.counters.bad_packets == 2
+
+
+def test_a_non_finite_home_or_parameter_is_dropped_and_counted():
+    s = MavlinkSession()
+    v = peer()
+    s.receive(heartbeat(v))
+    nan = float("nan")
+    bad = [
+        v.home_position_encode(195105000, -991290000, 2240000, nan, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0),
+        v.home_position_encode(-2147483648, 0, 0, 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0),  # latitude -214 deg
+        v.param_value_encode(b"WPNAV_SPEED_UP", nan, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0),
+    ]
+    for msg in bad:
+        assert s.receive(packed(v, msg)) == []
+    assert s.counters.bad_packets == len(bad)
+    home = s.receive(packed(v, v.home_position_encode(195105000, -991290000, 2240000, 1.0, 2.0, -0.5, [1, 0, 0, 0],
+                                                      0, 0, 0)))
+    assert len(home) == 1 and list(home[0].pos_ned_m) == [1.0, 2.0, -0.5]
 
 
 def test_setpoint_and_commands_encode_what_the_autopilot_reads():
@@ -395,34 +425,6 @@ def test_an_error_text_during_the_takeoff_ends_it_at_once(tmp_path):
     flight, report = _takeoff_flight(tmp_path, [StatusText(mavlink.MAV_SEVERITY_CRITICAL, "Takeoff denied, disarm and re-try")])
     assert "Takeoff denied, disarm and re-try" in report["refused"]
     assert report["phase"] == "aborted" and not flight.rows
-
-
-def test_a_packet_cut_short_at_the_end_of_a_datagram_does_not_swallow_the_next_datagram():
-    """A damaged length byte makes the last packet of a UDP datagram look longer than it is: on a
-    datagram link the incomplete packet is dropped and counted, and the next datagram's position
-    and attitude are read (on a byte stream they would be taken as its missing bytes)."""
-    vehicle = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    hb = vehicle.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(vehicle)
-
-    def frame(t_ms: int) -> bytes:
-        pos = vehicle.local_position_ned_encode(t_ms, 1.0, 2.0, -10.0, 0.0, 0.0, 0.0).pack(vehicle)
-        att = vehicle.attitude_quaternion_encode(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(vehicle)
-        return pos + att
-
-    for datagram, samples_expected in ((True, 1), (False, 0)):
-        s = MavlinkSession()
-        s.receive(hb, datagram=datagram)
-        s.receive(frame(1000), datagram=datagram)
-        damaged = bytearray(frame(1020))
-        # the attitude packet starts after the position packet: its length byte made 255
-        pos_len = 12 + damaged[1]
-        damaged[pos_len + 1] = 255
-        s.receive(bytes(damaged), datagram=datagram)
-        events = s.receive(frame(1040), datagram=datagram)
-        samples = [e for e in events if isinstance(e, Sample)]
-        assert len(samples) == samples_expected, (datagram, events)
-        if datagram:
-            assert s.counters.bad_packets >= 1
 
 
 @pytest.mark.parametrize("loss, own_attitude_share", [(0.2, 1.0), (0.5, 0.95)])

@@ -279,6 +279,34 @@ def test_yaml_anchors_merges_and_exponent_numbers_are_accepted(tmp_path):
     assert m.obstacles[0].centre_enu_m == (10.0, 0.0)
 
 
+@pytest.mark.timeout(30)
+def test_a_mapping_merged_many_times_over_loads_at_once(tmp_path):
+    # each anchor merges the one before twice: merged naively, 2**30 copies of the two keys
+    anchors = ["  - &l0 {east_m: 1, north_m: 2}"] + [f"  - &l{i} {{<<: [*l{i - 1}, *l{i - 1}]}}" for i in range(1, 31)]
+    path = write(tmp_path, "anchors:\n" + "\n".join(anchors) + "\n" + BASE.replace("{east_m: 0, north_m: 0}", "*l30"))
+    err = errors(path)
+    assert [p.field for p in err.problems] == ["anchors"]  # the unknown key only: start read as (1, 2)
+
+
+@pytest.mark.parametrize("opener, closer", [("[", "]"), ("{a: ", "}"), ("- ", "")])
+def test_a_document_nested_too_deeply_is_reported_on_its_line(tmp_path, opener, closer):
+    path = write(tmp_path, BASE + "description:\n  " + opener * 5000 + "1" + closer * 5000 + "\n")
+    reported(path, line_of(path, "description") + 1, "(syntax)", "nested too deeply")
+
+
+def test_a_character_yaml_refuses_is_reported_on_its_line(tmp_path):
+    path = base_with(tmp_path, "altitude_m: 10", "altitude_m: 10\x00")
+    line = reported(path, line_of(path, "altitude_m"), "(syntax)", "U+0000", "not allowed")
+    assert str(errors(path)).splitlines() == [line]  # one problem, on one line
+
+
+@pytest.mark.parametrize("key, field", [("''", "''"), ("' '", "' '"), ('"a\\nb"', "'a\\nb'")])
+def test_an_unknown_key_with_no_visible_name_is_quoted(tmp_path, key, field):
+    path = base_with(tmp_path, "altitude_m: 10", f"altitude_m: 10\n{key}: 1")
+    line = reported(path, line_of(path, key), field, f"unknown key {field}")
+    assert "\n" not in line and line in str(errors(path)).splitlines()
+
+
 def test_obstacle_file_with_its_own_home_is_re_expressed_in_the_mission_frame(tmp_path):
     home = GeodeticPoint(19.5105, -99.1290, 2240.0)
     write(
@@ -859,6 +887,27 @@ def test_published_variant_accepts_the_same_layouts(tmp_path):
     tight = BASE.replace("radius_m: 10", "radius_m: 2").replace("speed_m_s: 2", "speed_m_s: 3\n  variant: published")
     path = write(tmp_path, tight, "tight.yaml")
     reported(path, line_of(path, "radius_m"), "path.circle.radius_m", "too tight for the lean limit")
+
+
+def test_a_speed_near_the_float_range_is_reported_not_overflowed(tmp_path):
+    path = base_with(tmp_path, "  speed_m_s: 2", "  speed_m_s: 1.5e300")  # Kv^2 overflows to inf
+    reported(path, line_of(path, "speed_m_s"), "field.speed_m_s", "above limits.speed_max_m_s")
+    line = reported(path, line_of(path, "radius_m"), "path.circle.radius_m", "too tight", "lower field.speed_m_s")
+    assert "make radius_m" not in line  # no radius is wide enough
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ("radius_m: 10}", "radius_m: 1e300}", "path.circle"),  # 2 pi R / 5 cm: more points than numpy can hold
+    ("  time_s: 60", "  time_s: 1e300", "end.time_s"),  # a line flown for 1e300 s at 1e300 m/s: an infinite stretch
+])
+def test_a_path_of_any_length_is_checked_with_a_bounded_number_of_points(tmp_path, old, new, field):
+    text = BASE.replace(old, new)
+    if field == "end.time_s":
+        text = text.replace("circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}",
+                            "line: {point: {east_m: 40, north_m: 30}, heading_deg: 45}").replace(
+                            "speed_m_s: 2", "speed_m_s: 1e300")
+    path = write(tmp_path, text)
+    reported(path, line_of(path, new.strip()), field, "outside the fence")
 
 
 def test_a_larger_lean_limit_allows_the_tighter_turn(tmp_path):

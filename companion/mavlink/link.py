@@ -34,7 +34,10 @@ log = logging.getLogger(__name__)
 
 
 class Transport:
-    """The common face of every transport."""
+    """The common face of every transport.  ``datagram``: each chunk received is a whole datagram
+    (UDP), so a packet cannot continue into the next one."""
+
+    datagram = False
 
     datagram = False  # recv() gives whole datagrams (UDP), not pieces of a byte stream
 
