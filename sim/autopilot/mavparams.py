@@ -270,6 +270,11 @@ ARDUPILOT_PARAMS: tuple[ParamSpec, ...] = tuple([
     ParamSpec("DISARM_DELAY", 10, _I8, "s", "auto-disarm delay once landed with the throttle low (0 = off)"),
     ParamSpec("ANGLE_MAX", 3000, _I16, "cdeg", "maximum lean angle"),
     ParamSpec("ATC_ANGLE_BOOST", 1, _I8, "", "divide the throttle by the cosine of the tilt"),
+    # the body-rate limits a companion reads (0 = none, as in the SITL's parameters); informative:
+    # the emulated attitude loop keeps its calibration's (sim.autopilot.attitude)
+    ParamSpec("ATC_RATE_R_MAX", 0, _F, "deg/s", "roll rate limit (0 = none)"),
+    ParamSpec("ATC_RATE_P_MAX", 0, _F, "deg/s", "pitch rate limit (0 = none)"),
+    ParamSpec("ATC_RATE_Y_MAX", 0, _F, "deg/s", "yaw rate limit (0 = none)"),
     ParamSpec("MOT_THST_HOVER", _hover_default(), _F, "", "throttle (0..1) that hovers"),
     ParamSpec("MOT_SPIN_ARM", 0.10, _F, "", "throttle of armed idle motors (informative)"),
     ParamSpec("MOT_SPIN_MIN", 0.15, _F, "", "lowest flying throttle (informative)"),
