@@ -100,7 +100,7 @@ def _tlog_figures(path: Path, failsafe: bool) -> dict:
         received += 1
     figures = {"setpoints": len(following), "t_fault_to_failsafe_s": None, "setpoints_after_failsafe": None,
                "autopilot_packets": received, "autopilot_lost_pct": round(100.0 * lost / max(received + lost, 1), 1)}
-    if failsafe and modes:
+    if failsafe and modes:  # (the time from the fault is the README's for blackouts: a fault with a start)
         t_mode = modes[0]
         t_last = max((t for t, d, m in packets if d == "in" and t < t_mode), default=t_mode)
         figures["t_fault_to_failsafe_s"] = round(t_mode - t_last, 3)
@@ -163,7 +163,8 @@ def table(results: list[dict]) -> str:
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         outcome = r["status"] if not r["failsafe"] else f"failsafe: {r['failsafe'].split(':')[0]}"
-        lines.append(f"| {r['mission']} | {ROWS[r['row']][1]} | {outcome} | {_cell(r.get('t_fault_to_failsafe_s'))} "
+        to_failsafe = r.get("t_fault_to_failsafe_s") if r["row"].startswith("blackout") else None
+        lines.append(f"| {r['mission']} | {ROWS[r['row']][1]} | {outcome} | {_cell(to_failsafe)} "
                      f"| {_cell(r.get('setpoints_after_failsafe'))} | {_cell(r.get('autopilot_lost_pct'), 1)} | {_cell(r['laps'])} | {_cell(r['min_clearance_m'])} "
                      f"| {_cell(r['speed_error_p95_m_s'], 3)} | {_cell(r['max_tilt_deg'], 1)} | {r['vehicle_mode_at_end'] or '-'} |")
     return "\n".join(lines)

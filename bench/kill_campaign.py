@@ -4,7 +4,7 @@
 
 Each flight: ``flowpilot-sim --lockstep`` (ArduCopter and PX4 personalities in turn) with a
 second link for an observer, and ``companion fly MISSION --arm --takeoff`` killed with SIGKILL
-at a moment drawn uniformly over a reference flight's wall duration (seeded).  Then:
+at a moment drawn uniformly in 0.5 s to ``--span-s`` (wall) after its start (seeded).  Then:
 
 * **the vehicle is left safe**: 6 s (wall, real time once the companion is silent) after the
   kill, read by a pymavlink observer: armed and airborne vehicles level (tilt < 10 deg), not
@@ -117,12 +117,16 @@ def one_flight(index: int, mission: Path, autopilot: str, kill_after_s: float, o
         first.send_signal(signal.SIGKILL)
         first.wait(5)
         killed_at = time.time()
+        result["killed_at"] = killed_at
         result["phase_at_kill"] = "exited" if exited_before else _phase_at_kill((work / "first.out").read_text())
         state = _observe(observer, 6.0)
         result["after_kill"] = state
         tilt_ok = state.get("tilt_deg", 90.0) < 10.0
         if state.get("alt_m", 0.0) > 0.5:  # airborne: level, holding or slowly leaving its altitude
             result["vehicle_safe"] = tilt_ok and state.get("climb_m_s", -9.0) > -1.0 and state["alt_m"] > 2.0
+        elif "armed" in state and not state["armed"] and "alt_m" not in state:
+            # disarmed and streaming nothing yet (killed before the companion asked for telemetry)
+            result["vehicle_safe"] = True
         else:  # on the ground: still there, level
             result["vehicle_safe"] = tilt_ok
         # the logs, as the kill left them
@@ -136,7 +140,9 @@ def one_flight(index: int, mission: Path, autopilot: str, kill_after_s: float, o
                 if msg.get_type() != "BAD_DATA":
                     stamps.append(msg._timestamp)
             result["tlog_behind_kill_s"] = round(killed_at - stamps[-1], 2) if stamps else None
-            logs_ok &= bool(stamps) and killed_at - stamps[-1] < 1.5 + 1.0  # + the observation of SIGKILL's wait
+            # within 1.5 s of the kill (flushed every second); an empty one only if it was opened
+            # less than that before the kill
+            logs_ok &= (killed_at - stamps[-1] < 1.5) if stamps else killed_at - tlogs[-1].stat().st_mtime < 1.5
         if csvs:
             try:
                 log = read_flight_log(csvs[-1])
@@ -174,8 +180,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flights", type=int, default=20)
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--mission", default="paper_circle")
-    p.add_argument("--span-s", type=float, default=30.0,
-                   help="kill moments are drawn uniformly in [0.5, SPAN] wall seconds after the start")
+    p.add_argument("--span-s", type=float, default=15.0,
+                   help="kill moments are drawn uniformly in [0.5, SPAN] wall seconds after the start "
+                        "(a lockstep flight of paper_circle takes about 18 s)")
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
     out_dir = args.out or Path(tempfile.mkdtemp(prefix="kill-campaign-"))
