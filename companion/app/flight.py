@@ -16,7 +16,9 @@ Failsafes (each stands down and hands the vehicle to a mode, then waits for the 
 ========================================  ============================================
 telemetry stale (no sample for the         hold (LOITER): if the link is gone the mode
 ``telemetry_timeout_s``)                   request cannot arrive and ArduCopter's own
-                                           GUID_TIMEOUT (3 s) levels the vehicle
+                                           GUID_TIMEOUT (3 s) levels the vehicle; it is
+                                           sent again when heartbeats return still in
+                                           GUIDED/OFFBOARD
 no heartbeat for 3 s                       as above
 position estimate bad (GPS fix < 3D, or     land (there is no position to hold)
 a non-finite position)
