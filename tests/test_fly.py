@@ -295,7 +295,11 @@ def test_kill_9_loses_at_most_a_second_of_logs_and_a_restart_resumes_the_mission
         # a restart (no --arm --takeoff: the vehicle is already flying in GUIDED) resumes
         time.sleep(1.0)
         rc, report, out2 = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path)
-    assert "already flying in GUIDED" in out2 and "resuming paper_circle" in out2, out2[-2000:]
+    # engaged without commanding anything: at once, or at the next sample once the heartbeat
+    # showing GUIDED is read
+    assert "resuming paper_circle" in out2 and ("already flying in GUIDED" in out2 or
+                                                "waiting -> follow: armed, airborne, GUIDED" in out2), out2[-2000:]
+    assert "arming" not in out2 and "taking off" not in out2
     assert report["status"] == "completed"
     flown_after = report["duration_s"]
     assert flown_before + flown_after == pytest.approx(30.0, abs=2.5)

@@ -663,15 +663,18 @@ class Flight(TakeoffMixin):
                 self.backend.send_hold(event.time_boot_ms)  # PX4 accepts OFFBOARD only with a stream
             elif self.phase is Phase.WAITING and self._ready_to_engage():
                 self._move(Ev.PILOT_ENGAGED, f"armed, airborne, {control_mode}")
-                self._engage()
+                self._engage(answer_from_s=event.received_s)  # this sample is the newest: answered
                 await self._control(event)
 
-    def _engage(self) -> None:
+    def _engage(self, answer_from_s: float | None = None) -> None:
+        """Start the law at the newest sample.  Samples received before ``answer_from_s`` (default:
+        now) are stale and not answered; engaging on a sample passes its own receipt time, so that
+        sample is answered (a lockstep simulator waits for it)."""
         st = self.backend.status
         s = st.last_sample
         self.law = LawState.engage(self._state(s))
         self._last_time_ms = None
-        self._engaged_at = time.perf_counter()  # samples read before this are stale: not answered
+        self._engaged_at = time.perf_counter() if not answer_from_s else answer_from_s
         self._last_sample_wall = time.monotonic()
         self.failsafe = None
         self.end_status = None
