@@ -25,13 +25,13 @@ import argparse
 import json
 import os
 import re
-import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from sim_bench import free_udp_port, stop_process  # noqa: E402 - bench/ is on the path when run as a script
 
 ROOT = Path(__file__).resolve().parent.parent
 PYTHON = sys.executable
@@ -52,22 +52,6 @@ ROWS = {  # name: (fault spec on link 0, what it stands for)
 }
 MISSIONS = ("paper_circle", "paper_obstacles", "paper_experiment")
 MODES = {3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND", 0: "STABILIZE"}
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _tlog_figures(path: Path, failsafe: bool) -> dict:
@@ -110,7 +94,7 @@ def _tlog_figures(path: Path, failsafe: bool) -> dict:
 
 def fly(mission: str, row: str, out_dir: Path, timeout_s: float = 400.0) -> dict:
     spec, _ = ROWS[row]
-    port = _free_port()
+    port = free_udp_port()
     work = out_dir / f"{mission}-{row}"
     work.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -129,9 +113,9 @@ def fly(mission: str, row: str, out_dir: Path, timeout_s: float = 400.0) -> dict
                 comp.wait(timeout_s)
             except subprocess.TimeoutExpired:
                 pass
-            _stop(comp)
+            stop_process(comp)
         finally:
-            _stop(sim)
+            stop_process(sim)
     wall_s = time.monotonic() - t0
     report = json.loads((work / "report.json").read_text()) if (work / "report.json").exists() else {}
     sim_text = (work / "sim.out").read_text()

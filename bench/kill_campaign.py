@@ -28,7 +28,6 @@ import math
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -40,22 +39,7 @@ sys.path.insert(0, str(ROOT))
 PYTHON = sys.executable
 
 from companion.app.flightlog import read_flight_log  # noqa: E402
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+from sim_bench import free_udp_port, stop_process  # noqa: E402 - bench/ is on the path when run as a script
 
 
 def _companion(mission: Path, port: int, work: Path, out: Path, report: Path) -> subprocess.Popen:
@@ -85,7 +69,7 @@ def _observe(conn, seconds: float) -> dict:
         elif kind == "ATTITUDE":
             state["tilt_deg"] = math.degrees(math.acos(max(-1.0, min(1.0, math.cos(msg.roll) * math.cos(msg.pitch)))))
         elif kind == "ATTITUDE_QUATERNION":
-            w, x, y, z = msg.q1, msg.q2, msg.q3, msg.q4
+            x, y = msg.q2, msg.q3
             state["tilt_deg"] = math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (x * x + y * y)))))
     return state
 
@@ -103,7 +87,7 @@ def one_flight(index: int, mission: Path, autopilot: str, kill_after_s: float, o
 
     work = out_dir / f"flight-{index:02d}"
     work.mkdir(parents=True, exist_ok=True)
-    p_comp, p_obs = _free_port(), _free_port()
+    p_comp, p_obs = free_udp_port(), free_udp_port()
     sim = subprocess.Popen(
         [PYTHON, "-m", "sim", "--autopilot", autopilot, "--listen", f"udpout:127.0.0.1:{p_comp}",
          "--listen", f"udpout:127.0.0.1:{p_obs}", "--lockstep", "--lockstep-link", "0", "--param", "GUID_OPTIONS=8"],
@@ -164,14 +148,14 @@ def one_flight(index: int, mission: Path, autopilot: str, kill_after_s: float, o
             second.wait(300)
         except subprocess.TimeoutExpired:
             pass
-        _stop(second)
+        stop_process(second)
         text = (work / "second.out").read_text()
         report = json.loads((work / "second.json").read_text()) if (work / "second.json").exists() else {}
         result["restart_status"] = report.get("status", "no report")
         result["resumed"] = "resuming" in text
         result["restart_exit"] = second.returncode
     finally:
-        _stop(sim)
+        stop_process(sim)
     return result
 
 

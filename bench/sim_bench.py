@@ -36,7 +36,7 @@ M = mavlink2
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _free_udp_port() -> int:
+def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
@@ -71,7 +71,10 @@ def _pin_together(proc: subprocess.Popen) -> set[int] | None:
         return None
 
 
-def _stop(proc: subprocess.Popen) -> None:
+def stop_process(proc: subprocess.Popen) -> None:
+    """SIGINT (the simulator and the companion shut down cleanly on it), then kill after 10 s."""
+    if proc.poll() is not None:
+        return
     proc.send_signal(signal.SIGINT)
     try:
         proc.wait(10)
@@ -137,7 +140,7 @@ def _fly_and_hover(peer: _Peer, hover_frames: int, answer: bool) -> tuple[float,
 
 
 def lockstep_factor(hover_frames: int = 3000) -> float:
-    port = _free_udp_port()
+    port = free_udp_port()
     proc = _start("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--lockstep-link", "0", "--gps-delay", "1")
     before = _pin_together(proc)
     peer = _Peer(port)
@@ -145,7 +148,7 @@ def lockstep_factor(hover_frames: int = 3000) -> float:
         sim_s, wall_s = _fly_and_hover(peer, hover_frames, answer=True)
     finally:
         peer.close()
-        _stop(proc)
+        stop_process(proc)
         if before:
             os.sched_setaffinity(0, before)
     return sim_s / wall_s
@@ -154,7 +157,7 @@ def lockstep_factor(hover_frames: int = 3000) -> float:
 def max_speed_factor(hover_s: float = 60.0) -> float:
     """Free running: a companion takes off, then streams nothing more (GUIDED holds); a ground
     station link receives the 50 Hz telemetry; the factor is measured over ``hover_s`` simulated."""
-    port = _free_udp_port()
+    port = free_udp_port()
     proc = _start("--listen", f"udpout:127.0.0.1:{port}", "--speed", "max", "--gps-delay", "1",
                   "--param", "DISARM_DELAY=0")
     peer = _Peer(port)
@@ -179,11 +182,11 @@ def max_speed_factor(hover_s: float = 60.0) -> float:
                         return (m.time_boot_ms - t0[0]) / 1000.0 / (time.perf_counter() - t0[1])
     finally:
         peer.close()
-        _stop(proc)
+        stop_process(proc)
 
 
 def telemetry_rate_error_pct(seconds: float = 4.0) -> tuple[float, dict]:
-    port = _free_udp_port()
+    port = free_udp_port()
     proc = _start("--listen", f"udpout:127.0.0.1:{port}", "--speed", "1", "--gps-delay", "0")
     peer = _Peer(port)
     wanted = {M.MAVLINK_MSG_ID_ATTITUDE: 100.0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
@@ -206,7 +209,7 @@ def telemetry_rate_error_pct(seconds: float = 4.0) -> tuple[float, dict]:
                     arrivals[m.get_type()].append(t)
     finally:
         peer.close()
-        _stop(proc)
+        stop_process(proc)
     achieved = {}
     worst = 0.0
     for mid, hz in wanted.items():

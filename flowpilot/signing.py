@@ -170,6 +170,17 @@ class Verdict(enum.Enum):
         return self in (Verdict.ACCEPTED, Verdict.ALLOWED_UNSIGNED)
 
 
+_REFUSAL_COUNTERS = {Verdict.UNSIGNED: "unsigned_refused", Verdict.BAD_SIGNATURE: "bad_signature",
+                     Verdict.REPLAYED: "replayed", Verdict.STALE: "stale_signature"}
+
+
+def count_refusal(counters, verdict: Verdict) -> None:
+    """Add one to the counter of a refusal's kind (the companion's and the simulator's counters
+    both have ``unsigned_refused``, ``bad_signature``, ``replayed`` and ``stale_signature``)."""
+    name = _REFUSAL_COUNTERS[verdict]
+    setattr(counters, name, getattr(counters, name) + 1)
+
+
 class SigningState:
     """One key's signing state: the local timestamp, every stream's last timestamp, and how many
     frames got each verdict (``counts``).  A vehicle keeps one for all its links (each link

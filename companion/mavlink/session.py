@@ -58,7 +58,7 @@ from pymavlink import mavutil
 # CURRENT_MODE, which PX4 1.15 sends
 from pymavlink.dialects.v20 import all as mavlink
 
-from flowpilot.signing import SigningState, Verdict, timestamp_from_unix
+from flowpilot.signing import SigningState, count_refusal, timestamp_from_unix
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 # what the signing specification lets through unsigned: a radio's own reports, injected without the key
@@ -514,14 +514,7 @@ class MavlinkSession:
         if verdict.ok:
             return True
         c = self.counters
-        if verdict is Verdict.UNSIGNED:
-            c.unsigned_refused += 1
-        elif verdict is Verdict.BAD_SIGNATURE:
-            c.bad_signature += 1
-        elif verdict is Verdict.REPLAYED:
-            c.replayed += 1
-        else:
-            c.stale_signature += 1
+        count_refusal(c, verdict)
         if msg.get_type() == "HEARTBEAT":
             src = (msg.get_srcSystem(), msg.get_srcComponent())
             if (src == (self.target_system, self.target_component) if self.target_system is not None

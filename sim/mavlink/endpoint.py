@@ -55,7 +55,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.core.frames import GeodeticPoint
-from flowpilot.signing import EPOCH_2015_UNIX_S, SigningState, Verdict, message_id, timestamp_from_unix
+from flowpilot.signing import EPOCH_2015_UNIX_S, SigningState, count_refusal, message_id, timestamp_from_unix
 from flowpilot.statemachine import IllegalTransition
 from sim.physics.environment import SensorNoise, Wind
 from sim.mavlink.commands import COMMAND_HANDLERS, COMMANDS, CommandsMixin
@@ -229,14 +229,7 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         if verdict.ok:
             return True
         c = link.counters
-        if verdict is Verdict.UNSIGNED:
-            c.unsigned_refused += 1
-        elif verdict is Verdict.BAD_SIGNATURE:
-            c.bad_signature += 1
-        elif verdict is Verdict.REPLAYED:
-            c.replayed += 1
-        else:
-            c.stale_signature += 1
+        count_refusal(c, verdict)
         mtype = msg.get_type()
         if mtype == "SETUP_SIGNING":
             c.setup_signing_refused += 1
