@@ -137,6 +137,7 @@ class Flight(TakeoffMixin):
         self._samples_window: list[float] = []
         self._last_row = None
         self._takeoff_mode_set = False
+        self._pending_change: tuple[Mission, str] | None = None  # change_mission(): applied at the next sample
         self._engaged_at = 0.0
         self._end_deadline = math.inf  # when the end action stops being waited for
         self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
@@ -461,14 +462,33 @@ class Flight(TakeoffMixin):
                                     f"the field margin {margin:g} m: move it out before engaging")
         if problems:
             raise PreflightError("; ".join(problems))
-        config = self.mission.controller_config(
-            output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
-            tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
-        self.config = config
+        self.config = self._controller_config(self.mission)
         log.info("preflight ok: %s, thrust as %s", fw,
                  f"normalised thrust (hover {self.pre.hover_thrust_norm:.3f})" if self.pre.thrust_mode == "thrust"
                  else "a climb rate")
         self._move(Ev.PREFLIGHT_OK)
+
+    def _controller_config(self, mission: Mission):
+        """The law's configuration for ``mission`` on this vehicle (what preflight read)."""
+        return mission.controller_config(
+            output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
+            tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
+
+    def change_mission(self, mission: Mission, why: str) -> None:
+        """Fly ``mission`` (already validated) from the next sample on: its field, obstacles, fence
+        and limits replace the present ones, the law's state is kept.  The one way anything changes
+        what is flown during a flight; the change is logged with ``why``."""
+        self._pending_change = (mission, why)
+
+    def _apply_pending_change(self) -> None:
+        if self._pending_change is None:
+            return
+        mission, why = self._pending_change
+        self._pending_change = None
+        self.mission = mission
+        if self.config is not None:
+            self.config = self._controller_config(mission)
+        log.info("mission changed: %s", why)
 
     def _missing(self) -> list[str]:
         """What the vehicle does not give yet that a flight needs, each named as a user would
@@ -704,6 +724,7 @@ class Flight(TakeoffMixin):
             # law's state: its observer and reference integrate over at most MAX_STEP_S at once
             dt = min(dt, MAX_STEP_S)
         self._last_time_ms = s.time_boot_ms
+        self._apply_pending_change()
         state = self._state(s)
         # the failsafes a sample can trip are checked before it is answered: no setpoint is sent
         # from outside the fence, too close to an obstacle or too fast

@@ -549,6 +549,9 @@ class MavlinkSession:
                 self.counters.ignored += 1
                 return None
         if src_system != self.target_system or src_component != self.target_component:
+            other = getattr(self, "_other_" + kind, None)
+            if other is not None:  # what other systems may tell the companion (a handler per type)
+                return other(msg)
             self.counters.ignored += 1
             return None
         self.counters.received += 1
