@@ -69,7 +69,8 @@ from pathlib import Path
 import numpy as np
 
 from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
-from companion.app.preflight import Preflight, PreflightError, fit_vehicle, mission_state, parameter_names, thrust_setpoint
+from companion.app.preflight import (Preflight, PreflightError, fit_vehicle, mission_state, parameter_names,
+                                    placement_problems, thrust_setpoint)
 from companion.app.takeoff import TakeoffMixin
 from companion.core.control import LawState, VehicleState, control_step
 from companion.mavlink.backends import make_backend
@@ -453,13 +454,7 @@ class Flight(TakeoffMixin):
                             f"missing {'; '.join(self.missing)}")
         problems += fit_vehicle(self.pre, params, self.mission, st.home)
         if st.last_sample is not None and st.home is not None:
-            p = self._state(st.last_sample).pos_enu_m
-            margin = self.mission.field_options.margin_m
-            for o in self.mission.obstacles:
-                c = o.clearance_m(p)
-                if c < margin:
-                    problems.append(f"the vehicle is {c:.2f} m from obstacle {o.name or o.centre_enu_m}'s wall, inside "
-                                    f"the field margin {margin:g} m: move it out before engaging")
+            problems += placement_problems(self.mission, self._state(st.last_sample).pos_enu_m)
         if problems:
             raise PreflightError("; ".join(problems))
         self.config = self._controller_config(self.mission)

@@ -126,6 +126,24 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
     return problems
 
 
+def placement_problems(mission: Mission, pos_enu_m) -> list[str]:
+    """Why ``mission`` cannot be engaged (or changed to, in flight) with the vehicle at
+    ``pos_enu_m`` (ENU metres from home): inside an obstacle's field margin, or outside the fence.
+    Empty: it can."""
+    margin = mission.field_options.margin_m
+    problems = []
+    for o in mission.obstacles:
+        c = o.clearance_m(pos_enu_m)
+        if c < margin:
+            problems.append(f"the vehicle is {c:.2f} m from obstacle {o.name or o.centre_enu_m}'s wall, inside "
+                            f"the field margin {margin:g} m: move it out before engaging")
+    distance_m = float(np.hypot(pos_enu_m[0], pos_enu_m[1]))
+    if distance_m > mission.limits.fence.radius_m:
+        problems.append(f"the vehicle is {distance_m:.1f} m from home, outside the fence radius "
+                        f"{mission.limits.fence.radius_m:g} m")
+    return problems
+
+
 def mission_state(pre: Preflight, s: Sample) -> VehicleState:
     """A sample of the vehicle (NED from its EKF origin) in the mission's frame: ENU from the
     mission's home, through the vehicle's home learned at preflight."""
