@@ -19,7 +19,10 @@ A path is a compiled kernel ``(params, p_jet) -> (s_jet, n_jet)`` giving the sig
 (positive on the side the unit normal ``n`` points to) and ``n`` itself, as jets, selected by the
 path's ``kind`` in :func:`_path_kernel`, and a ``direction`` (+1 or -1): the tangential field is
 ``direction * perp(n)``, ``perp`` being the counter-clockwise quarter turn.  :class:`CirclePath` and
-:class:`LinePath` are the shapes provided; a new shape is a kernel, a line in :func:`_path_kernel`
+:class:`LinePath`, :class:`RoundedPolygonPath` (segments and corner arcs) and :class:`EllipsePath`
+(the true Euclidean distance, by Newton steps on the closest point's parameter in jet arithmetic)
+are the shapes provided, each with where its normal is not continuous and the value it takes
+there in its docstring; a new shape is a kernel, a line in :func:`_path_kernel`
 and a small class, and nothing else changes.
 
 The attractive field (35) is written without trigonometry (PAPER.md): with F1 = tanh(gamma s / 2),
@@ -88,6 +91,7 @@ Singular places (each has a defined value; none raises, none returns NaN)
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -133,7 +137,158 @@ def _line_kernel(params: np.ndarray, p: np.ndarray):
     return s, normal
 
 
-_CIRCLE, _LINE = 0, 1
+@_jit
+def _polygon_piece(params: np.ndarray, x: float, y: float) -> int:
+    """The piece of a rounded polygon (rows of :meth:`RoundedPolygonPath.kernel_params`) whose
+    closest point to (x, y) is nearest: among the pieces whose own closest point lies within them
+    (the foot on a segment, the angle within an arc's sweep), the nearest, segments before arcs
+    and earlier before later at equal distance.  The boundary is tangent-continuous, so its
+    closest point is always within some piece (at a join, within both)."""
+    count = int(params[0])
+    best, best_d = -1, 1e300
+    for arcs in range(2):
+        for i in range(count):
+            r = params[1 + 8 * i: 9 + 8 * i]
+            if r[0] != float(arcs):
+                continue
+            if arcs == 0:
+                ex, ey = r[3] - r[1], r[4] - r[2]
+                foot = ((x - r[1]) * ex + (y - r[2]) * ey) / (r[7] * r[7])
+                if foot < -1e-12 or foot > 1.0 + 1e-12:
+                    continue
+                d = abs((x - r[1]) * r[5] + (y - r[2]) * r[6])
+            else:
+                wx, wy = x - r[1], y - r[2]
+                dist = math.hypot(wx, wy)
+                if dist < _EPS_M:
+                    continue
+                at = ((math.atan2(wy, wx) - r[4]) * (1.0 if r[5] > 0.0 else -1.0)) % (2.0 * math.pi)
+                if at > abs(r[5]) + 1e-12 and at < 2.0 * math.pi - 1e-12:
+                    continue
+                d = abs(dist - r[3])
+            if d < best_d:
+                best, best_d = i, d
+    if best >= 0:
+        return best
+    # not reached for a valid polygon (rounding at a join): the nearest end of a piece
+    for i in range(count):
+        r = params[1 + 8 * i: 9 + 8 * i]
+        if r[0] == 0.0:
+            d = min(math.hypot(x - r[1], y - r[2]), math.hypot(x - r[3], y - r[4]))
+            if d < best_d:
+                best, best_d = i, d
+    return best
+
+
+@_jit
+def _polygon_kernel(params: np.ndarray, p: np.ndarray):
+    """Rounded polygon (:class:`RoundedPolygonPath`): the nearest piece's signed distance and
+    outward normal, ``(p - a).n`` with n constant on a segment, ``+-(|p - c| - R)`` and
+    ``+-(p - c)/|p - c|`` on an arc (+ round a convex corner, - round a concave one)."""
+    n = p.shape[1]
+    r = params[1 + 8 * _polygon_piece(params, p[0, 0], p[1, 0]):]
+    if r[0] == 0.0:
+        normal = np.zeros_like(p)
+        normal[0, 0] = r[5]
+        normal[1, 0] = r[6]
+        s = (p[0] - jets.constant(r[1], n)) * r[5] + (p[1] - jets.constant(r[2], n)) * r[6]
+        return s, normal
+    orient = 1.0 if r[5] > 0.0 else -1.0
+    xi = np.empty_like(p)
+    xi[0] = p[0] - jets.constant(r[1], n)
+    xi[1] = p[1] - jets.constant(r[2], n)
+    dist = jets.norm2(xi)
+    return (dist - jets.constant(r[3], n)) * orient, jets.scale2(jets.recip(dist) * orient, xi)
+
+
+@_jit
+def _ellipse_closest(a: float, b: float, u: float, v: float) -> float:
+    """Parameter t of the point (a cos t, b sin t) of the ellipse (a >= b > 0) closest to (u, v),
+    in its own frame: D. Eberly, "Distance from a point to an ellipse" (Geometric Tools, 2013),
+    the root of a monotone function by bisection, in the first quadrant and mirrored back.  On the
+    major axis inside the evolute (|u| < (a^2 - b^2)/a, v = 0) two points are closest: the one
+    with sin t > 0 is taken."""
+    y0, y1 = abs(u), abs(v)
+    if y1 > 0.0:
+        if y0 > 0.0:
+            z0, z1 = y0 / a, y1 / b
+            r0 = (a / b) ** 2
+            lo, hi = z1 - 1.0, math.sqrt((r0 * z0) ** 2 + z1 * z1) - 1.0
+            if abs(z0 * z0 + z1 * z1 - 1.0) < 1e-15:
+                lo = hi = 0.0
+            for _ in range(200):
+                mid = 0.5 * (lo + hi)
+                if mid == lo or mid == hi:
+                    break
+                g = (r0 * z0 / (mid + r0)) ** 2 + (z1 / (mid + 1.0)) ** 2 - 1.0
+                if g > 0.0:
+                    lo = mid
+                else:
+                    hi = mid
+            sm = 0.5 * (lo + hi)
+            x0, x1 = r0 * y0 / (sm + r0), y1 / (sm + 1.0)
+        else:
+            x0, x1 = 0.0, b
+    else:
+        if y0 < (a * a - b * b) / a:
+            x0 = a * a * y0 / (a * a - b * b)
+            x1 = b * math.sqrt(max(0.0, 1.0 - (x0 / a) ** 2))
+        else:
+            x0, x1 = a, 0.0
+    return math.atan2(math.copysign(x1, 1.0 if v >= 0.0 else -1.0) / b, math.copysign(x0, 1.0 if u >= 0.0 else -1.0) / a)
+
+
+_ELLIPSE_NEWTON_STEPS = 3  # each doubles the Taylor coefficients that are exact: 1 -> 2 -> 4 -> 8
+
+
+@_jit
+def _ellipse_parameter_jet(params: np.ndarray, p: np.ndarray):
+    """(t, u, v) as jets: u, v the position in the ellipse's frame (along the major and the minor
+    axis) and t the closest point's parameter, refined from :func:`_ellipse_closest` by Newton
+    steps on f(t) = (a^2 - b^2) sin t cos t - u a sin t + v b cos t = 0 in jet arithmetic.  Where
+    f'(t) vanishes (the centres of curvature at the ends of the axes: the evolute's cusps, and
+    a circle's centre) t is held with zero derivatives."""
+    n = p.shape[1]
+    a, b, ch, sh = params[2], params[3], params[4], params[5]
+    dx = p[0] - jets.constant(params[0], n)
+    dy = p[1] - jets.constant(params[1], n)
+    u = dx * ch + dy * sh
+    v = dy * ch - dx * sh
+    t = jets.constant(_ellipse_closest(a, b, u[0], v[0]), n)
+    k = a * a - b * b
+    st, ct = jets.sincos(t)
+    slope = k * (ct[0] ** 2 - st[0] ** 2) - u[0] * a * ct[0] - v[0] * b * st[0]
+    if abs(slope) < 1e-9 * a * a:
+        return t, u, v
+    for _ in range(_ELLIPSE_NEWTON_STEPS):
+        st, ct = jets.sincos(t)
+        f = jets.mul(st, ct) * k - jets.mul(u, st) * a + jets.mul(v, ct) * b
+        df = (jets.mul(ct, ct) - jets.mul(st, st)) * k - jets.mul(u, ct) * a - jets.mul(v, st) * b
+        t = t - jets.div(f, df)
+    return t, u, v
+
+
+@_jit
+def _ellipse_kernel(params: np.ndarray, p: np.ndarray):
+    """Ellipse (:class:`EllipsePath`, params cx, cy, a, b, cos h, sin h): with q(t) the closest
+    point and m its outward unit normal (b cos t, a sin t)/|.|, s = (p - q).m (the Euclidean signed
+    distance: p - q is along m) and n = m, turned into ENU."""
+    n = p.shape[1]
+    a, b, ch, sh = params[2], params[3], params[4], params[5]
+    t, u, v = _ellipse_parameter_jet(params, p)
+    st, ct = jets.sincos(t)
+    m = np.empty_like(p)
+    m[0] = ct * b
+    m[1] = st * a
+    m = jets.normalize2(m)
+    s = jets.mul(u - ct * a, m[0]) + jets.mul(v - st * b, m[1])
+    normal = np.empty_like(p)
+    normal[0] = m[0] * ch - m[1] * sh
+    normal[1] = m[0] * sh + m[1] * ch
+    return s, normal
+
+
+_CIRCLE, _LINE, _POLYGON, _ELLIPSE = 0, 1, 2, 3
 
 
 @_jit
@@ -141,6 +296,10 @@ def _path_kernel(kind: int, params: np.ndarray, p: np.ndarray):
     """The path kernels by kind; a new shape adds its kernel here and a class below."""
     if kind == _CIRCLE:
         return _circle_kernel(params, p)
+    if kind == _POLYGON:
+        return _polygon_kernel(params, p)
+    if kind == _ELLIPSE:
+        return _ellipse_kernel(params, p)
     return _line_kernel(params, p)
 
 
@@ -154,7 +313,12 @@ class Path(Protocol):
 
 
 class _PathQueries:
-    """Closest point, tangent and signed distance, derived once from a path's kernel."""
+    """Closest point, tangent and signed distance, derived once from a path's kernel; and, for a
+    closed path, what the checks, the lap count and the plots use: its length, points along it
+    and the counter-clockwise arc length of the closest point (each shape gives ``length_m``,
+    ``points_enu_m`` and ``ccw_arc_length_m``)."""
+
+    closed = True
 
     def signed_distance_m(self, pos_enu_m) -> float:
         s, _ = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
@@ -172,6 +336,19 @@ class _PathQueries:
         n = self.normal(pos_enu_m)
         return self.direction * np.array([-n[1], n[0]])
 
+    def reach_m(self, point_enu_m=(0.0, 0.0)) -> float:
+        """The largest distance from a point to the (closed) path."""
+        pts = self.points_enu_m(max(720, min(200_000, int(self.length_m() / 0.05))))
+        return float(np.hypot(pts[:, 0] - point_enu_m[0], pts[:, 1] - point_enu_m[1]).max())
+
+    def meta(self) -> dict:
+        """The path as plain data (flight log metadata); :func:`path_from_meta` rebuilds it."""
+        out = {"kind": self.shape}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = [list(v) for v in value] if f.name == "vertices_enu_m" else (list(value) if isinstance(value, tuple) else value)
+        return out
+
 
 @dataclass(frozen=True)
 class CirclePath(_PathQueries):
@@ -182,6 +359,7 @@ class CirclePath(_PathQueries):
     radius_m: float
     clockwise: bool = False
     kind = _CIRCLE
+    shape = "circle"
 
     @property
     def direction(self) -> float:
@@ -189,6 +367,26 @@ class CirclePath(_PathQueries):
 
     def kernel_params(self) -> np.ndarray:
         return np.array([self.centre_enu_m[0], self.centre_enu_m[1], self.radius_m], dtype=float)
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return self.radius_m
+
+    def length_m(self) -> float:
+        return 2.0 * math.pi * self.radius_m
+
+    def reach_m(self, point_enu_m=(0.0, 0.0)) -> float:
+        return math.dist(point_enu_m, self.centre_enu_m) + self.radius_m
+
+    def points_enu_m(self, count: int) -> np.ndarray:
+        """``count`` points evenly spaced along the circle (N, 2), counter-clockwise from east."""
+        angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
+        return np.column_stack((self.centre_enu_m[0] + self.radius_m * np.cos(angle),
+                                self.centre_enu_m[1] + self.radius_m * np.sin(angle)))
+
+    def ccw_arc_length_m(self, pos_enu_m) -> float:
+        angle = math.atan2(pos_enu_m[1] - self.centre_enu_m[1], pos_enu_m[0] - self.centre_enu_m[0])
+        return (angle % (2.0 * math.pi)) * self.radius_m
 
 
 @dataclass(frozen=True)
@@ -198,12 +396,259 @@ class LinePath(_PathQueries):
     point_enu_m: tuple[float, float]
     heading_enu_rad: float
     kind = _LINE
+    shape = "line"
     direction = 1.0
+    closed = False
 
     def kernel_params(self) -> np.ndarray:
         return np.array(
             [self.point_enu_m[0], self.point_enu_m[1], np.cos(self.heading_enu_rad), np.sin(self.heading_enu_rad)]
         )
+
+
+def _cross(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _segments_cross(p1, p2, q1, q2) -> bool:
+    """Whether segments p1p2 and q1q2 meet (touching counts)."""
+    d1, d2 = _cross(p2 - p1, q1 - p1), _cross(p2 - p1, q2 - p1)
+    d3, d4 = _cross(q2 - q1, p1 - q1), _cross(q2 - q1, p2 - q1)
+    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and d1 * d2 < 0 and d3 * d4 < 0:
+        return True
+
+    def on(a, b, c, d):
+        return abs(d) < 1e-12 and min(a[0], b[0]) - 1e-12 <= c[0] <= max(a[0], b[0]) + 1e-12 and \
+            min(a[1], b[1]) - 1e-12 <= c[1] <= max(a[1], b[1]) + 1e-12
+
+    return on(p1, p2, q1, d1) or on(p1, p2, q2, d2) or on(q1, q2, p1, d3) or on(q1, q2, p2, d4)
+
+
+def rounded_polygon_problems(vertices_enu_m, corner_radius_m: float) -> list[tuple[int | None, str]]:
+    """Why a polygon cannot be rounded into a path: (vertex index or None, message) for fewer than
+    3 vertices, a zero-length edge, an edge turning back on itself, edges crossing (a simple
+    polygon is needed, convex or not), and an edge too short to hold the arcs of its two corners
+    (each takes ``R tan(turn / 2)`` of it).  Empty when it can."""
+    v = [np.asarray(p, dtype=float) for p in vertices_enu_m]
+    count = len(v)
+    if count < 3:
+        return [(None, f"has {count} vertices: a polygon needs at least 3")]
+    problems: list[tuple[int | None, str]] = []
+    for i in range(count):
+        if np.hypot(*(v[(i + 1) % count] - v[i])) < 1e-6:
+            problems.append((i, f"vertices[{i}] and vertices[{(i + 1) % count}] coincide: an edge needs a length"))
+    if problems:
+        return problems
+    for i in range(count):
+        for j in range(i + 1, count):
+            if j == i + 1 or (i == 0 and j == count - 1):
+                continue
+            if _segments_cross(v[i], v[(i + 1) % count], v[j], v[(j + 1) % count]):
+                problems.append((j, f"edge {j}-{(j + 1) % count} crosses edge {i}-{(i + 1) % count}: the polygon "
+                                    "must not intersect itself (convex or not, a simple polygon)"))
+    if problems:
+        return problems
+    turns = _turns(v)
+    for i in range(count):
+        if abs(abs(turns[i]) - math.pi) < 1e-9:
+            problems.append((i, f"vertices[{i}]: the edges turn back on themselves there"))
+    if problems:
+        return problems
+    for i in range(count):
+        j = (i + 1) % count
+        length = float(np.hypot(*(v[j] - v[i])))
+        need = corner_radius_m * (math.tan(abs(turns[i]) / 2.0) + math.tan(abs(turns[j]) / 2.0))
+        if need > length + 1e-9:
+            fit = length / (math.tan(abs(turns[i]) / 2.0) + math.tan(abs(turns[j]) / 2.0))
+            problems.append((j, f"edge vertices[{i}]-vertices[{j}] is {length:.4g} m long, too short to hold the arcs "
+                                f"of corner_radius_m {corner_radius_m:.4g} m at both its ends (they take {need:.4g} m); "
+                                f"lengthen it or make the corner radius <= {math.floor(fit * 100) / 100:g} m"))
+    return problems
+
+
+def _turns(v: list[np.ndarray]) -> list[float]:
+    """The turn of the boundary at each vertex, radians in (-pi, pi] (positive: left)."""
+    count = len(v)
+    out = []
+    for i in range(count):
+        d_in, d_out = v[i] - v[i - 1], v[(i + 1) % count] - v[i]
+        out.append(math.atan2(_cross(d_in, d_out), float(d_in @ d_out)))
+    return out
+
+
+@dataclass(frozen=True)
+class RoundedPolygonPath(_PathQueries):
+    """A closed polygon (vertices east, north in metres, in either order; simple, convex or not)
+    with every corner rounded by an arc of ``corner_radius_m`` tangent to both its edges; travelled
+    counter-clockwise seen from above unless ``clockwise``.
+
+    The boundary is a chain of segments and arcs, tangent-continuous, so s and n are continuous
+    across every join; s is the true signed distance (positive outside).  The normal is not
+    continuous on the medial axis, where two pieces are equally near: inside the polygon (the
+    bisectors of its corners and beyond) and outside a concave corner (beyond the arc's centre);
+    there the nearest piece first in order (segments before arcs) gives n.  At an arc's centre
+    (its points all equally near) the segments either side, equally near, give n: never NaN."""
+
+    vertices_enu_m: tuple[tuple[float, float], ...]
+    corner_radius_m: float
+    clockwise: bool = False
+    kind = _POLYGON
+    shape = "rounded_polygon"
+
+    def __post_init__(self) -> None:
+        problems = rounded_polygon_problems(self.vertices_enu_m, self.corner_radius_m)
+        if problems:
+            raise ValueError("; ".join(m for _, m in problems))
+        v = [np.asarray(p, dtype=float) for p in self.vertices_enu_m]
+        area = sum(_cross(v[i - 1], v[i]) for i in range(len(v)))
+        if area < 0.0:
+            v = v[::-1]  # counter-clockwise inside
+        turns = _turns(v)
+        rows, lengths = [], []
+        count = len(v)
+        for i in range(count):
+            j = (i + 1) % count
+            d_in = (v[i] - v[i - 1]) / np.hypot(*(v[i] - v[i - 1]))
+            d_out = (v[j] - v[i]) / np.hypot(*(v[j] - v[i]))
+            left = np.array([-d_in[1], d_in[0]])
+            r = self.corner_radius_m
+            phi = turns[i]
+            if abs(phi) > 1e-12 and r > 0.0:
+                start = v[i] - d_in * r * math.tan(abs(phi) / 2.0)
+                centre = start + (left if phi > 0 else -left) * r
+                radial = (start - centre) / r
+                rows.append([1.0, centre[0], centre[1], r, math.atan2(radial[1], radial[0]), phi, 0.0, 0.0])
+                lengths.append(r * abs(phi))
+            a = v[i] + d_out * r * math.tan(abs(phi) / 2.0)
+            d_next = (v[(j + 1) % count] - v[j]) / np.hypot(*(v[(j + 1) % count] - v[j]))
+            b = v[j] - d_out * r * math.tan(abs(math.atan2(_cross(d_out, d_next), float(d_out @ d_next))) / 2.0)
+            length = float(np.hypot(*(b - a)))
+            if length > 1e-9:
+                rows.append([0.0, a[0], a[1], b[0], b[1], d_out[1], -d_out[0], length])
+                lengths.append(length)
+        object.__setattr__(self, "_rows", np.array(rows, dtype=float))
+        object.__setattr__(self, "_starts_m", np.concatenate(([0.0], np.cumsum(lengths))))
+        object.__setattr__(self, "_params", np.concatenate(([float(len(rows))], np.ravel(rows))))
+
+    @property
+    def direction(self) -> float:
+        return -1.0 if self.clockwise else 1.0
+
+    def kernel_params(self) -> np.ndarray:
+        """(count, rows of 8): a segment ``0, ax, ay, bx, by, nx, ny, length`` (n outward), an arc
+        ``1, cx, cy, R, start angle, sweep, 0, 0`` (the angle of the radius to its first point and
+        the signed angle it turns through: > 0 round a convex corner), counter-clockwise."""
+        return self._params
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        return self.corner_radius_m
+
+    def length_m(self) -> float:
+        return float(self._starts_m[-1])
+
+    def _point_at(self, i: int, along_m: float) -> np.ndarray:
+        r = self._rows[i]
+        if r[0] == 0.0:
+            return r[1:3] + (r[3:5] - r[1:3]) * (along_m / r[7])
+        angle = r[4] + math.copysign(along_m / r[3], r[5])
+        return r[1:3] + r[3] * np.array([math.cos(angle), math.sin(angle)])
+
+    def points_enu_m(self, count: int) -> np.ndarray:
+        """``count`` points evenly spaced along the boundary (N, 2), counter-clockwise."""
+        at = np.linspace(0.0, self.length_m(), count, endpoint=False)
+        idx = np.searchsorted(self._starts_m, at, side="right") - 1
+        return np.array([self._point_at(int(i), float(a - self._starts_m[i])) for i, a in zip(idx, at)])
+
+    def ccw_arc_length_m(self, pos_enu_m) -> float:
+        i = _polygon_piece(self._params, float(pos_enu_m[0]), float(pos_enu_m[1]))
+        r = self._rows[i]
+        if r[0] == 0.0:
+            along = float(np.clip((np.asarray(pos_enu_m[:2]) - r[1:3]) @ (r[3:5] - r[1:3]) / r[7], 0.0, r[7]))
+        else:
+            at = ((math.atan2(pos_enu_m[1] - r[2], pos_enu_m[0] - r[1]) - r[4]) * math.copysign(1.0, r[5])) % (2 * math.pi)
+            along = r[3] * (at if at <= abs(r[5]) + 1e-9 else 0.0)
+        return float(self._starts_m[i]) + along
+
+
+@dataclass(frozen=True)
+class EllipsePath(_PathQueries):
+    """Ellipse: centre (east, north) metres, semi-axes ``semi_major_m >= semi_minor_m > 0``, the
+    major axis at ``major_heading_enu_rad`` (ENU, counter-clockwise from east), travelled
+    counter-clockwise seen from above unless ``clockwise``.
+
+    s is the Euclidean signed distance (positive outside) and n the outward normal at the closest
+    point, from the closest point's parameter (:func:`_ellipse_parameter_jet`), not an algebraic
+    approximation.  The normal is not continuous on the segment of the major axis between the
+    centres of curvature of its ends (``|u| < (a^2 - b^2)/a`` inside): there the closest point on
+    the northern half of the minor axis' side (sin t > 0) gives n; at those two centres of
+    curvature the derivatives of n are unbounded and are taken as zero: never NaN."""
+
+    centre_enu_m: tuple[float, float]
+    semi_major_m: float
+    semi_minor_m: float
+    major_heading_enu_rad: float = 0.0
+    clockwise: bool = False
+    kind = _ELLIPSE
+    shape = "ellipse"
+
+    def __post_init__(self) -> None:
+        if not self.semi_major_m >= self.semi_minor_m > 0.0:
+            raise ValueError(f"need semi_major_m >= semi_minor_m > 0, got {self.semi_major_m} and {self.semi_minor_m}")
+        t = np.linspace(0.0, 2.0 * math.pi, 4097)
+        speed = np.hypot(self.semi_major_m * np.sin(t), self.semi_minor_m * np.cos(t))
+        arc = np.concatenate(([0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(t))))
+        object.__setattr__(self, "_arc_table", (t, arc))
+
+    @property
+    def direction(self) -> float:
+        return -1.0 if self.clockwise else 1.0
+
+    def kernel_params(self) -> np.ndarray:
+        return np.array([self.centre_enu_m[0], self.centre_enu_m[1], self.semi_major_m, self.semi_minor_m,
+                         math.cos(self.major_heading_enu_rad), math.sin(self.major_heading_enu_rad)])
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        """The smallest radius of curvature, b^2 / a, at the ends of the major axis."""
+        return self.semi_minor_m ** 2 / self.semi_major_m
+
+    def length_m(self) -> float:
+        return float(self._arc_table[1][-1])
+
+    def _at(self, t: np.ndarray) -> np.ndarray:
+        c, s = math.cos(self.major_heading_enu_rad), math.sin(self.major_heading_enu_rad)
+        x, y = self.semi_major_m * np.cos(t), self.semi_minor_m * np.sin(t)
+        return np.column_stack((self.centre_enu_m[0] + c * x - s * y, self.centre_enu_m[1] + s * x + c * y))
+
+    def points_enu_m(self, count: int) -> np.ndarray:
+        """``count`` points evenly spaced in arc length along the ellipse (N, 2), counter-clockwise."""
+        t, arc = self._arc_table
+        return self._at(np.interp(np.linspace(0.0, arc[-1], count, endpoint=False), arc, t))
+
+    def ccw_arc_length_m(self, pos_enu_m) -> float:
+        p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
+        t = _ellipse_parameter_jet(self.kernel_params(), p)[0][0] % (2.0 * math.pi)
+        table_t, arc = self._arc_table
+        return float(np.interp(t, table_t, arc))
+
+
+_SHAPES = {cls.shape: cls for cls in (CirclePath, LinePath, RoundedPolygonPath, EllipsePath)}
+
+
+def path_from_meta(meta: dict):
+    """The path of :meth:`_PathQueries.meta` (a flight log's metadata)."""
+    cls = _SHAPES[meta["kind"]]
+    args = {}
+    for f in dataclasses.fields(cls):
+        if f.name in meta:
+            value = meta[f.name]
+            if f.name == "vertices_enu_m":
+                value = tuple(tuple(v) for v in value)
+            elif isinstance(value, list):
+                value = tuple(value)
+            args[f.name] = value
+    return cls(**args)
 
 
 # --- obstacles and options ------------------------------------------------------------------------
@@ -763,7 +1208,7 @@ class VelocityField:
     """The composed field of a path and obstacles.  ``gamma_per_m`` is eq. (36)'s gamma,
     ``speed_m_s`` the gain Kv of eq. (37)."""
 
-    path: CirclePath | LinePath
+    path: Path
     obstacles: tuple[Obstacle, ...] = ()
     gamma_per_m: float = 0.4
     speed_m_s: float = 2.0

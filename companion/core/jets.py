@@ -108,6 +108,25 @@ def tanh(a: np.ndarray) -> np.ndarray:
 
 
 @_jit
+def sincos(a: np.ndarray):
+    """(sin a, cos a), from s' = c a' and c' = -s a'."""
+    n = a.shape[0]
+    s = np.zeros(n)
+    c = np.zeros(n)
+    s[0] = math.sin(a[0])
+    c[0] = math.cos(a[0])
+    for k in range(1, n):
+        ss = 0.0
+        cc = 0.0
+        for j in range(1, k + 1):
+            ss += j * a[j] * c[k - j]
+            cc += j * a[j] * s[k - j]
+        s[k] = ss / k
+        c[k] = -cc / k
+    return s, c
+
+
+@_jit
 def sign(a: np.ndarray) -> float:
     """Sign of the function just after the present instant: that of its first non-zero
     coefficient (0.0 only for the zero jet)."""
