@@ -96,15 +96,7 @@ def field_meta(field: VelocityField) -> dict:
     """The geometry a plot needs, as plain data."""
     path = field.path
     meta: dict = {"speed_m_s": field.speed_m_s, "gamma_per_m": field.gamma_per_m}
-    if hasattr(path, "radius_m"):
-        meta["path"] = {
-            "kind": "circle",
-            "centre_enu_m": list(path.centre_enu_m),
-            "radius_m": path.radius_m,
-            "clockwise": path.clockwise,
-        }
-    else:
-        meta["path"] = {"kind": "line", "point_enu_m": list(path.point_enu_m), "heading_enu_rad": path.heading_enu_rad}
+    meta["path"] = path.meta()
     meta["obstacles"] = [
         {"name": o.name, "centre_enu_m": list(o.centre_enu_m), "radius_m": o.radius_m, "sense": o.sense}
         for o in field.obstacles

@@ -17,17 +17,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField  # noqa: E402
+from companion.core.field import FieldOptions, Obstacle, VelocityField, path_from_meta  # noqa: E402
 from companion.app.flightlog import FlightLog  # noqa: E402
 
 
 def field_from_meta(meta: dict) -> VelocityField:
     """The velocity field a log was flown with, rebuilt from its metadata."""
-    p = meta["path"]
-    if p["kind"] == "circle":
-        path = CirclePath(tuple(p["centre_enu_m"]), p["radius_m"], p["clockwise"])
-    else:
-        path = LinePath(tuple(p["point_enu_m"]), p["heading_enu_rad"])
+    path = path_from_meta(meta["path"])
     obstacles = tuple(
         Obstacle(tuple(o["centre_enu_m"]), o["radius_m"], o.get("name", ""), o.get("sense", 0)) for o in meta["obstacles"]
     )
@@ -37,20 +33,20 @@ def field_from_meta(meta: dict) -> VelocityField:
 def _extent(field: VelocityField, east: np.ndarray, north: np.ndarray) -> tuple[float, float, float, float]:
     xs = list(east) + [o.centre_enu_m[0] + s * o.radius_m for o in field.obstacles for s in (-1, 1)]
     ys = list(north) + [o.centre_enu_m[1] + s * o.radius_m for o in field.obstacles for s in (-1, 1)]
-    if isinstance(field.path, CirclePath):
-        c, r = field.path.centre_enu_m, field.path.radius_m
-        xs += [c[0] - r, c[0] + r]
-        ys += [c[1] - r, c[1] + r]
+    if field.path.closed:
+        pts = field.path.points_enu_m(720)
+        xs += [float(pts[:, 0].min()), float(pts[:, 0].max())]
+        ys += [float(pts[:, 1].min()), float(pts[:, 1].max())]
     x0, x1, y0, y1 = min(xs), max(xs), min(ys), max(ys)
     pad = 0.08 * max(x1 - x0, y1 - y0, 1.0)
     return x0 - pad, x1 + pad, y0 - pad, y1 + pad
 
 
 def _draw_geometry(ax, field: VelocityField) -> None:
-    if isinstance(field.path, CirclePath):
-        c, r = field.path.centre_enu_m, field.path.radius_m
-        a = np.linspace(0, 2 * np.pi, 361)
-        ax.plot(c[0] + r * np.cos(a), c[1] + r * np.sin(a), "--", color="tab:green", lw=1.5, label="desired path")
+    if field.path.closed:
+        pts = field.path.points_enu_m(720)
+        pts = np.vstack((pts, pts[:1]))
+        ax.plot(pts[:, 0], pts[:, 1], "--", color="tab:green", lw=1.5, label="desired path")
     else:
         p, h = field.path.point_enu_m, field.path.heading_enu_rad
         s = np.array([-1e3, 1e3])

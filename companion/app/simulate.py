@@ -45,7 +45,7 @@ import numpy as np
 
 from companion.core import frames
 from companion.core.control import LawState, VehicleModel, VehicleState, control_step
-from companion.core.field import CirclePath, FieldOptions
+from companion.core.field import FieldOptions
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
 from companion.mission import Mission
 from companion.mission.progress import Progress, advance, end_reached
@@ -140,29 +140,25 @@ class SimulationResult:
 
 def nominal_duration_s(mission: Mission, start_enu_m: tuple[float, float] | None = None) -> float:
     """How long the follow phase takes if all goes to plan, s: ``end.time_s`` when given alone;
-    for laps, the distance from the start to the circle plus the laps' length at the mission's
+    for laps, the distance from the start to the (closed) path plus the laps' length at the mission's
     speed, each lengthened by the whole wall of every body it crosses (the field flies round a
     body, the long way if its vortex says so); the smaller of the two when both are given."""
     end = mission.end
     start = mission.start_enu_m if start_enu_m is None else start_enu_m
     laps_s = math.inf
-    if end.laps is not None and isinstance(mission.path, CirclePath):
+    if end.laps is not None and mission.path.closed:
         path = mission.path
-        centre = np.asarray(path.centre_enu_m, dtype=float)
-        offset = np.asarray(start, dtype=float)[:2] - centre
-        distance = float(np.hypot(*offset))
-        approach = abs(distance - path.radius_m)
-        angles = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
-        lap_points = centre + path.radius_m * np.stack([np.cos(angles), np.sin(angles)], axis=1)
-        towards = offset / distance if distance > 0.0 else np.array([1.0, 0.0])
-        approach_points = centre + np.linspace(distance, path.radius_m, 100)[:, None] * towards
+        here = np.asarray(start, dtype=float)[:2]
+        approach = abs(path.signed_distance_m(here))
+        lap_points = path.points_enu_m(360)
+        approach_points = here + np.linspace(0.0, 1.0, 100)[:, None] * (path.closest_point_enu_m(here) - here)
         lap_detour = approach_detour = 0.0
         for body in mission.velocity_field().bodies:
             if body.clearances_m(lap_points).min() < 0.0:
                 lap_detour += body.perimeter_m()
             if body.clearances_m(approach_points).min() < 0.0:
                 approach_detour += body.perimeter_m()
-        path_m = approach + approach_detour + end.laps * (2.0 * math.pi * path.radius_m + lap_detour)
+        path_m = approach + approach_detour + end.laps * (path.length_m() + lap_detour)
         laps_s = path_m / mission.speed_m_s
     time_s = end.time_s if end.time_s is not None else math.inf
     nominal = min(laps_s, time_s)
@@ -197,14 +193,11 @@ _TICK = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "e_east", 
 
 def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
     """FLOWN_COLUMNS from the per-tick record (rows of ``_TICK``), vectorised: the speed error
-    |e| the law computed, the distance to the path (closed form for a circle), the clearance to the
+    |e| the law computed, the distance to the path, the clearance to the
     nearest real wall (NaN without obstacles), the tilt of the body z axis."""
     c = {name: ticks[:, i] for i, name in enumerate(_TICK)}
     east, north = c["east_m"], c["north_m"]
-    if isinstance(path, CirclePath):
-        path_error = np.abs(np.hypot(east - path.centre_enu_m[0], north - path.centre_enu_m[1]) - path.radius_m)
-    else:
-        path_error = np.array([abs(path.signed_distance_m((x, y))) for x, y in zip(east, north)])
+    path_error = np.abs(path.signed_distances_m(np.column_stack((east, north))))
     clearance = np.full(len(east), np.nan)
     for o in obstacles:
         clearance = np.fmin(clearance, np.hypot(east - o.centre_enu_m[0], north - o.centre_enu_m[1]) - o.radius_m)

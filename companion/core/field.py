@@ -303,6 +303,17 @@ def _path_kernel(kind: int, params: np.ndarray, p: np.ndarray):
     return _line_kernel(params, p)
 
 
+@_jit
+def _path_distances(kind: int, params: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    out = np.empty(xs.shape[0])
+    p = np.empty((2, 1))
+    for i in range(xs.shape[0]):
+        p[0, 0] = xs[i]
+        p[1, 0] = ys[i]
+        out[i] = _path_kernel(kind, params, p)[0][0]
+    return out
+
+
 class Path(Protocol):
     """What the field needs of a path (see the module docstring)."""
 
@@ -323,6 +334,11 @@ class _PathQueries:
     def signed_distance_m(self, pos_enu_m) -> float:
         s, _ = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
         return float(s[0])
+
+    def signed_distances_m(self, points_enu_m) -> np.ndarray:
+        """:meth:`signed_distance_m` of many points (N, 2) at once."""
+        pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
+        return _path_distances(self.kind, self.kernel_params(), np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]))
 
     def normal(self, pos_enu_m) -> np.ndarray:
         _, n = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())

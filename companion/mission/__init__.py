@@ -27,12 +27,22 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
     altitude_m: 10                  # above home, > 0, below limits.fence.alt_max_m
     yaw_deg: 90                     # heading held while following, MAVLink (0 north, 90 east);
                                     # 90 is the paper's x axis
-    path:                           # exactly one of circle / line
+    path:                           # exactly one of circle / line / rounded_polygon / ellipse
       circle: {centre: POSITION, radius_m: 10, direction: counter-clockwise}
                                     # radius_m > 0; direction counter-clockwise (default, the
                                     # paper's) or clockwise, seen from above
       # line: {point: POSITION, heading_deg: 45}
                                     # travelled along heading_deg, MAVLink (clockwise from north)
+      # rounded_polygon: {vertices: [POSITION, POSITION, POSITION, ...], corner_radius_m: 4,
+      #                   direction: counter-clockwise}
+                                    # a simple polygon (convex or not, vertices either way round),
+                                    # its corners rounded by arcs of corner_radius_m (default and
+                                    # least: the smallest turn at field.speed_m_s); every edge
+                                    # long enough to hold the arcs at its ends
+      # ellipse: {centre: POSITION, semi_major_m: 15, semi_minor_m: 8, heading_deg: 30,
+      #           direction: counter-clockwise}
+                                    # semi_minor_m <= semi_major_m; heading_deg of the major
+                                    # axis, MAVLink (clockwise from north), default 0
     field:
       gamma_per_m: 0.4              # eq. (36) gamma, > 0
       speed_m_s: 2.0                # Kv of eq. (37), > 0, <= limits.speed_max_m_s
@@ -84,7 +94,7 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       telemetry_timeout_s: 0.5      # > 0
       fence: {radius_m: 150, alt_max_m: 60}   # inclusion cylinder around home, both > 0
     end:                            # default when absent: {time_s: 60, action: hold}
-      laps: 2                       # laps of the circle, > 0 (circle paths only), and/or
+      laps: 2                       # laps of the path, > 0 (closed paths only), and/or
       time_s: 60                    # seconds of following, > 0; at least one of the two, and
                                     # with both the first reached ends the mission
       action: hold                  # hold (default) | land | return
@@ -119,18 +129,20 @@ suggested) and duplicate keys; then, on the whole mission, only what cannot be f
 * the start lies outside every obstacle by ``limits.min_clearance_m`` (``distance >= radius_m +
   min_clearance_m``) and not at the circle's centre; a start inside an obstacle's field margin or
   inside a group the field flies round as one is accepted (the field leads the vehicle out);
-* the path is not wholly inside obstacles: some point of the circle (or of the stretch of line
+* a rounded polygon has at least 3 vertices, does not cross itself, and each edge holds the arcs
+  of its two corners (``R tan(turn / 2)`` each); an ellipse's semi_minor_m is not the longer;
+* the path is not wholly inside obstacles: some point of the closed path (or of the stretch of line
   flown in ``end.time_s``) lies outside every obstacle;
 * nor wholly inside what the field flies round (below): the field pushes the vehicle out of an
   obstacle's field disc and of a merged group's circle, so such a path could never be reached
   (the message names the group's obstacles);
 * ``field.speed_m_s <= limits.speed_max_m_s``;
-* the circle leaves room to turn at the lean limit: ``Kv^2 / R <= 0.5 g tan(angle_max)`` for R the
-  circle's radius (half the lateral acceleration the lean limit allows, the other half left for
+* the path leaves room to turn at the lean limit: ``Kv^2 / R <= 0.5 g tan(angle_max)`` for R the
+  circle's radius, the polygon's corner radius or the ellipse's tightest, ``b^2/a`` (half the lateral acceleration the lean limit allows, the other half left for
   correcting tracking errors), with either variant;
-* the start, the circle (or the stretch of line flown in ``end.time_s``) and every obstacle lie
+* the start, the whole closed path (or the stretch of line flown in ``end.time_s``) and every obstacle lie
   inside the fence, and the altitude below its ceiling;
-* ``end`` gives ``laps`` or ``time_s``, and ``laps`` only with a circle.
+* ``end`` gives ``laps`` or ``time_s``, and ``laps`` only with a closed path.
 
 Each problem is reported where a user would edit: a cross-check at the item to change (the start,
 the path, ``field.speed_m_s``), naming the other item's file and line in the message.

@@ -15,21 +15,40 @@ import math
 import os
 from pathlib import Path
 
-from yaml.nodes import MappingNode, ScalarNode
+from yaml.nodes import MappingNode, ScalarNode, SequenceNode
 
 from companion.core.control import HoldGains, ReferenceLimits, SaturationGains, VehicleModel
-from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
+from companion.core.field import (
+    CirclePath,
+    EllipsePath,
+    FieldOptions,
+    LinePath,
+    Obstacle,
+    RoundedPolygonPath,
+    rounded_polygon_problems,
+)
+from companion.core.field import Path as Path_
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.checks import _Read, _check_mission
 from companion.mission.errors import MissionError, MissionProblem
-from companion.mission.model import EndCondition, Fence, Limits, Mission
-from companion.mission.placement import _Frame, _Placed, _home, _obstacle_file, _obstacle_list, _plan_at, _position_at
+from companion.mission.model import EndCondition, Fence, Limits, Mission, turn_accel_m_s2
+from companion.mission.placement import (
+    _Frame,
+    _Placed,
+    _home,
+    _obstacle_file,
+    _obstacle_list,
+    _plan_at,
+    _position,
+    _position_at,
+)
 from companion.mission.qgc_plan import PlanFence
 from companion.mission.simulation import _read_simulation
 from companion.mission.schema import (
     _CIRCLE,
     _CONTROL,
     _DIRECTIONS,
+    _ELLIPSE,
     _END,
     _FENCE,
     _FIELD,
@@ -38,13 +57,14 @@ from companion.mission.schema import (
     _LINE,
     _PATH_KEYS,
     _REFERENCE_KEYS,
+    _ROUNDED_POLYGON,
     _SATURATION_KEYS,
     _TOP,
     _TOP_KEYS,
     _VARIANTS,
     _VEHICLE,
 )
-from companion.mission.yaml_nodes import _TAG, _File, _Map, _line, _mapping, _read_file
+from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
 
 
 def _display(path: str | os.PathLike) -> str:
@@ -75,18 +95,23 @@ def load_mission(path: str | os.PathLike) -> Mission:
     return mission
 
 
-def _read_path(top: _Map, frame: _Frame, read: _Read) -> CirclePath | LinePath | None:
-    p = top.mapping("path", _PATH_KEYS, required="circle: {centre, radius_m, direction} or line: {point, heading_deg}")
+_PATH_CHOICES = (
+    "circle: {centre, radius_m, direction}, line: {point, heading_deg}, "
+    "rounded_polygon: {vertices, corner_radius_m, direction} or ellipse: {centre, semi_major_m, semi_minor_m, heading_deg, direction}"
+)
+
+
+def _read_path(top: _Map, frame: _Frame, read: _Read, turn_radius_m: float | None) -> Path_ | None:
+    """The path; ``turn_radius_m`` is the smallest radius the vehicle can turn at the mission's
+    speed (None when the speed or the lean limit could not be read): a rounded polygon's default
+    corner radius."""
+    p = top.mapping("path", _PATH_KEYS, required=_PATH_CHOICES)
     if p is None:
         return None
     given = [k for k in _PATH_KEYS if p.has(k)]
     if len(given) != 1:
-        what = "both circle and line" if given else "neither circle nor line"
-        top.file.report(
-            p.line,
-            "path",
-            f"has {what}: give exactly one, circle: {{centre, radius_m, direction}} or line: {{point, heading_deg}}",
-        )
+        what = f"{' and '.join(given)}" if given else "none of " + ", ".join(_PATH_KEYS)
+        top.file.report(p.line, "path", f"has {what}: give exactly one, {_PATH_CHOICES}")
         return None
     if given == ["circle"]:
         read.circle = c = p.mapping("circle", _CIRCLE, required="")
@@ -99,6 +124,24 @@ def _read_path(top: _Map, frame: _Frame, read: _Read) -> CirclePath | LinePath |
         if centre is None or radius is None or direction is None:
             return None
         return CirclePath(centre, radius, clockwise=_DIRECTIONS[direction])
+    if given == ["rounded_polygon"]:
+        return _read_rounded_polygon(p, frame, read, turn_radius_m)
+    if given == ["ellipse"]:
+        read.ellipse = e = p.mapping("ellipse", _ELLIPSE, required="")
+        if e is None:
+            return None
+        centre_pos = _position_at(e, "centre", "the ellipse's centre, a position")
+        centre = frame.enu(centre_pos) if centre_pos is not None else None
+        major, minor, heading, direction = (e.value(k) for k in ("semi_major_m", "semi_minor_m", "heading_deg", "direction"))
+        if None not in (major, minor) and minor > major:
+            top.file.report(e.key_line("semi_minor_m"), "path.ellipse.semi_minor_m",
+                            f"{minor:g} m is longer than semi_major_m {major:g} m: the minor semi-axis is the shorter "
+                            "(swap them and turn heading_deg by 90)")
+            return None
+        if None in (centre, major, minor, heading, direction):
+            return None
+        return EllipsePath(centre, major, minor, heading_enu_from_yaw_ned(math.radians(heading)),
+                           clockwise=_DIRECTIONS[direction])
     read.line = ln = p.mapping("line", _LINE, required="")
     if ln is None:
         return None
@@ -108,6 +151,46 @@ def _read_path(top: _Map, frame: _Frame, read: _Read) -> CirclePath | LinePath |
     if point is None or heading is None:
         return None
     return LinePath(point, heading_enu_from_yaw_ned(math.radians(heading)))
+
+
+def _read_rounded_polygon(p: _Map, frame: _Frame, read: _Read, turn_radius_m: float | None) -> RoundedPolygonPath | None:
+    read.polygon = m = p.mapping("rounded_polygon", _ROUNDED_POLYGON, required="")
+    if m is None:
+        return None
+    file = m.file
+    node = m.node("vertices")
+    if node is None:
+        m.missing("vertices", "the polygon's corners, a list of at least 3 positions")
+        return None
+    if not isinstance(node, SequenceNode):
+        file.report(m.key_line("vertices"), m.path("vertices"), f"expected a list of positions, got {_describe(node)}")
+        return None
+    lines = [_line(item) for item in node.value]
+    vertices = []
+    for i, item in enumerate(node.value):
+        pos = _position(file, item, f"{m.path('vertices')}[{i}]", lines[i])
+        vertices.append(frame.enu(pos) if pos is not None else None)
+    radius = m.value("corner_radius_m")
+    direction = m.value("direction")
+    if None in vertices or direction is None or (m.has("corner_radius_m") and radius is None):
+        return None
+    defaulted = radius is None
+    if defaulted:
+        if turn_radius_m is None:
+            return None
+        radius = turn_radius_m
+    problems = rounded_polygon_problems(vertices, radius)
+    for index, message in problems:
+        if defaulted and "corner_radius_m" in message:
+            message += (f" (corner_radius_m is not given: {radius:g} m, the smallest turn at field.speed_m_s; "
+                        "or lower the speed)")
+        if index is None:
+            file.report(m.key_line("vertices"), m.path("vertices"), message)
+        else:
+            file.report(lines[index], f"{m.path('vertices')}[{index}]", message)
+    if problems:
+        return None
+    return RoundedPolygonPath(tuple(vertices), radius, clockwise=_DIRECTIONS[direction])
 
 
 def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | None]:
@@ -229,8 +312,6 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     start = frame.enu(start_pos) if start_pos is not None else None
     altitude = top.value("altitude_m")
     yaw = top.value("yaw_deg")
-    path_shape = _read_path(top, frame, read)
-
     fm = read.field_map = top.section("field", _FIELD)
     gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
     cm = top.section("control", _CONTROL)
@@ -239,6 +320,10 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     vehicle = _read_vehicle(vm) if vm is not None else None
     lm = top.section("limits", _LIMITS)
     limits = _read_limits(lm) if lm is not None else None
+    turn_radius = None
+    if speed is not None and limits is not None:
+        turn_radius = math.ceil(speed * speed / turn_accel_m_s2(limits.angle_max_deg) * 100.0) / 100.0
+    path_shape = _read_path(top, frame, read, turn_radius)
     end = _read_end(top, read)
     placed, plan_fence = _read_obstacles(top, path, home, frame)
     simulation = _read_simulation(top)

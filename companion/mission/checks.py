@@ -3,7 +3,7 @@
 :func:`_check_mission` takes a :class:`~companion.mission.model.Mission` whose every field is
 valid, the mappings its parts were read from (:class:`_Read`, for lines) and its obstacles with
 where they were written; it reports each problem (the start inside an obstacle, a path that cannot
-be reached, speed, the circle against the lean limit, fence) at the item a user would change,
+be reached, speed, the path's tightest turn against the lean limit, fence) at the item a user would change,
 naming the other item's file and line in the message, and returns nothing.  Obstacles on the path,
 overlapping or too small to turn round at the mission's speed are not problems: the field flies
 round them (:func:`companion.core.field.field_bodies`; :mod:`.layout` says how).
@@ -36,8 +36,24 @@ class _Read:
     top: _Map
     circle: _Map | None = None
     line: _Map | None = None
+    polygon: _Map | None = None
+    ellipse: _Map | None = None
     field_map: _Map | None = None
     end: _Map | None = None
+
+
+# per shape: the _Read attribute of its mapping, how messages name it, and the key that sets its
+# tightest turn (the radius the lean-limit check is about)
+_SHAPES = {
+    "circle": ("circle", "the circle", "radius_m"),
+    "line": ("line", "the line", None),
+    "rounded_polygon": ("polygon", "the rounded polygon", "corner_radius_m"),
+    "ellipse": ("ellipse", "the ellipse", "semi_minor_m"),
+}
+
+
+def _path_map(read: _Read, path) -> _Map | None:
+    return getattr(read, _SHAPES[path.shape][0])
 
 
 def _covering(inside_each: list[np.ndarray]) -> list[int] | None:
@@ -63,11 +79,11 @@ def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Place
     samples = _path_samples_enu_m(mission)
     if samples is None or not placed:
         return
-    circle = isinstance(mission.path, CirclePath)
-    where = read.circle if circle else read.line
+    closed = mission.path.closed
+    where = _path_map(read, mission.path)
     line = where.line if where is not None else 1
-    field_path = "path.circle" if circle else "path.line"
-    what = "the circle" if circle else f"the stretch of line flown in end.time_s ({mission.end.time_s:g} s)"
+    field_path = f"path.{mission.path.shape}"
+    what = _SHAPES[mission.path.shape][1] if closed else f"the stretch of line flown in end.time_s ({mission.end.time_s:g} s)"
     labels = [p.label for p in placed]
     centres = np.array([p.obstacle.centre_enu_m for p in placed], dtype=float)
     radii = np.array([p.obstacle.radius_m for p in placed], dtype=float)
@@ -162,26 +178,34 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
     a_max = _LEAN_SHARE * G_M_S2 * math.tan(math.radians(angle))
     formula = f"Kv^2/R <= 0.5 g tan(limits.angle_max_deg) = 0.5 x {G_M_S2:g} x tan({angle:g} deg) = {a_max:.3g} m/s^2"
 
-    def lean_advice(radius: float, what: str) -> str:
+    def lean_advice(radius: float, what: str, key_for=lambda r: r) -> str:
         speed_ok = math.sqrt(a_max * radius)
         angle_ok = math.degrees(math.atan(speed * speed / radius / (_LEAN_SHARE * G_M_S2)))
         options = [f"lower field.speed_m_s to <= {math.floor(speed_ok * 100) / 100:g} m/s"]
-        radius_ok = speed * speed / a_max * 100  # inf for a speed near the float range: no radius helps
-        if math.isfinite(radius_ok):
-            options.append(f"make {what} >= {math.ceil(radius_ok) / 100:g} m")
+        radius_ok = speed * speed / a_max  # inf for a speed near the float range: no radius helps
+        if math.isfinite(radius_ok) and math.isfinite(key_for(radius_ok)):
+            options.append(f"make {what} >= {math.ceil(key_for(radius_ok) * 100) / 100:g} m")
         if angle_ok <= _ANGLE_MAX_DEG:
             options.append(f"raise limits.angle_max_deg to >= {math.ceil(angle_ok * 10) / 10:g} deg")
         return ", ".join(options[:-1]) + " or " + options[-1]
 
-    if circle is not None and speed * speed / circle.radius_m > a_max:
-        need = speed * speed / circle.radius_m
-        line = read.circle.key_line("radius_m") if read.circle else 1
-        file.report(
-            line,
-            "path.circle.radius_m",
-            f"too tight for the lean limit at this speed: Kv^2/R = {speed:g}^2/{circle.radius_m:g} = "
-            f"{need:.3g} m/s^2, but {formula}; {lean_advice(circle.radius_m, 'radius_m')}",
-        )
+    shape = path.shape
+    key = _SHAPES[shape][2]
+    where = _path_map(read, path)
+    if key is not None and speed * speed / path.min_turn_radius_m > a_max:
+        radius = path.min_turn_radius_m
+        need = speed * speed / radius
+        line = where.key_line(key) if where else 1
+        if shape == "ellipse":
+            major = path.semi_major_m
+            detail = (f"its tightest turn, b^2/a = {path.semi_minor_m:g}^2/{major:g} = {radius:.4g} m at the ends of "
+                      f"the major axis, needs Kv^2/R = {speed:g}^2/{radius:.4g} = {need:.3g} m/s^2")
+            advice = lean_advice(radius, key, lambda r: math.sqrt(major * r))
+        else:
+            detail = f"Kv^2/R = {speed:g}^2/{radius:g} = {need:.3g} m/s^2"
+            advice = lean_advice(radius, key)
+        file.report(line, f"path.{shape}.{key}",
+                    f"too tight for the lean limit at this speed: {detail}, but {formula}; {advice}")
 
     # fence
     fence = mission.limits.fence
@@ -192,13 +216,14 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
             "start",
             f"is {math.hypot(*start):.4g} m from home, outside the fence ({fence_text})",
         )
-    if circle is not None:
-        reach = math.hypot(*circle.centre_enu_m) + circle.radius_m
+    if path.closed:
+        reach = path.reach_m((0.0, 0.0))
         if reach > fence.radius_m:
+            what = _SHAPES[shape][1].removeprefix("the ")
             file.report(
-                read.circle.line if read.circle else 1,
-                "path.circle",
-                f"reaches {reach:.4g} m from home, outside the fence ({fence_text}); move the circle "
+                where.line if where else 1,
+                f"path.{shape}",
+                f"reaches {reach:.4g} m from home, outside the fence ({fence_text}); move the {what} "
                 "closer to home, shrink it, or enlarge the fence",
             )
     elif isinstance(path, LinePath) and read.line is not None:
@@ -226,7 +251,7 @@ def _check_line(mission: Mission, path: LinePath, read: _Read, file: _File, fenc
         file.report(
             read.end.key_line("laps") if read.end else 1,
             "end.laps",
-            "laps count turns of a circle; a line path ends by time_s",
+            "laps count turns of a closed path (circle, rounded_polygon, ellipse); a line path ends by time_s",
         )
     if end.time_s is None:
         file.report(end_line, "end.time_s", "a line path needs time_s: a line leaves any fence")

@@ -7,7 +7,7 @@ schema`` writes it; editors that read YAML through a JSON Schema (VS Code's YAML
 What the schema cannot say, the loader checks alone: the cross-field rules of
 :mod:`.checks` (the start outside the obstacles, the path reachable, the speed and the turn within
 the limits, everything inside the fence), a geodetic position needing a home, unique obstacle
-names, ``end.laps`` only with a circle, duplicate YAML keys, and what a named obstacle or .plan
+names, ``end.laps`` only with a closed path, a polygon that can be rounded, duplicate YAML keys, and what a named obstacle or .plan
 file holds.  Numbers written as unquoted text YAML 1.1 reads as text (``1e3``) the loader accepts,
 and the editor's YAML 1.2 reads as numbers.
 """
@@ -22,6 +22,7 @@ from companion.mission.schema import (
     _OBSTACLE_FILE,
     _OBSTACLE_FILE_REQUIRED,
     _PATH,
+    _PATH_TEXT,
     _PLAN,
     _GEODETIC,
     _LOCAL,
@@ -98,6 +99,7 @@ def _defs() -> dict[str, Any]:
             "description": "local ENU metres from home, or WGS-84 degrees (needs a home), never a mix",
             "oneOf": [_object(_LOCAL, tuple(_LOCAL)), _object(_GEODETIC, tuple(_GEODETIC))],
         },
+        "positions": {"type": "array", "items": {"$ref": "#/definitions/position"}, "minItems": 3},
         "obstacle": _object(_OBSTACLE, ("centre", "radius_m")),
         "obstacles": {
             "oneOf": [
@@ -110,8 +112,8 @@ def _defs() -> dict[str, Any]:
         "path": {
             **_object(_PATH),
             "type": "object",
-            "oneOf": [{"required": ["circle"]}, {"required": ["line"]}],
-            "description": "exactly one of circle / line",
+            "oneOf": [{"required": [k]} for k in _PATH],
+            "description": _PATH_TEXT,
         },
     }
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from companion.core.field import Body, CirclePath, LinePath, Obstacle
+from companion.core.field import Body, Obstacle
 from companion.mission.model import TURN_LEAN_SHARE, Mission
 
 
@@ -26,8 +26,8 @@ _MAX_SAMPLES = 200_000
 
 def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
     """Points along what is flown of the path, ``_SAMPLE_SPACING_M`` apart (no more than
-    ``_MAX_SAMPLES`` of them, farther apart on a circle or line longer than 10 km), as an array
-    (N, 2): the whole circle, or the stretch of line from the foot of the start flown in
+    ``_MAX_SAMPLES`` of them, farther apart on a path longer than 10 km), as an array
+    (N, 2): the whole of a closed path (circle, rounded polygon, ellipse), or the stretch of line from the foot of the start flown in
     ``end.time_s`` (None when a line has no time to end by; that is reported elsewhere)."""
     path = mission.path
 
@@ -36,12 +36,8 @@ def _path_samples_enu_m(mission: Mission) -> np.ndarray | None:
         # of points (and one near the float range for an infinite number)
         return int(max(_MIN_SAMPLES, min(_MAX_SAMPLES, math.ceil(min(length_m / _SAMPLE_SPACING_M, _MAX_SAMPLES)))))
 
-    if isinstance(path, CirclePath):
-        count = count_for(2.0 * math.pi * path.radius_m)
-        angle = np.linspace(0.0, 2.0 * math.pi, count, endpoint=False)
-        return np.column_stack(
-            (path.centre_enu_m[0] + path.radius_m * np.cos(angle), path.centre_enu_m[1] + path.radius_m * np.sin(angle))
-        )
+    if path.closed:
+        return path.points_enu_m(count_for(path.length_m()))
     if mission.end.time_s is None:
         return None
     direction = np.array([math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)])
@@ -61,12 +57,9 @@ def _members(mission: Mission, body: Body) -> str:
     return labels[0] if len(labels) == 1 else ", ".join(labels[:-1]) + " and " + labels[-1]
 
 
-def _path_distance_m(path: CirclePath | LinePath, point: tuple[float, float]) -> float:
-    """Distance from a point to the path (the whole line, or the circle)."""
-    if isinstance(path, CirclePath):
-        return abs(math.dist(point, path.centre_enu_m) - path.radius_m)
-    dx, dy = math.cos(path.heading_enu_rad), math.sin(path.heading_enu_rad)
-    return abs((point[0] - path.point_enu_m[0]) * dy - (point[1] - path.point_enu_m[1]) * dx)
+def _path_distance_m(path, point: tuple[float, float]) -> float:
+    """Distance from a point to the path (the whole line, or the closed path)."""
+    return abs(path.signed_distance_m(point))
 
 
 def _g(value: float) -> str:

@@ -25,7 +25,7 @@ from companion.core.control import (
     VehicleModel,
     rate_limits_frd_rad_s,
 )
-from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from companion.core.field import FieldOptions, Obstacle, Path, VelocityField
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.simulation import SimulationEnvironment
 
@@ -38,6 +38,11 @@ DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
 DEFAULT_RECOVERY_TILT_SHARE = 0.5
 # The share of g tan(angle_max) a steady turn may use: the rest is left for tracking and gusts.
 TURN_LEAN_SHARE = 0.5
+
+
+def turn_accel_m_s2(angle_max_deg: float) -> float:
+    """The lateral acceleration a steady turn may use: TURN_LEAN_SHARE of g tan(angle_max)."""
+    return TURN_LEAN_SHARE * G_M_S2 * math.tan(math.radians(angle_max_deg))
 
 
 @dataclass(frozen=True)
@@ -80,7 +85,7 @@ class Mission:
 
     name: str
     source: str
-    path: CirclePath | LinePath
+    path: Path
     obstacles: tuple[Obstacle, ...]
     start_enu_m: tuple[float, float]
     altitude_m: float
@@ -104,7 +109,7 @@ class Mission:
     @property
     def turn_accel_m_s2(self) -> float:
         """The lateral acceleration a steady turn may use: TURN_LEAN_SHARE of g tan(angle_max)."""
-        return TURN_LEAN_SHARE * G_M_S2 * math.tan(math.radians(self.limits.angle_max_deg))
+        return turn_accel_m_s2(self.limits.angle_max_deg)
 
     def velocity_field(self, options: FieldOptions | None = None) -> VelocityField:
         """The mission's field, or one with other options."""

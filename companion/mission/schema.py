@@ -57,10 +57,30 @@ _CIRCLE = MappingProxyType({
     "direction": _Choice(tuple(_DIRECTIONS), "counter-clockwise", "seen from above"),
 })
 _LINE = MappingProxyType({"point": _POSITION, "heading_deg": _Number(unit="deg, clockwise from north")})
+_POSITIONS = _Special("positions", "a list of at least 3 positions, the polygon's vertices in order (either way round)")
+_ROUNDED_POLYGON = MappingProxyType({
+    "vertices": _POSITIONS,
+    "corner_radius_m": _Number(
+        unit="m", lo=0.0, lo_open=True, default=None,
+        description="the corners' arcs; default and least: the smallest turn at field.speed_m_s, "
+                    "speed^2 / (0.5 g tan(limits.angle_max_deg)), to the centimetre above",
+    ),
+    "direction": _Choice(tuple(_DIRECTIONS), "counter-clockwise", "seen from above"),
+})
+_ELLIPSE = MappingProxyType({
+    "centre": _POSITION,
+    "semi_major_m": _Number(unit="m", lo=0.0, lo_open=True),
+    "semi_minor_m": _Number(unit="m", lo=0.0, lo_open=True, description="<= semi_major_m"),
+    "heading_deg": _Number(unit="deg, clockwise from north", default=0.0, description="of the major axis"),
+    "direction": _Choice(tuple(_DIRECTIONS), "counter-clockwise", "seen from above"),
+})
 _PATH = MappingProxyType({
     "circle": _Section(_CIRCLE, required=("centre", "radius_m"), nullable=False),
     "line": _Section(_LINE, required=("point", "heading_deg"), nullable=False),
+    "rounded_polygon": _Section(_ROUNDED_POLYGON, required=("vertices",), nullable=False),
+    "ellipse": _Section(_ELLIPSE, required=("centre", "semi_major_m", "semi_minor_m"), nullable=False),
 })
+_PATH_TEXT = "exactly one of circle / line / rounded_polygon / ellipse"
 
 _FIELD_DEFAULT = FieldOptions.default()
 _FIELD = MappingProxyType({
@@ -132,7 +152,8 @@ _LIMITS = MappingProxyType({
 })
 # An absent end: is EndCondition(); a given one has no defaults for laps and time_s.
 _END = MappingProxyType({
-    "laps": _Number(unit="laps of the circle", lo=0.0, lo_open=True, default=None, description="circle paths only"),
+    "laps": _Number(unit="laps of the path", lo=0.0, lo_open=True, default=None,
+                    description="closed paths only (circle, rounded_polygon, ellipse)"),
     "time_s": _Number(unit="s", lo=0.0, lo_open=True, default=None),
     "action": _Choice(_ACTIONS, _default_of(EndCondition, "action")),
 })
@@ -155,7 +176,7 @@ _TOP = MappingProxyType({
     "start": _POSITION,
     "altitude_m": _Number(unit="m above home", lo=0.0, lo_open=True),
     "yaw_deg": _Number(unit="deg, clockwise from north", default=_default_of(Mission, "yaw_deg")),
-    "path": _Special("path", "exactly one of circle / line"),
+    "path": _Special("path", _PATH_TEXT),
     "field": _Section(_FIELD),
     "obstacles": _OBSTACLES,
     "control": _Section(_CONTROL),
@@ -180,6 +201,8 @@ _GEODETIC_KEYS = tuple(_GEODETIC)
 _PATH_KEYS = tuple(_PATH)
 _CIRCLE_KEYS = tuple(_CIRCLE)
 _LINE_KEYS = tuple(_LINE)
+_ROUNDED_POLYGON_KEYS = tuple(_ROUNDED_POLYGON)
+_ELLIPSE_KEYS = tuple(_ELLIPSE)
 _FIELD_KEYS = tuple(_FIELD)
 _OBSTACLE_KEYS = tuple(_OBSTACLE)
 _OBSTACLE_FILE_KEYS = tuple(_OBSTACLE_FILE)
