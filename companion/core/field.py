@@ -499,7 +499,10 @@ class RoundedPolygonPath(_PathQueries):
     counter-clockwise seen from above unless ``clockwise``.
 
     The boundary is a chain of segments and arcs, tangent-continuous, so s and n are continuous
-    across every join; s is the true signed distance (positive outside).  The normal is not
+    across every join; s is the true signed distance (positive outside).  The curvature is not
+    continuous there (0 on a segment, 1/R on an arc), so n's spatial rate of change, and with it
+    the field's second and higher time derivatives, jump where the vehicle crosses the normal
+    line through a join; each side's jets are exact.  The normal is not
     continuous on the medial axis, where two pieces are equally near: inside the polygon (the
     bisectors of its corners and beyond) and outside a concave corner (beyond the arc's centre);
     there the nearest piece first in order (segments before arcs) gives n.  At an arc's centre
@@ -597,7 +600,8 @@ class EllipsePath(_PathQueries):
     point, from the closest point's parameter (:func:`_ellipse_parameter_jet`), not an algebraic
     approximation.  The normal is not continuous on the segment of the major axis between the
     centres of curvature of its ends (``|u| < (a^2 - b^2)/a`` inside): there the closest point on
-    the northern half of the minor axis' side (sin t > 0) gives n; at those two centres of
+    the side the minor axis points to (sin t > 0; the minor axis is the major turned a quarter
+    counter-clockwise) gives n (at the centre: the outward normal at the minor axis' end); at those two centres of
     curvature the derivatives of n are unbounded and are taken as zero: never NaN."""
 
     centre_enu_m: tuple[float, float]
