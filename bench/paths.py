@@ -5,7 +5,8 @@
 
 Each row is one ``companion simulate`` run (:func:`companion.app.simulate.simulate`) of a shipped
 mission: ``paper_circle`` (the paper's Sec. 6.1, for comparison), ``polygon_rounded`` and
-``ellipse``, each without its obstacles (``bare``: convergence onto the path, as the paper reports
+``ellipse`` (and the polygon with wider corners, ``corner_radius_m`` 4 m instead of the default
+1.42 m), each without its obstacles (``bare``: convergence onto the path, as the paper reports
 it for the circle) and with them, in paper and autopilot fidelity.  The columns:
 
 * converged: the time from engagement after which the distance to the path stays under 0.1 m
@@ -37,10 +38,12 @@ MISSIONS = ("paper_circle", "polygon_rounded", "ellipse")
 CONVERGED_M = 0.1
 
 
-def run(name: str, fidelity: str, bare: bool) -> dict:
+def run(name: str, fidelity: str, bare: bool, corner_radius_m: float | None = None) -> dict:
     mission = load_mission(ROOT / "missions" / f"{name}.yaml")
     if bare:
         mission = dataclasses.replace(mission, obstacles=())
+    if corner_radius_m is not None:
+        mission = dataclasses.replace(mission, path=dataclasses.replace(mission.path, corner_radius_m=corner_radius_m))
     result = simulate(mission, SimulationSetup(fidelity=fidelity, record_rows=False))
     flown, report = result.flown, result.report
     t = flown["t_s"] - flown["t_s"][0]
@@ -48,7 +51,8 @@ def run(name: str, fidelity: str, bare: bool) -> dict:
     last = t >= t[-1] - mission.path.length_m() / mission.speed_m_s
     converged = settled_time(t, err, CONVERGED_M)
     return {
-        "mission": name, "obstacles": "none" if bare else str(len(mission.obstacles)), "fidelity": fidelity,
+        "mission": name + ("" if corner_radius_m is None else f" (corner_radius_m {corner_radius_m:g})"),
+        "obstacles": "none" if bare else str(len(mission.obstacles)), "fidelity": fidelity,
         "length_m": round(mission.path.length_m(), 2),
         "converged_s": None if converged is None else round(converged, 2),
         "cross_track_rms_m": round(float(np.sqrt(np.mean(err[last] ** 2))), 4),
@@ -81,6 +85,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     rows = [run(name, fidelity, bare) for name in MISSIONS for bare in (True, False) for fidelity in ("paper", "autopilot")
             if not (name == "paper_circle" and not bare)]
+    # the polygon's corners at the default (the least radius the lean limit allows) and wider
+    rows[4:4] = [run("polygon_rounded", fidelity, True, 4.0) for fidelity in ("paper", "autopilot")]
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

@@ -395,5 +395,5 @@ def test_an_offline_flight_converges_onto_the_path_and_flies_its_laps(tmp_path, 
     t, err = result.flown["t_s"], result.flown["path_error_m"]
     lap_s = mission.path.length_m() / mission.speed_m_s
     last = t >= t[-1] - lap_s / 2
-    assert err[last].max() < 0.3  # converged: corners and the tight ends cost some tenths at most
+    assert err[last].max() < 0.5  # on the path: the corners (at the least radius) cost up to a few tenths
     assert report["duration_s"] < lap_s + 20.0

@@ -354,7 +354,7 @@ class _PathQueries:
 
     def reach_m(self, point_enu_m=(0.0, 0.0)) -> float:
         """The largest distance from a point to the (closed) path."""
-        pts = self.points_enu_m(max(720, min(200_000, int(self.length_m() / 0.05))))
+        pts = self.points_enu_m(int(max(720.0, min(200_000.0, self.length_m() / 0.05))))
         return float(np.hypot(pts[:, 0] - point_enu_m[0], pts[:, 1] - point_enu_m[1]).max())
 
     def meta(self) -> dict:

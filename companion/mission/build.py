@@ -110,7 +110,12 @@ def _read_path(top: _Map, frame: _Frame, read: _Read, turn_radius_m: float | Non
         return None
     given = [k for k in _PATH_KEYS if p.has(k)]
     if len(given) != 1:
-        what = f"{' and '.join(given)}" if given else "none of " + ", ".join(_PATH_KEYS)
+        if len(given) == 2:
+            what = f"both {given[0]} and {given[1]}"
+        elif given:
+            what = ", ".join(given[:-1]) + " and " + given[-1]
+        else:
+            what = "none of " + ", ".join(_PATH_KEYS)
         top.file.report(p.line, "path", f"has {what}: give exactly one, {_PATH_CHOICES}")
         return None
     if given == ["circle"]:
@@ -321,7 +326,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     lm = top.section("limits", _LIMITS)
     limits = _read_limits(lm) if lm is not None else None
     turn_radius = None
-    if speed is not None and limits is not None:
+    if speed is not None and limits is not None and math.isfinite(speed * speed * 100.0):
         turn_radius = math.ceil(speed * speed / turn_accel_m_s2(limits.angle_max_deg) * 100.0) / 100.0
     path_shape = _read_path(top, frame, read, turn_radius)
     end = _read_end(top, read)
