@@ -74,7 +74,8 @@ def base_with(tmp_path: Path, old: str, new: str, name: str = "mission.yaml") ->
 # --- the shipped missions -------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment", "example_geodetic"])
+@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment", "example_geodetic",
+                                  "polygon_rounded", "ellipse"])
 def test_shipped_missions_load_and_build_a_controller(name):
     mission = load_mission(MISSIONS / f"{name}.yaml")
     assert mission.name == name

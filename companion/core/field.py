@@ -576,7 +576,7 @@ class RoundedPolygonPath(_PathQueries):
     def points_enu_m(self, count: int) -> np.ndarray:
         """``count`` points evenly spaced along the boundary (N, 2), counter-clockwise."""
         at = np.linspace(0.0, self.length_m(), count, endpoint=False)
-        idx = np.searchsorted(self._starts_m, at, side="right") - 1
+        idx = np.clip(np.searchsorted(self._starts_m, at, side="right") - 1, 0, len(self._rows) - 1)
         return np.array([self._point_at(int(i), float(a - self._starts_m[i])) for i, a in zip(idx, at)])
 
     def ccw_arc_length_m(self, pos_enu_m) -> float:
