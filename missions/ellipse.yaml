@@ -1,8 +1,9 @@
 # yaml-language-server: $schema=flowpilot-mission.schema.json
 name: ellipse
 description: >
-  An ellipse 36 m by 16 m, its major axis 30 deg east of north, flown clockwise; a pole on the path
-  near the southern end of the major axis and one just outside its side.
+  An ellipse 36 m by 16 m, its major axis 30 deg east of north, flown clockwise; a pole inside it
+  near the southern end of the major axis (its wall 1 m from the path) and one outside its
+  south-eastern side (its wall 0.5 m from the path): both within the field's margin of the path.
 start: {east_m: 0, north_m: 0}
 altitude_m: 5
 yaw_deg: 90

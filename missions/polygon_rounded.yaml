@@ -2,7 +2,8 @@
 name: polygon_rounded
 description: >
   A non-convex pentagon (a notch in its north side) with corners rounded to the smallest turn the
-  vehicle can fly at 2 m/s under the lean limit; a pole beside the east edge and one on the notch.
+  vehicle can fly at 2 m/s under the lean limit; a pole beside the east edge (its wall 0.5 m from
+  the path) and one on the notch's eastern edge.
 start: {east_m: 0, north_m: 0}
 altitude_m: 5
 yaw_deg: 90
