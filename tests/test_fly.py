@@ -74,7 +74,7 @@ def gcs(port: int):
 
 
 def gcs_set_mode(conn, custom_mode: int) -> None:
-    conn.mav.command_long_send(conn.target_system, conn.target_component, mavlink.MAV_CMD_DO_SET_MODE, 0,
+    conn.mav.command_long_send(conn.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, mavlink.MAV_CMD_DO_SET_MODE, 0,
                                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode, 0, 0, 0, 0, 0)
 
 
@@ -397,7 +397,7 @@ def gcs_command(conn, command: int, *params: float, timeout_s: float = 5.0):
     while conn.recv_match(blocking=False) is not None:
         pass
     p = list(params) + [0.0] * (7 - len(params))
-    conn.mav.command_long_send(conn.target_system, conn.target_component, command, 0, *p)
+    conn.mav.command_long_send(conn.target_system, mavlink.MAV_COMP_ID_AUTOPILOT1, command, 0, *p)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.2)

@@ -32,6 +32,10 @@ Contracts
   (``unsigned_refused``, ``bad_signature``, ``replayed``, ``stale_signature``; the commands and
   setpoints among them in ``refused_commands``, an untrusted SETUP_SIGNING in
   ``setup_signing_refused``).  RADIO_STATUS and RADIO pass unsigned (ArduPilot's list).
+* **Routing** between the links, as ArduPilot's (:mod:`sim.mavlink.routing`): a message for a
+  system or component seen on another link is forwarded there unchanged (a ground station on one
+  link reaches the companion on another, and its answers come back); heartbeats go to every
+  other link; what is not addressed to the vehicle is not handled by it.
 * **Events** of the vehicle (status texts, mode and arming changes, a new home) are sent after
   every handled message and every frame: a STATUSTEXT, a HEARTBEAT or a HOME_POSITION on every
   link.  STATUSTEXTs longer than 50 characters go in chunks with an id, as MAVLink 2 allows.
@@ -61,6 +65,7 @@ from sim.physics.environment import SensorNoise, Wind
 from sim.mavlink.commands import COMMAND_HANDLERS, COMMANDS, CommandsMixin
 from sim.mavlink.framing import LinkCounters, MavlinkFramer
 from sim.mavlink.parameters import PARAM_HANDLERS, ParametersMixin
+from sim.mavlink.routing import RouteTable
 from sim.mavlink.setpoints import SETPOINT_HANDLERS, SetpointsMixin
 from sim.mavlink.streams import STREAM_COMMANDS, STREAM_HANDLERS, StreamsMixin
 from sim.mavlink.telemetry import TelemetryMixin
@@ -173,6 +178,7 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
                                gps_fix_delay_s=config.gps_fix_delay_s, wind=config.wind, noise=config.noise,
                                seed=config.seed)
         self.links: list[Link] = []
+        self.routes = RouteTable(self.sysid, COMP_ID)  # MAVLink routing between the links (sim.mavlink.routing)
         self.lockstep_peer: int | None = config.lockstep_link
         self.missions: dict[int, tuple[MissionItem, ...]] = {0: (), 1: (), 2: ()}
         self._tm: Telemetry | None = None  # this frame's snapshot (sim.mavlink.telemetry)
@@ -213,7 +219,27 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         link = self.links[index]
         for msg in link.framer.feed(data, datagram=link.datagram):
             if self.signing is None or self._signature_ok(link, msg):
-                self._handle(link, msg)
+                if self._route(link, msg):
+                    self._handle(link, msg)
+
+    def _route(self, link: Link, msg) -> bool:
+        """Forward ``msg`` to the other links its target was seen on (ArduPilot's routing,
+        :mod:`sim.mavlink.routing`), unchanged (its sequence number and signature are the
+        sender's); True when the vehicle handles it too.  A message for another system or
+        component that is handled nowhere counts as ``wrong_target``."""
+        mtype = msg.get_type()
+        if mtype.startswith("UNKNOWN_"):
+            return True
+        route = self.routes.route(link.index, len(self.links), mtype, msg.get_srcSystem(), msg.get_srcComponent(),
+                                  getattr(msg, "target_system", None), getattr(msg, "target_component", None))
+        if route.forward_to:
+            raw = bytes(msg.get_msgbuf())
+            for i in route.forward_to:
+                self.links[i].outbox.append(raw)
+                self.links[i].counters.forwarded += 1
+        if not route.local and not route.forward_to:
+            link.counters.wrong_target += 1
+        return route.local
 
     # --- signing ---------------------------------------------------------------------------------
 

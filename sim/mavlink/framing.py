@@ -39,6 +39,7 @@ class LinkCounters(Counters):
     bad_params: int = 0
     handler_errors: int = 0
     sent_packets: int = 0
+    forwarded: int = 0  # messages of other links' senders routed out through this link (sim.mavlink.routing)
     # with a signing key (flowpilot.signing): what the rules refused, by kind; the refused
     # commands and setpoints among them; SETUP_SIGNING taken (a trusted link) and refused
     unsigned_refused: int = 0
