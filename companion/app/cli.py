@@ -303,6 +303,7 @@ def cmd_fly(args) -> int:
         ready_timeout_s=args.ready_timeout,
         handback_timeout_s=args.handback_timeout,
         signing_key=key,
+        watch_obstacles=args.watch_obstacles,
     )
     flight = Flight(mission, options)
     report = asyncio.run(flight.run())
@@ -500,6 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {HANDBACK_TIMEOUT_S:g}; 0: exit at once; inf: wait for ever). The companion "
                         "also exits as soon as the vehicle is disarmed (landed) while it waits")
     f.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
+    f.add_argument("--watch-obstacles", action="store_true",
+                   help="in flight, apply edits of the obstacles (mission file's obstacles: or its obstacle file): "
+                        "validated by the loader, refused with file:line, the old set kept (default: off)")
     f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
     f.set_defaults(func=cmd_fly)
 

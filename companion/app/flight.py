@@ -63,7 +63,7 @@ import os
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -74,12 +74,15 @@ from companion.app.preflight import (Preflight, PreflightError, fit_vehicle, mis
 from companion.app.takeoff import TakeoffMixin
 from companion.core.control import LawState, VehicleState, control_step
 from companion.mavlink.backends import make_backend
-from companion.mavlink.session import GpsStatus, Heartbeat, Sample
-from companion.mission import Mission
+from companion.app import live
+from companion.app.orbit import orbit_mission
+from companion.core.frames import GeodeticPoint
+from companion.mavlink.session import GcsCommand, GpsStatus, Heartbeat, Sample
+from companion.mission import Mission, MissionError, load_mission
 from companion.app.phases import (AUTHORITY, CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Authority, Ev,
                               Failsafe, ModeEv, Phase, check_position)
 from companion.mission.progress import Progress, advance, end_reached
-from companion.mission.report import Status, flight_report
+from companion.mission.report import Status, flight_report, segment_figures
 from companion.mavlink.tlog import TlogWriter
 
 log = logging.getLogger("companion.fly")
@@ -111,6 +114,7 @@ class FlyOptions:
     handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
     warm_up: bool = True  # compile the kernels before the link is opened (companion.app.warmup)
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing (flowpilot.signing)
+    watch_obstacles: bool = False  # apply edits of the obstacles in the mission / obstacle file in flight (live)
 
 
 def _fmt(v: float, nd: int = 2) -> str:
@@ -138,7 +142,11 @@ class Flight(TakeoffMixin):
         self._samples_window: list[float] = []
         self._last_row = None
         self._takeoff_mode_set = False
-        self._pending_change: tuple[Mission, str] | None = None  # change_mission(): applied at the next sample
+        self._pending_change: tuple[Mission, str, bool] | None = None  # change_mission(): applied at the next sample
+        self.changes: list[dict] = []  # every change asked in flight (live edits, DO_ORBIT): when, what, taken or not
+        self._file_mission = mission  # the mission as its files last gave it (live edits are compared with it)
+        self._orbit: tuple[float, str] | None = None  # the orbit flown: (vehicle time it started, s; what)
+        self._watch_files: live.FileWatch | None = None
         self._engaged_at = 0.0
         self._end_deadline = math.inf  # when the end action stops being waited for
         self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
@@ -223,6 +231,8 @@ class Flight(TakeoffMixin):
                     tg.create_task(self._watchdog(), name="watchdog"),
                     tg.create_task(self._status(), name="status"),
                 ]
+                if self.options.watch_obstacles:
+                    aux.append(tg.create_task(self._watch(), name="watch"))
                 await main  # (which sets _over: the aux loops end by themselves too, since a cancel that
                 for t in aux:  # lands as an awaited acknowledgement arrives is lost in asyncio.wait_for, 3.11)
                     t.cancel()
@@ -469,21 +479,121 @@ class Flight(TakeoffMixin):
             output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
             tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
 
-    def change_mission(self, mission: Mission, why: str) -> None:
+    def change_mission(self, mission: Mission, why: str, restart_progress: bool = False) -> None:
         """Fly ``mission`` (already validated) from the next sample on: its field, obstacles, fence
         and limits replace the present ones, the law's state is kept.  The one way anything changes
-        what is flown during a flight; the change is logged with ``why``."""
-        self._pending_change = (mission, why)
+        what is flown during a flight; the change is logged with ``why``.  ``restart_progress``:
+        the laps and time flown count from then (a new path with its own end)."""
+        self._pending_change = (mission, why, restart_progress)
 
-    def _apply_pending_change(self) -> None:
+    def _apply_pending_change(self, t_s: float | None = None) -> None:
         if self._pending_change is None:
             return
-        mission, why = self._pending_change
+        mission, why, restart = self._pending_change
         self._pending_change = None
         self.mission = mission
         if self.config is not None:
             self.config = self._controller_config(mission)
-        log.info("mission changed: %s", why)
+        if restart:
+            self.progress = Progress()
+        log.info("mission changed%s: %s", f" at t = {t_s:.2f} s" if t_s is not None else "", why)
+        for c in reversed(self.changes):
+            if c["accepted"] and c.get("applied_t_s") is None:
+                c["applied_t_s"] = None if t_s is None else round(t_s, 3)
+                if c["source"].startswith("DO_ORBIT"):
+                    self._orbit = (t_s, c["what"])
+                break
+
+    def _record(self, source: str, what: str, accepted: bool) -> None:
+        row = self._last_row
+        self.changes.append({"t_s": None if row is None else round(float(row[0]), 3), "source": source,
+                             "what": what, "accepted": accepted, "applied_t_s": None})
+
+    def _position_enu_m(self):
+        s = self.backend.status.last_sample
+        return None if s is None or self.config is None else self._state(s).pos_enu_m
+
+    # --- commands from a ground station (MAV_CMD_DO_ORBIT) ----------------------------------------
+
+    def _on_command(self, cmd: GcsCommand) -> None:
+        """A command addressed to the companion: DO_ORBIT while following (companion.app.orbit);
+        anything else MAV_RESULT_UNSUPPORTED; a DO_ORBIT when not following TEMPORARILY_REJECTED.
+        The COMMAND_ACK goes to the sender, the reason in the log and in a STATUSTEXT."""
+        from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+        sender = f"{cmd.source_system}:{cmd.source_component}"
+        if cmd.command != mavlink.MAV_CMD_DO_ORBIT:
+            result, text = mavlink.MAV_RESULT_UNSUPPORTED, f"command {cmd.command} from {sender}: not supported"
+        elif self.phase is not Phase.FOLLOWING:
+            result, text = mavlink.MAV_RESULT_TEMPORARILY_REJECTED, f"DO_ORBIT refused: not following ({self.phase.value})"
+        else:
+            st = self.backend.status
+            home = st.home
+            origin = self.mission.home or (GeodeticPoint(home.lat_deg, home.lon_deg, home.alt_m) if home else None)
+            decision = orbit_mission(self.mission, cmd.params, cmd.frame, self._position_enu_m(),
+                                     home.alt_m if home else 0.0, origin, self._orbit is not None)
+            result, text = decision.result, decision.text
+            if decision.mission is not None:
+                self._record(f"DO_ORBIT from {sender}", text, True)
+                self.change_mission(decision.mission, text, restart_progress=True)
+            else:
+                self._record(f"DO_ORBIT from {sender}", text, False)
+        (log.info if result == mavlink.MAV_RESULT_ACCEPTED else log.warning)("%s (from %s)", text, sender)
+        ack = getattr(self.backend, "send_command_ack", None)
+        if ack is not None:
+            ack(cmd.command, result, cmd.source_system, cmd.source_component)
+            self.backend.send_statustext(mavlink.MAV_SEVERITY_INFO if result == mavlink.MAV_RESULT_ACCEPTED
+                                         else mavlink.MAV_SEVERITY_WARNING, text)
+
+    # --- live edits of the obstacles (companion.app.live) -------------------------------------------
+
+    def _watched(self) -> list[str]:
+        return [self.mission.source] + ([self._file_mission.obstacle_source] if self._file_mission.obstacle_source else [])
+
+    async def _watch(self) -> None:
+        self._watch_files = live.FileWatch(self._watched())
+        log.info("watching %s for obstacle changes", " and ".join(self._watch_files.paths))
+        while not self._over:
+            await asyncio.sleep(live.POLL_S)
+            changed = self._watch_files.poll()
+            if changed:
+                self._live_edit(changed)
+
+    def _live_edit(self, changed: list[str]) -> None:
+        """The watched files changed: load them again (the loader, all its checks); apply a change
+        of the obstacles alone, refuse anything else, keep the old set on any refusal."""
+        source = ", ".join(changed) + " changed"
+        try:
+            new = load_mission(self._file_mission.source)
+        except MissionError as e:
+            for p in e.problems:
+                log.error("live edit refused (the obstacles flown are kept): %s", p)
+            self._record(source, "refused: " + "; ".join(str(p) for p in e.problems), False)
+            return
+        other = live.mission_difference(self._file_mission, new)
+        if other:
+            what = f"refused: {', '.join(other)} changed in flight; only obstacles may change (nothing applied)"
+            log.error("live edit of %s %s", self._file_mission.source, what)
+            self._record(source, what, False)
+            return
+        what = live.obstacles_difference(self._file_mission.obstacles, new.obstacles)
+        if not what:
+            log.info("%s: no change to the obstacles", source)
+            self._file_mission = new
+            return
+        candidate = replace(self.mission, obstacles=new.obstacles, obstacle_source=new.obstacle_source)
+        pos = self._position_enu_m()
+        problems = placement_problems(candidate, pos) if pos is not None else []
+        if problems:
+            what = f"refused ({what}): " + "; ".join(problems)
+            log.error("live edit %s (the obstacles flown are kept)", what)
+            self._record(source, what, False)
+            return
+        self._file_mission = new
+        if self._watch_files is not None and self._watch_files.paths != self._watched():
+            self._watch_files.watch(self._watched())
+        self._record(source, what, True)
+        self.change_mission(candidate, f"obstacles: {what} ({source})")
 
     def _missing(self) -> list[str]:
         """What the vehicle does not give yet that a flight needs, each named as a user would
@@ -668,6 +778,8 @@ class Flight(TakeoffMixin):
                 self._engage()
             elif self.phase is Phase.ENDING:
                 await self._check_end_done()
+        elif isinstance(event, GcsCommand):
+            self._on_command(event)
         elif isinstance(event, GpsStatus):
             if self.phase is Phase.FOLLOWING and event.fix_type < 3:
                 await self._trip(Failsafe(f"position estimate bad: GPS fix type {event.fix_type}", hand_to="land"))
@@ -719,7 +831,7 @@ class Flight(TakeoffMixin):
             # law's state: its observer and reference integrate over at most MAX_STEP_S at once
             dt = min(dt, MAX_STEP_S)
         self._last_time_ms = s.time_boot_ms
-        self._apply_pending_change()
+        self._apply_pending_change(s.time_boot_ms / 1000.0)
         state = self._state(s)
         # the failsafes a sample can trip are checked before it is answered: no setpoint is sent
         # from outside the fence, too close to an obstacle or too fast
@@ -857,6 +969,14 @@ class Flight(TakeoffMixin):
         return {"since_received": stats(np.array(self.latencies_s) * 1e3), "behind_newest": stats(self.lags_ms),
                 "answered": len(self.latencies_s)}
 
+    def orbit_figures(self) -> dict | None:
+        """How the vehicle converged onto the orbit (report.segment_figures from the orbit's start)."""
+        if self._orbit is None or self._orbit[0] is None or not self.rows:
+            return None
+        cols = columns_from_rows(self.rows)
+        figures = segment_figures(cols["t_s"], cols["path_error_m"], cols["speed_error_m_s"], self._orbit[0])
+        return {"what": self._orbit[1], **figures} if figures else None
+
     def report(self) -> dict:
         if self.end_status is not None:
             status = self.end_status
@@ -883,6 +1003,8 @@ class Flight(TakeoffMixin):
             "samples_skipped": getattr(self.backend.counters, "samples_skipped", 0),
             "log": str(self.csv_path) if self.csv is not None else None,
             "tlog": str(self.tlog_path) if self.tlog is not None else None,
+            "changes": list(self.changes),
+            "orbit": self.orbit_figures(),
         }
         if not self.rows:
             return {"status": status.value, "completed": False, **extra}

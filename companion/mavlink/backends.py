@@ -313,6 +313,12 @@ class PymavlinkBackend:
     def send_attitude(self, time_boot_ms: int, quat_ned_frd, rate_frd_rad_s, thrust: float) -> None:
         self._send(self.session.encode_attitude_target(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust))
 
+    def send_command_ack(self, command: int, result: int, target_system: int, target_component: int) -> None:
+        self._send(self.session.encode_command_ack(command, result, target_system, target_component))
+
+    def send_statustext(self, severity: int, text: str) -> None:
+        self._send(self.session.encode_statustext(severity, text))
+
     def send_hold(self, time_boot_ms: int) -> None:
         self._send(self.session.encode_position_hold_velocity(time_boot_ms))
 

@@ -164,7 +164,21 @@ def prearm_status(present: int, health: int) -> PrearmStatus:
     return PrearmStatus(bool(health & bit) if present & bit else None)
 
 
-Event = Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
+@dataclass(frozen=True)
+class GcsCommand:
+    """A COMMAND_LONG or COMMAND_INT addressed to the companion (its system, component 191), from a
+    ground station (forwarded by the autopilot) or the autopilot itself: the seven params as sent
+    (COMMAND_INT's x and y are the integers, ``frame`` its MAV_FRAME; COMMAND_LONG: ``frame`` None),
+    and who sent it (the COMMAND_ACK goes back there)."""
+
+    command: int
+    params: tuple[float, ...]
+    frame: int | None
+    source_system: int
+    source_component: int
+
+
+Event = Heartbeat | Sample | CommandAck | GcsCommand | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
 
 
 @dataclass
@@ -595,6 +609,29 @@ class MavlinkSession:
         self._last_heartbeat = hb
         return hb
 
+    def _command_for_us(self, msg, params: tuple, frame: int | None) -> GcsCommand | None:
+        """A command addressed to the companion itself (its system and component) becomes an
+        event; addressed to the autopilot or broadcast (component 0) it is the autopilot's to
+        answer (PX4 flies its own Orbit on a DO_ORBIT for it): ignored and counted."""
+        if msg.target_system != self._mav.srcSystem or msg.target_component != self._mav.srcComponent:
+            self.counters.ignored += 1
+            return None
+        if not all(math.isfinite(p) or math.isnan(p) for p in params):  # an infinity: a broken sender
+            self.counters.bad_packets += 1
+            return None
+        return GcsCommand(msg.command, params, frame, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _other_COMMAND_LONG(self, msg) -> GcsCommand | None:
+        return self._command_for_us(msg, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                                          msg.param7), None)
+
+    def _other_COMMAND_INT(self, msg) -> GcsCommand | None:
+        return self._command_for_us(msg, (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                                          msg.z), msg.frame)
+
+    _on_COMMAND_LONG = _other_COMMAND_LONG  # the autopilot's own commands for the companion
+    _on_COMMAND_INT = _other_COMMAND_INT
+
     def _on_COMMAND_ACK(self, msg) -> Event:
         return CommandAck(msg.command, msg.result)
 
@@ -651,6 +688,14 @@ class MavlinkSession:
     def encode_command(self, command: int, *params: float) -> bytes:
         p = list(params) + [0.0] * (7 - len(params))
         return self._pack(self._mav.command_long_encode(*self._target, command, 0, *p))
+
+    def encode_command_ack(self, command: int, result: int, target_system: int, target_component: int) -> bytes:
+        """COMMAND_ACK for a command received (:class:`GcsCommand`), to its sender."""
+        return self._pack(self._mav.command_ack_encode(command, result, 0, 0, target_system, target_component))
+
+    def encode_statustext(self, severity: int, text: str) -> bytes:
+        """STATUSTEXT (the first 50 characters): what a ground station shows its operator."""
+        return self._pack(self._mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def encode_message_interval(self, message_id: int, rate_hz: float) -> bytes:
         """MAV_CMD_SET_MESSAGE_INTERVAL: `message_id` every 1/rate_hz seconds."""

@@ -179,16 +179,16 @@ def _read_end(top: _Map, read: _Read) -> EndCondition | None:
 
 def _read_obstacles(
     top: _Map, path: Path, home: GeodeticPoint | None, frame: _Frame
-) -> tuple[list[_Placed], PlanFence | None]:
-    """The mission's obstacles (inline, from an obstacle file, or from a QGroundControl plan) and
-    the fence a plan's inclusion circles give."""
+) -> tuple[list[_Placed], PlanFence | None, str | None]:
+    """The mission's obstacles (inline, from an obstacle file, or from a QGroundControl plan), the
+    fence a plan's inclusion circles give, and the obstacle file's name (None: not from one)."""
     node = top.node("obstacles")
     if node is None:
-        return [], None
+        return [], None, None
     if isinstance(node, MappingNode):
-        return _plan_at(top, path, frame, fence_allowed=True)
+        return (*_plan_at(top, path, frame, fence_allowed=True), None)
     if not (isinstance(node, ScalarNode) and node.tag == _TAG + "str"):
-        return _obstacle_list(top.file, node, "obstacles", frame), None
+        return _obstacle_list(top.file, node, "obstacles", frame), None, None
     target = Path(node.value).expanduser()
     target = target if target.is_absolute() else path.parent / target
 
@@ -200,7 +200,7 @@ def _read_obstacles(
             "relative to this mission file, or an inline list of obstacles",
         )
 
-    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable), None
+    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable), None, _display(target)
 
 
 def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mission | None:
@@ -240,7 +240,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     lm = top.section("limits", _LIMITS)
     limits = _read_limits(lm) if lm is not None else None
     end = _read_end(top, read)
-    placed, plan_fence = _read_obstacles(top, path, home, frame)
+    placed, plan_fence, obstacle_source = _read_obstacles(top, path, home, frame)
     simulation = _read_simulation(top)
     if plan_fence is not None and limits is not None:
         fence_map = lm.node("fence")
@@ -279,6 +279,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         home=home,
         description=description,
         simulation=simulation,
+        obstacle_source=obstacle_source,
     )
     _check_mission(mission, read, placed, file)
     return None if problems else mission

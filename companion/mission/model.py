@@ -100,6 +100,7 @@ class Mission:
     home: GeodeticPoint | None = None
     description: str = ""
     simulation: SimulationEnvironment | None = None  # the file's simulation: section (companion simulate)
+    obstacle_source: str | None = None  # the obstacle file the obstacles were read from (None: inline, a plan or none)
 
     @property
     def turn_accel_m_s2(self) -> float:

@@ -180,3 +180,26 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
     if extra:
         report.update(extra)
     return report
+
+
+def segment_figures(t: np.ndarray, path_err: np.ndarray, speed_err: np.ndarray, t0_s: float) -> dict | None:
+    """Convergence onto a path flown from ``t0_s`` (a DO_ORBIT, a change in flight), times from then:
+    ``t_within_0_5m_s`` / ``t_within_0_1m_s`` the position error below 0.5 / 0.1 m from then on (None:
+    not at the end), ``path_error_*_m`` and ``speed_error_*_m_s`` its median, 95th percentile and
+    maximum once within 0.1 m (the steady cross-track and speed errors; None before), ``flown_s``."""
+    t, path_err, speed_err = (np.asarray(a, dtype=float) for a in (t, path_err, speed_err))
+    keep = t >= t0_s
+    if not keep.any():
+        return None
+    t, path_err, speed_err = t[keep] - t0_s, path_err[keep], speed_err[keep]
+    out: dict = {"flown_s": round(float(t[-1]), 3), "initial_path_error_m": round(float(path_err[0]), 3)}
+    for name, threshold in (("t_within_0_5m_s", 0.5), ("t_within_0_1m_s", 0.1)):
+        at = settled_time(t, path_err, threshold)
+        out[name] = None if at is None else round(at, 3)
+    start = out["t_within_0_1m_s"]
+    steady = t >= start if start is not None else np.zeros(len(t), dtype=bool)
+    for name, values, unit in (("path_error", path_err, "m"), ("speed_error", speed_err, "m_s")):
+        v = values[steady]
+        for stat, fn in (("p50", np.median), ("p95", lambda a: np.percentile(a, 95)), ("max", np.max)):
+            out[f"{name}_{stat}_{unit}"] = round(float(fn(v)), 4) if len(v) else None
+    return out
