@@ -58,7 +58,9 @@ def flights():
 _ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py",
                 "test_sitl_ardupilot.py", "test_sitl_px4.py"}
 # flown in lockstep (the simulator waits for each setpoint), so indifferent to the load beside them
-_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity"}
+_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity",
+             "test_an_obstacle_moved_onto_the_path_in_flight_is_flown_round_and_bad_edits_are_refused",
+             "test_do_orbit_from_a_ground_station_on_the_second_link_is_acknowledged_and_flown"}
 
 
 

@@ -186,7 +186,8 @@ def segment_figures(t: np.ndarray, path_err: np.ndarray, speed_err: np.ndarray, 
     """Convergence onto a path flown from ``t0_s`` (a DO_ORBIT, a change in flight), times from then:
     ``t_within_0_5m_s`` / ``t_within_0_1m_s`` the position error below 0.5 / 0.1 m from then on (None:
     not at the end), ``path_error_*_m`` and ``speed_error_*_m_s`` its median, 95th percentile and
-    maximum once within 0.1 m (the steady cross-track and speed errors; None before), ``flown_s``."""
+    maximum once within 0.1 m for good (the steady cross-track and speed errors, the position error's
+    maximum below 0.1 m by that definition; None: never), ``flown_s``."""
     t, path_err, speed_err = (np.asarray(a, dtype=float) for a in (t, path_err, speed_err))
     keep = t >= t0_s
     if not keep.any():
