@@ -47,6 +47,23 @@ End: after the end action; or, stood down or failed safe, as soon as the vehicle
 (landed), or when the pilot has not handed control back within ``handback_timeout_s`` (default
 120 s), leaving the vehicle in the mode it is in; or Ctrl-C / SIGTERM.
 
+Changes in flight, each through :meth:`Flight.change_mission` (applied at the next sample, the
+law's state kept) and listed in the report's ``changes`` (vehicle time, source, what, accepted):
+
+* ``--watch-obstacles`` (off by default): edits of the obstacles in the mission file or its
+  obstacle file (:mod:`companion.app.live`), loaded by the mission loader; a file that does not
+  load, an edit of anything else in the mission file, or obstacles that would put the vehicle
+  inside a field margin are refused with the reason (file:line for the loader's) and the old set
+  is kept;
+* MAV_CMD_DO_ORBIT addressed to the companion (its system, component 191; COMMAND_LONG or
+  COMMAND_INT) while following (:mod:`companion.app.orbit`): a circle in place of the path,
+  flown until the pilot, another DO_ORBIT, or param 4's angle (then the mission's end action);
+  the laps count from the orbit's start.  Answered with COMMAND_ACK (ACCEPTED, DENIED,
+  TEMPORARILY_REJECTED when not following, UNSUPPORTED for other commands) and a STATUSTEXT to
+  the sender.  Commands for the autopilot (component 1) or broadcast (component 0) are the
+  autopilot's: the companion ignores them (PX4 would switch to its own Orbit mode on one for it,
+  and the companion then stands down as for any mode change).
+
 Logs (``--log-dir``, default ``logs/``): ``<mission>-<time>.tlog`` (every packet both ways),
 ``<mission>-<time>.csv`` (the controller's internals, :mod:`companion.app.flightlog`) and
 ``progress.json`` (laps and time flown, so a restarted companion resumes where it stopped); all
@@ -224,6 +241,9 @@ class Flight(TakeoffMixin):
                 self.status_reason = f"cannot open {self.options.connect}: {e}"
                 self._move(Ev.LINK_LOST, "no link")
                 return self.report()
+            if not hasattr(self.backend, "send_command_ack"):
+                log.info("the %s backend takes no commands from a ground station: a DO_ORBIT for the companion "
+                         "goes unanswered (the pymavlink backend answers it)", self.backend.name)
             async with asyncio.TaskGroup() as tg:
                 main = tg.create_task(self._flight(), name="flight")
                 aux = [
