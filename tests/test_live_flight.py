@@ -6,6 +6,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import queue
+import socket
+import subprocess
+import sys
+import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -43,12 +50,13 @@ def text(path: Path) -> str:
 
 
 @contextmanager
-def flying(tmp: Path, *extra: str):
+def flying(tmp: Path, *extra: str, links: tuple[str, ...] = (), started=lambda: None):
     (tmp / "live.yaml").write_text(MISSION)
     (tmp / "obst.yaml").write_text(FAR)
     p_companion, p_gcs = free_port(), free_port()
     out = tmp / "companion.out"
-    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
+    more = [a for url in links for a in ("--listen", url)]
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}", *more,
                    "--lockstep", "--param", "GUID_OPTIONS=8", log_path=tmp / "sim.out"):
         proc = companion("fly", str(tmp / "live.yaml"), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm",
                          "--takeoff", "--log-dir", str(tmp / "logs"), "--report", str(tmp / "r.json"), "-q", *extra,
@@ -56,6 +64,7 @@ def flying(tmp: Path, *extra: str):
         try:
             gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{p_gcs}", source_system=255, source_component=190)
             gcs.wait_heartbeat(timeout=30)  # (a udpin connection answers whoever it last heard)
+            started()  # (the simulator is up: other clients start beside the take-off)
             assert wait_for(lambda: "-> follow" in text(out), 90), text(out)
             yield proc, gcs, out
             proc.wait(120)
@@ -118,9 +127,53 @@ def test_an_obstacle_moved_onto_the_path_in_flight_is_flown_round_and_bad_edits_
     assert r["min_clearance_m"] > 0 and r["collided"] is False
 
 
+class MavProxy:
+    """MAVProxy on a TCP link, typed to as a user types (its console lines collected)."""
+
+    def __init__(self, tcp: int, cwd: Path) -> None:
+        self.proc = subprocess.Popen([os.path.join(os.path.dirname(sys.executable), "mavproxy.py"),
+                                      f"--master=tcp:127.0.0.1:{tcp}", "--source-system=254", "--no-state",
+                                      "--default-modules=cmdlong,link"], cwd=cwd, stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list[str] = []
+        threading.Thread(target=lambda: [self.lines.put(l.rstrip()) for l in self.proc.stdout], daemon=True).start()
+
+    def type(self, command: str) -> None:
+        self.proc.stdin.write(command + "\n")
+        self.proc.stdin.flush()
+
+    def expect(self, text: str, timeout_s: float = 20.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                self.seen.append(self.lines.get(timeout=0.2))
+            except queue.Empty:
+                continue
+            if text in self.seen[-1]:
+                return
+        raise AssertionError(f"MAVProxy never said {text!r}; it said:\n" + "\n".join(self.seen[-30:]))
+
+    def close(self) -> None:
+        self.proc.stdin.close()
+        stop(self.proc)
+
+
 def test_do_orbit_from_a_ground_station_on_the_second_link_is_acknowledged_and_flown(tmp_path):
     home = SimConfig().home
-    with flying(tmp_path) as (proc, gcs, out):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        tcp = s.getsockname()[1]
+    clients: list[MavProxy] = []
+    with flying(tmp_path, links=(f"tcpin:127.0.0.1:{tcp}",),
+                started=lambda: clients.append(MavProxy(tcp, tmp_path))) as (proc, gcs, out):
+        mavproxy = clients[0]
+        # MAVProxy on a third link: a DO_ORBIT for the companion, too tight, DENIED by it
+        mavproxy.expect("Detected vehicle 1:191")
+        mavproxy.type("set target_component 191")
+        mavproxy.type("long DO_ORBIT 1.5 4 0 0 nan nan nan")
+        mavproxy.expect("Got COMMAND_ACK: DO_ORBIT: DENIED")
+
         def ack():
             return wait_for(lambda: gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5,
                                                    condition="COMMAND_ACK.command == 34"), 15)
@@ -136,10 +189,13 @@ def test_do_orbit_from_a_ground_station_on_the_second_link_is_acknowledged_and_f
                                  round(centre.lon_deg * 1e7), 10.0)
         a = ack()
         assert a is not None and a.result == mavlink.MAV_RESULT_ACCEPTED
+    for c in clients:
+        c.close()
     r = report_of(tmp_path)
     assert r["status"] == "completed", text(out)[-3000:]
-    assert [c["accepted"] for c in r["changes"]] == [False, True]
-    assert "too tight for the lean limit" in r["changes"][0]["what"]
+    assert [c["accepted"] for c in r["changes"]] == [False, False, True]
+    assert r["changes"][0]["source"] == "DO_ORBIT from 254:230"  # MAVProxy's
+    assert all("too tight for the lean limit" in c["what"] for c in r["changes"][:2])
     o = r["orbit"]
     print("orbit convergence:", json.dumps(o))
     assert "clockwise" in o["what"] and "1.25 laps, then hold" in o["what"]
