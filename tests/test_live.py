@@ -148,3 +148,17 @@ def test_what_changed_in_words_and_what_a_live_edit_may_not_change(mission, tmp_
     assert live.mission_difference(mission, other) == ["altitude_m", "speed_m_s"]
     (tmp_path / "m.yaml").write_text(MISSION.replace("obstacles: obst.yaml", "obstacles: [{name: Z, centre: {east_m: 9, north_m: 9}, radius_m: 1}]"))
     assert live.mission_difference(mission, load_mission(tmp_path / "m.yaml")) == []
+
+
+def test_the_convergence_figures_of_a_path_flown_from_a_time():
+    from companion.mission.report import segment_figures
+
+    t = np.arange(0.0, 20.0, 0.02)
+    err = np.where(t < 5, 8.0, 8.0 * np.exp(-(t - 5.0)))  # a new path at 5 s, converging from 8 m
+    speed = np.full_like(t, 0.02)
+    f = segment_figures(t, err, speed, 5.0)
+    assert f["initial_path_error_m"] == 8.0 and f["flown_s"] == pytest.approx(14.98)
+    assert f["t_within_0_5m_s"] == pytest.approx(math.log(16), abs=0.02)
+    assert f["t_within_0_1m_s"] == pytest.approx(math.log(80), abs=0.02)
+    assert f["path_error_max_m"] < 0.1 and f["speed_error_p50_m_s"] == 0.02
+    assert segment_figures(t, err, speed, 30.0) is None
