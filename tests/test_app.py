@@ -106,6 +106,16 @@ def preamble(q: asyncio.Queue, east: float = 0.0, north: float = 0.0) -> None:
     q.put_nowait(sample(1000, east, north))
 
 
+def on_the_ground(q: asyncio.Queue, up: float = 0.0) -> None:
+    """A vehicle ready to arm, disarmed on the ground in STABILIZE, ``up`` metres above home."""
+    q.put_nowait(heartbeat("STABILIZE", armed=False))
+    q.put_nowait(PrearmStatus(True))
+    q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+    q.put_nowait(GpsStatus(3, 12))
+    q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+    q.put_nowait(sample(1000, up=up))
+
+
 async def fly(mission, backend, feed, tmp_path, **options):
     warmup.flight_path(mission)  # compiled (or loaded) once per test session, outside the time limit
     flight = Flight(mission, FlyOptions(connect="udpin:127.0.0.1:1", log_dir=tmp_path, status_line=False,
@@ -552,12 +562,7 @@ class RefusingArmBackend(ScriptedBackend):
 
 def _arm_and_takeoff(tmp_path, backend):
     async def feed(q):
-        q.put_nowait(heartbeat("STABILIZE", armed=False))
-        q.put_nowait(PrearmStatus(True))
-        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
-        q.put_nowait(GpsStatus(3, 12))
-        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
-        q.put_nowait(sample(1000, up=0.0))
+        on_the_ground(q, up=0.0)
         for k in range(60):
             await asyncio.sleep(0.05)
             q.put_nowait(heartbeat("GUIDED", armed=backend.status.armed))
@@ -589,12 +594,7 @@ def test_the_takeoff_climb_is_measured_from_where_the_vehicle_stood(tmp_path, ca
     backend = RefusingArmBackend(refusals=0)
 
     async def feed(q):
-        q.put_nowait(heartbeat("STABILIZE", armed=False))
-        q.put_nowait(PrearmStatus(True))
-        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
-        q.put_nowait(GpsStatus(3, 12))
-        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
-        q.put_nowait(sample(1000, up=-1.2))
+        on_the_ground(q, up=-1.2)
         for k in range(1, 80):
             await asyncio.sleep(0.02)
             if k % 5 == 0:
@@ -634,12 +634,7 @@ def _lost_ack_takeoff(tmp_path, caplog, attempts: int) -> list[str]:
     backend = LostTakeoffAckBackend(attempts)
 
     async def feed(q):
-        q.put_nowait(heartbeat("STABILIZE", armed=False))
-        q.put_nowait(PrearmStatus(True))
-        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
-        q.put_nowait(GpsStatus(3, 12))
-        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
-        q.put_nowait(sample(1000, up=0.0))
+        on_the_ground(q, up=0.0)
         up = 0.0
         for k in range(1, 80):
             await asyncio.sleep(0.02)

@@ -14,6 +14,7 @@ import yaml
 from companion.app.cli import main
 from companion.mission import MissionError, load_mission, load_obstacles
 from companion.mission.json_schema import MISSION_SCHEMA_FILE, OBSTACLES_SCHEMA_FILE, mission_schema, obstacles_schema, schema_text
+from tests.test_mission import BASE
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 MARK = "# yaml-language-server: $schema="
@@ -58,18 +59,6 @@ def test_every_shipped_file_names_its_schema_and_is_valid_against_it(path):
     (load_mission if kind == "mission" else load_obstacles)(path)
 
 
-BASE = """\
-name: base
-start: {east_m: 0, north_m: 0}
-altitude_m: 10
-path:
-  circle: {centre: {east_m: 40, north_m: 30}, radius_m: 10}
-field:
-  gamma_per_m: 0.4
-  speed_m_s: 2
-end:
-  time_s: 60
-"""
 
 # (what, the text replaced in BASE, its replacement): each makes a file both must refuse.
 BAD = [
