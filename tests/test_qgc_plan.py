@@ -180,13 +180,22 @@ def test_exclusion_polygon_becomes_the_circle_covering_it(tmp_path, caplog):
     assert "approximated by the circle covering it" in caplog.text
 
 
-def test_inclusion_polygon_and_short_polygon_are_refused(tmp_path):
+def test_inclusion_polygon_gives_the_circle_about_home_inside_it(tmp_path, caplog):
+    _site(tmp_path, polygons=[{"polygon": [_at(-400, -400), _at(400, -400), _at(0, 400)], "inclusion": True, "version": 1}])
+    with caplog.at_level(logging.INFO, logger="companion.mission.qgc_plan"):
+        m = load_mission(_mission(tmp_path))
+    # the nearest edge, from (400, -400) to (0, 400), is 800 / sqrt(20) m from home
+    assert abs(m.limits.fence.radius_m - 800 / math.sqrt(20)) < 0.05
+    assert "geoFence.polygons[0]: inclusion polygon of 3 vertices: the fence is the circle around home" in caplog.text
+
+
+def test_inclusion_polygon_with_home_outside_and_short_polygon_are_refused(tmp_path):
     _site(tmp_path, polygons=[
-        {"polygon": [_at(-100, -100), _at(100, -100), _at(0, 100)], "inclusion": True, "version": 1},
+        {"polygon": [_at(100, 100), _at(300, 100), _at(200, 300)], "inclusion": True, "version": 1},
         {"polygon": [_at(10, 10), _at(12, 10)], "inclusion": False, "version": 1},
     ])
     problems = _problems(_mission(tmp_path))
-    assert any("geoFence.polygons[0]: an inclusion polygon cannot be this mission's fence" in p for p in problems)
+    assert any("geoFence.polygons[0]: home lies outside this inclusion polygon" in p for p in problems)
     assert any("geoFence.polygons[1].polygon: a polygon needs 3 or more vertices, got 2" in p for p in problems)
 
 

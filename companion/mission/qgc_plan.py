@@ -18,7 +18,10 @@ Reading (a mission's ``obstacles: {plan: FILE.plan}``, :func:`read_plan`):
   inclusion circles give the smallest such radius; home outside one is refused;
 * an exclusion polygon is approximated by the one circle that covers it (centred at the middle of
   its vertices' extent, through the farthest vertex), noted in the log with how much larger it is;
-* an inclusion polygon is refused: the mission's fence has no polygon;
+* an inclusion polygon gives the largest circle about home inside it (the distance from home to its
+  nearest edge), noted; home outside it is refused;
+* the zones are converted by :func:`companion.mission.zones.zones_to_mission`, the same code that
+  converts the autopilot's own fence;
 * mission items, rally points and a breach-return point are ignored, noted in the log.
 
 Problems are reported like a YAML file's: the .plan file, the line of the JSON item and its path
@@ -35,7 +38,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,6 +52,7 @@ from companion.mission.model import Mission
 from companion.mission.placement import _Frame, _Placed, _Position
 from companion.mission.schema import _LAT, _LON, _OBSTACLE_RADIUS_MIN_M
 from companion.mission.yaml_nodes import _TAG, _File, _describe, _line, _number, _read_file
+from companion.mission.zones import Zone, zones_to_mission
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +63,6 @@ RALLY_VERSION = 2
 MISSION_VERSION = 2
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3  # mission.firmwareType: QGroundControl's offline planning for ArduPilot
 MAV_TYPE_QUADROTOR = 2  # mission.vehicleType
-_FENCE_CENTRE_TOLERANCE_M = 0.01  # an inclusion circle this close to home is taken as centred on it
 
 
 @dataclass(frozen=True)
@@ -194,6 +196,7 @@ def _plan_contents(
         return placed, fence, notes
     if geofence.get("breachReturn") is not None:
         notes.append(f"{name}: geoFence.breachReturn ignored")
+    zones: list[tuple[Zone, _Json, list[_Json], _Json]] = []  # zone, its item, its position nodes, its radius node
     circles = geofence.get("circles")
     for item in (circles.items() or []) if circles is not None else []:
         if not item.mapping():
@@ -212,28 +215,9 @@ def _plan_contents(
         lat_lon = center.lat_lon()
         lo = 0.0 if inclusive else _OBSTACLE_RADIUS_MIN_M
         radius = radius_item.number(unit="m", lo=lo, lo_open=bool(inclusive))
-        enu = _enu(frame, center, lat_lon) if lat_lon is not None else None
-        if inclusive is None or radius is None or enu is None:
+        if inclusive is None or radius is None or lat_lon is None:
             continue
-        if not inclusive:
-            obstacle = Obstacle(enu, radius, name=item.path)
-            placed.append(_Placed(obstacle, item.file, item.line, item.path, radius_item.line))
-            continue
-        if not fence_allowed:
-            item.report("an inclusion circle is a fence, and an obstacle file has none: name this .plan from the "
-                        "mission (obstacles: {plan: ...}) or remove the inclusion circle")
-            continue
-        offset = math.hypot(*enu)
-        about_home = radius - offset
-        if about_home <= 0.0:
-            item.report(f"home lies outside this inclusion circle (its centre is {offset:.1f} m from home, its radius "
-                        f"{radius:g} m): the mission's fence is a circle around home")
-            continue
-        if offset > _FENCE_CENTRE_TOLERANCE_M:
-            notes.append(f"{name}: {item.path}: inclusion circle centred {offset:.2f} m from home: the fence is "
-                         f"the circle around home inside it, radius {about_home:.2f} m")
-        if fence is None or about_home < fence.radius_m:
-            fence = PlanFence(about_home, item.file.name, item.line, item.path)
+        zones.append((Zone(inclusive, (lat_lon,), radius, item.path), item, [center], radius_item))
     polygons = geofence.get("polygons")
     for item in (polygons.items() or []) if polygons is not None else []:
         if not item.mapping():
@@ -243,10 +227,6 @@ def _plan_contents(
             item.report("a fence polygon needs 'polygon': [[latitude, longitude], ...] and 'inclusion'")
             continue
         inclusive = inclusion.boolean()
-        if inclusive:
-            item.report("an inclusion polygon cannot be this mission's fence, a circle around home "
-                        "(limits.fence.radius_m): draw the fence as an inclusion circle")
-            continue
         points = vertices.items()
         if inclusive is None or points is None:
             continue
@@ -254,18 +234,35 @@ def _plan_contents(
             vertices.report(f"a polygon needs 3 or more vertices, got {len(points)}")
             continue
         corners = [p.lat_lon() for p in points]
-        enus = [_enu(frame, p, c) for p, c in zip(points, corners) if c is not None]
-        if len(enus) != len(points) or None in enus:
+        if None in corners:
             continue
-        xy = np.array(enus, dtype=float)
-        centre = (xy.min(axis=0) + xy.max(axis=0)) / 2.0
-        radius = max(float(np.max(np.hypot(*(xy - centre).T))), _OBSTACLE_RADIUS_MIN_M)
-        area = 0.5 * abs(float(np.dot(xy[:, 0], np.roll(xy[:, 1], 1)) - np.dot(xy[:, 1], np.roll(xy[:, 0], 1))))
-        notes.append(f"{name}: {item.path}: exclusion polygon of {len(points)} vertices approximated by the circle "
-                     f"covering it, radius {radius:.2f} m about ({centre[0]:.2f}, {centre[1]:.2f}) m ENU "
-                     f"({math.pi * radius**2:.0f} m^2 for the polygon's {area:.0f} m^2)")
-        obstacle = Obstacle((float(centre[0]), float(centre[1])), radius, name=item.path)
-        placed.append(_Placed(obstacle, item.file, item.line, item.path, item.line))
+        zones.append((Zone(inclusive, tuple(corners), None, item.path), item, points, item))
+    where = {id(z): (item, nodes, r) for z, item, nodes, r in zones}
+
+    def enu(zone: Zone, i: int, lat: float, lon: float) -> tuple[float, float] | None:
+        if inclusion_refused(zone):
+            return None
+        node = where[id(zone)][1][i]
+        return _enu(frame, node, (lat, lon))
+
+    def inclusion_refused(zone: Zone) -> bool:
+        return zone.inclusion and not fence_allowed
+
+    def report(zone: Zone, message: str) -> None:
+        where[id(zone)][0].report(message)
+
+    for z, item, _, _ in zones:
+        if inclusion_refused(z):
+            item.report("an inclusion zone is a fence, and an obstacle file has none: name this .plan from the "
+                        "mission (obstacles: {plan: ...}) or remove the inclusion zone")
+    contents = zones_to_mission([z for z, *_ in zones], enu, report, name)
+    for obstacle, zone in contents.obstacles:
+        item, _, radius_item = where[id(zone)]
+        placed.append(_Placed(obstacle, item.file, item.line, item.path, radius_item.line))
+    if contents.fence is not None:
+        item = where[id(contents.fence[1])][0]
+        fence = PlanFence(contents.fence[0], item.file.name, item.line, item.path)
+    notes.extend(contents.notes)
     for note in notes:
         log.info(note)
     return placed, fence, notes
