@@ -288,7 +288,7 @@ def test_fence_upload_download_and_refusals_like_qgroundcontrol_sends_them():
          for k, (dlat, dlon) in enumerate([(-0.0003, -0.0003), (-0.0003, -0.0001), (-0.0001, -0.0002)])]
     c.send(c.mav.mission_count_encode(1, 1, len(items), M.MAV_MISSION_TYPE_FENCE))
     for it in items:
-        req = c.take("MISSION_REQUEST_INT")
+        req = c.take("MISSION_REQUEST")  # ArduPilot asks with MISSION_REQUEST
         assert [r.seq for r in req] == [it.seq]
         c.send(it)
     ack = c.take("MISSION_ACK")
@@ -451,7 +451,7 @@ def test_a_mission_item_with_a_non_finite_position_is_refused():
     for x, y, result in [(float("nan"), HOME.lon_deg, M.MAV_MISSION_INVALID_PARAM5_X),
                          (HOME.lat_deg, float("inf"), M.MAV_MISSION_INVALID_PARAM6_Y)]:
         c.send(c.mav.mission_count_encode(1, 1, 1, M.MAV_MISSION_TYPE_FENCE))
-        c.take("MISSION_REQUEST_INT")
+        c.take("MISSION_REQUEST")
         c.send(c.mav.mission_item_encode(1, 1, 0, M.MAV_FRAME_GLOBAL, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, 0, 1,
                                          100.0, 0, 0, 0, x, y, 0, M.MAV_MISSION_TYPE_FENCE))
         assert [a.type for a in c.take("MISSION_ACK")] == [result]

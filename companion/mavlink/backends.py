@@ -35,9 +35,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
+import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.mavlink import mission_protocol
 from companion.mavlink.link import Transport, open_transport
 from companion.mavlink.session import CommandAck, LinkCounters, MavlinkSession, ParamValue, Sample, VehicleStatus
 from flowpilot.signing import SigningState
@@ -132,6 +134,8 @@ class PymavlinkBackend:
         self.last_refusal = ""  # what the last refused or unanswered command got
         self.last_attempts = 0  # how many times the last command was sent
         self.resent = 0  # requests of any kind that had to be sent again (the link loses packets)
+        self._transfer = None  # the mission transfer under way (mission_transfer), fed the mission messages
+        self._transfer_wake = asyncio.Event()
 
     @property
     def counters(self):
@@ -193,6 +197,12 @@ class PymavlinkBackend:
             else:
                 self.session.take_raw()
             for event in events:
+                if isinstance(event, mission_protocol.MISSION_EVENTS):
+                    if self._transfer is not None:
+                        for out in self._transfer.receive(event, time.monotonic()):
+                            self._send(self.session.encode_mission(out))
+                        self._transfer_wake.set()
+                    continue
                 if isinstance(event, CommandAck):
                     waiter = self._acks.get(event.command)
                     if waiter is not None and not waiter.done():
@@ -247,6 +257,28 @@ class PymavlinkBackend:
             return ack.accepted
         self.last_refusal = f"command {command}: no COMMAND_ACK after {tries} tries"
         return False
+
+    async def mission_transfer(self, transfer):
+        """Run a :mod:`~companion.mavlink.mission_protocol` transfer (a Download or an Upload) to its
+        end, resending on its timeouts; returns it, done or failed (its ``error``).  One at a time."""
+        if self._transfer is not None:
+            raise RuntimeError("a mission transfer is already under way")
+        self._transfer = transfer
+        try:
+            for out in transfer.start(time.monotonic()):
+                self._send(self.session.encode_mission(out))
+            while not transfer.finished:
+                self._transfer_wake.clear()
+                try:
+                    await asyncio.wait_for(self._transfer_wake.wait(), 0.1)
+                except asyncio.TimeoutError:
+                    pass
+                for out in transfer.tick(time.monotonic()):
+                    self._send(self.session.encode_mission(out))
+        finally:
+            self._transfer = None
+            self.resent += transfer.resent
+        return transfer
 
     async def request_streams(self, rate_hz: float) -> bool:
         ok = True

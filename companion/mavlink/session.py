@@ -58,6 +58,7 @@ from pymavlink import mavutil
 # CURRENT_MODE, which PX4 1.15 sends
 from pymavlink.dialects.v20 import all as mavlink
 
+from companion.mavlink import mission_protocol as mp
 from flowpilot.signing import SigningState, count_refusal, timestamp_from_unix
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -626,6 +627,30 @@ class MavlinkSession:
     def _on_SYS_STATUS(self, msg) -> Event:
         return prearm_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_health)
 
+    # the mission protocol's answers (companion.mavlink.mission_protocol runs the transfers)
+
+    def _on_MISSION_COUNT(self, msg) -> Event:
+        return mp.MissionCountIn(msg.count, msg.mission_type)
+
+    def _on_MISSION_ITEM_INT(self, msg) -> Event:
+        return mp.MissionItemIn(msg.seq, mp.Item(msg.command, msg.frame, msg.param1, msg.param2, msg.param3, msg.param4,
+                                                 msg.x, msg.y, msg.z), msg.mission_type)
+
+    def _on_MISSION_ITEM(self, msg) -> Event | None:
+        if not (abs(msg.x) <= 90.0 and abs(msg.y) <= 180.0):  # NaN too: no item holds one
+            self.counters.bad_packets += 1
+            return None
+        return mp.MissionItemIn(msg.seq, mp.Item(msg.command, msg.frame, msg.param1, msg.param2, msg.param3, msg.param4,
+                                                 int(round(msg.x * 1e7)), int(round(msg.y * 1e7)), msg.z), msg.mission_type)
+
+    def _on_MISSION_REQUEST_INT(self, msg) -> Event:
+        return mp.MissionRequestIn(msg.seq, msg.mission_type)
+
+    _on_MISSION_REQUEST = _on_MISSION_REQUEST_INT  # ArduPilot asks for upload items with MISSION_REQUEST
+
+    def _on_MISSION_ACK(self, msg) -> Event:
+        return mp.MissionAckIn(msg.type, msg.mission_type)
+
     # --- output -------------------------------------------------------------------------------
 
     def _pack(self, msg) -> bytes:
@@ -639,6 +664,25 @@ class MavlinkSession:
     @property
     def _target(self) -> tuple[int, int]:
         return self.target_system or 1, self.target_component or 1
+
+    def encode_mission(self, out) -> bytes:
+        """One message of a mission transfer (:mod:`companion.mavlink.mission_protocol`)."""
+        m, (ts, tc) = self._mav, self._target
+        if isinstance(out, mp.RequestList):
+            msg = m.mission_request_list_encode(ts, tc, out.mission_type)
+        elif isinstance(out, mp.RequestItem):
+            msg = m.mission_request_int_encode(ts, tc, out.seq, out.mission_type)
+        elif isinstance(out, mp.Count):
+            msg = m.mission_count_encode(ts, tc, out.count, out.mission_type)
+        elif isinstance(out, mp.ItemOut):
+            it = out.item
+            msg = m.mission_item_int_encode(ts, tc, out.seq, it.frame, it.command, 0, 1, it.param1, it.param2,
+                                            it.param3, it.param4, it.x, it.y, it.z, out.mission_type)
+        elif isinstance(out, mp.Ack):
+            msg = m.mission_ack_encode(ts, tc, out.result, out.mission_type)
+        else:
+            raise TypeError(f"not a mission protocol message: {out!r}")
+        return self._pack(msg)
 
     def encode_heartbeat(self) -> bytes:
         """The companion's own 1 Hz heartbeat, as an onboard computer."""

@@ -7,7 +7,10 @@ which the endpoint counts in ``protocol_errors``.  The vehicle holds mission typ
 1 (fence) and 2 (rally); others are answered MAV_MISSION_UNSUPPORTED.  An upload asks again for
 the item it waits for every :data:`MISSION_RETRY_S` and is cancelled after
 :data:`MISSION_TIMEOUT_S` of silence.  A download of the mission gives home as item 0 (as
-ArduPilot).  A fence upload is checked item by item and becomes the vehicle's
+ArduPilot).  The vehicle has one upload per mission type at a time, whatever the link: while one
+is under way, downloads of that type and uploads by another system are refused
+MAV_MISSION_DENIED (ArduPilot's MissionItemProtocol), and the items are asked for with
+MISSION_REQUEST by ArduPilot, MISSION_REQUEST_INT by PX4.  A fence upload is checked item by item and becomes the vehicle's
 :class:`sim.autopilot.fence.FenceZones` (:func:`fence_zones_from_items`) when complete.
 
 Sources: ArduPilot libraries/GCS_MAVLink/MissionItemProtocol*.cpp (mission/fence transfers, 8 s
@@ -185,6 +188,29 @@ class MissionTransfersMixin:
             return None
         return mt
 
+    def _request_item(self, link: Link, target: tuple[int, int], seq: int, mt: int) -> None:
+        """Ask the uploader for item ``seq``: ArduPilot's MissionItemProtocol asks with MISSION_REQUEST
+        (queued_request_send), PX4 with MISSION_REQUEST_INT; either is answered with MISSION_ITEM_INT."""
+        if self.personality.name == "ardupilot":
+            self._send(link, link.mav.mission_request_encode(*target, seq, mt))
+        else:
+            self._send(link, link.mav.mission_request_int_encode(*target, seq, mt))
+
+    def _busy(self, link: Link, msg, mt: int, uploads_too: bool) -> bool:
+        """Whether an upload of type ``mt`` is under way (on any link: the autopilot has one transfer
+        per mission type): downloads are then refused, and uploads by another system (ArduPilot's
+        MissionItemProtocol: MAV_MISSION_DENIED "until done or timeout"; PX4 keeps one transfer in
+        progress across its links too).  Answered with MAV_MISSION_DENIED when busy."""
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        for other in self.links:
+            ms = other.mission
+            if ms.state is Transfer.RECEIVING and ms.mission_type == mt:
+                if uploads_too and other is link and ms.peer == src:
+                    continue  # the uploader starting again
+                self._mission_ack(link, msg, M.MAV_MISSION_DENIED, mt)
+                return True
+        return False
+
     def _mission_move(self, link: Link, event: TransferEvent) -> None:
         link.mission.state = MISSION_TRANSFERS.next(link.mission.state, event)
 
@@ -193,6 +219,8 @@ class MissionTransfersMixin:
     def _h_mission_count(self, link: Link, msg) -> None:
         mt = self._supported_mission_type(link, msg)
         if mt is None:
+            return
+        if self._busy(link, msg, mt, uploads_too=True):
             return
         if msg.count > 1000:
             self._mission_ack(link, msg, M.MAV_MISSION_NO_SPACE, mt)
@@ -204,7 +232,7 @@ class MissionTransfersMixin:
         if msg.count == 0:
             self._store_mission(link, msg, mt, [])
             return
-        self._send(link, link.mav.mission_request_int_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0, mt))
+        self._request_item(link, (msg.get_srcSystem(), msg.get_srcComponent()), 0, mt)
 
     def _h_mission_item_int(self, link: Link, msg, scale: float = 1.0) -> None:
         if not self._for_us(link, msg):
@@ -243,7 +271,7 @@ class MissionTransfersMixin:
         if len(ms.items) == ms.count:
             self._store_mission(link, msg, mt, ms.items)
         else:
-            self._send(link, link.mav.mission_request_int_encode(msg.get_srcSystem(), msg.get_srcComponent(), len(ms.items), mt))
+            self._request_item(link, (msg.get_srcSystem(), msg.get_srcComponent()), len(ms.items), mt)
 
     def _h_mission_item(self, link: Link, msg) -> None:
         self._h_mission_item_int(link, msg, scale=1e7)
@@ -277,7 +305,7 @@ class MissionTransfersMixin:
             elif t >= ms.retry_t:  # ask again for the item we wait for
                 ms.retry_t = t + MISSION_RETRY_S
                 s, c = ms.peer
-                self._send(link, link.mav.mission_request_int_encode(s, c, len(ms.items), ms.mission_type))
+                self._request_item(link, (s, c), len(ms.items), ms.mission_type)
 
     # --- downloads ----------------------------------------------------------------------------------
 
@@ -292,7 +320,7 @@ class MissionTransfersMixin:
 
     def _h_mission_request_list(self, link: Link, msg) -> None:
         mt = self._supported_mission_type(link, msg)
-        if mt is None:
+        if mt is None or self._busy(link, msg, mt, uploads_too=False):
             return
         self._mission_move(link, TransferEvent.REQUEST_LIST)
         link.mission.mission_type = mt
@@ -303,7 +331,7 @@ class MissionTransfersMixin:
 
     def _h_mission_request_int(self, link: Link, msg, as_int: bool = True) -> None:
         mt = self._supported_mission_type(link, msg)
-        if mt is None:
+        if mt is None or self._busy(link, msg, mt, uploads_too=False):
             return
         self._mission_move(link, TransferEvent.REQUEST)
         items = self._mission_items_for_download(mt)
