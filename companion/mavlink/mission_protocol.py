@@ -250,7 +250,7 @@ class Download(_Transfer):
         return self._send([RequestList(self.mission_type)], now_s)
 
     def receive(self, msg, now_s: float) -> list:
-        if self.finished or not self._mine(msg):
+        if self.state is State.IDLE or self.finished or not self._mine(msg):
             return []
         if isinstance(msg, MissionAckIn) and msg.result != ACCEPTED:
             return self._fail(Event.NACK, f"the autopilot refused the download: {result_name(msg.result)}")
@@ -293,7 +293,7 @@ class Upload(_Transfer):
         return self._send([Count(len(self.items), self.mission_type)], now_s)
 
     def receive(self, msg, now_s: float) -> list:
-        if self.finished or not self._mine(msg):
+        if self.state is State.IDLE or self.finished or not self._mine(msg):
             return []
         if isinstance(msg, MissionAckIn):
             if msg.result == ACCEPTED:
