@@ -219,7 +219,7 @@ def _signing_key(args) -> tuple[bytes | None, str | None]:
         return None, None
     from flowpilot.signing import KeyFileError, load_key_file
 
-    if args.backend == "mavsdk":
+    if getattr(args, "backend", "pymavlink") == "mavsdk":
         from companion.mavlink.backends import MAVSDK_NO_SIGNING
 
         return None, f"--signing-key with --backend mavsdk: {MAVSDK_NO_SIGNING}"
@@ -254,7 +254,13 @@ def cmd_check(args) -> int:
     for line in describe_layout(mission):
         print(f"  {line}")
     if not args.connect:
+        if args.obstacles_from_fence:
+            print("--obstacles-from-fence needs --connect URL: the fence is the autopilot's", file=sys.stderr)
+            return 2
         return 0
+    if problem := _fence_backend_problem(args):
+        print(problem, file=sys.stderr)
+        return 2
     key, problem = _signing_key(args)
     if problem:
         print(problem, file=sys.stderr)
@@ -265,14 +271,29 @@ def cmd_check(args) -> int:
 
     flight = Flight(mission, FlyOptions(connect=args.connect, backend=args.backend, check_only=True,
                                         status_line=False, connect_timeout_s=args.timeout,
-                                        ready_timeout_s=args.ready_timeout, signing_key=key))
+                                        ready_timeout_s=args.ready_timeout, signing_key=key,
+                                        obstacles_from_fence=args.obstacles_from_fence))
     report = asyncio.run(flight.run())
     if report.get("refused"):
         print(f"{args.connect}: refused: {report['refused']}", file=sys.stderr)
         return 3
+    if args.obstacles_from_fence:
+        m = flight.mission
+        print(f"{args.connect}: the autopilot's fence gives {len(m.obstacles)} obstacle(s) and a fence of "
+              f"{m.limits.fence.radius_m:.2f} m")
+        for note in flight.fence_notes:
+            print(f"  {note}")
     print(f"{args.connect}: ok ({flight.pre.firmware}, thrust as {flight.pre.thrust_mode}, "
           f"hover thrust {flight.pre.hover_thrust_norm:.3f})")
     return 0
+
+
+def _fence_backend_problem(args) -> str | None:
+    if args.obstacles_from_fence and args.backend == "mavsdk":
+        from companion.app.fence import MAVSDK_NO_FENCE
+
+        return f"--obstacles-from-fence with --backend mavsdk: {MAVSDK_NO_FENCE}"
+    return None
 
 
 def cmd_fly(args) -> int:
@@ -288,6 +309,7 @@ def cmd_fly(args) -> int:
         print("--takeoff needs --arm: the companion takes off only when it also arms (asked explicitly)", file=sys.stderr)
         return 2
     key, problem = _signing_key(args)
+    problem = problem or _fence_backend_problem(args)
     if problem:
         print(problem, file=sys.stderr)
         return 2
@@ -303,6 +325,8 @@ def cmd_fly(args) -> int:
         ready_timeout_s=args.ready_timeout,
         handback_timeout_s=args.handback_timeout,
         signing_key=key,
+        obstacles_from_fence=args.obstacles_from_fence,
+        fence_poll_s=args.fence_poll,
     )
     flight = Flight(mission, options)
     report = asyncio.run(flight.run())
@@ -356,6 +380,51 @@ def cmd_export_plan(args) -> int:
     else:
         sys.stdout.write(text)
     return 0
+
+
+def cmd_fence(args) -> int:
+    """``companion fence upload MISSION`` / ``companion fence download``: the autopilot's own fence."""
+    import asyncio
+
+    from companion.app import fence
+
+    key, problem = _signing_key(args)
+    if problem:
+        print(problem, file=sys.stderr)
+        return 2
+    mission = None
+    if args.fence_command == "upload":
+        mission = _load(args.mission)
+        if mission is None:
+            return 2
+
+    async def run() -> int:
+        want_home = args.fence_command == "download" or mission.home is None
+        backend, vehicle_home = await fence.connected(args.connect, args.timeout, key, want_home=want_home)
+        try:
+            if args.fence_command == "upload":
+                home = mission.home or vehicle_home
+                items = fence.items_of_mission(mission, home)
+                back = await fence.upload(backend, items)
+                print(f"{args.connect}: fence written and read back: {fence.describe(back)} "
+                      f"(home {home.lat_deg:.7f}, {home.lon_deg:.7f}{' from HOME_POSITION' if mission.home is None else ''})")
+                return 0
+            items = await fence.download(backend)
+            text = json.dumps(fence.plan_of_items(items, vehicle_home), indent=4, sort_keys=True) + "\n"
+            if args.output:
+                Path(args.output).write_text(text)
+                print(f"{args.connect}: fence ({fence.describe(items)}) written to {args.output}")
+            else:
+                sys.stdout.write(text)
+            return 0
+        finally:
+            await backend.close()
+
+    try:
+        return asyncio.run(run())
+    except (RuntimeError, OSError, ValueError) as exc:
+        print(f"fence {args.fence_command}: {exc}", file=sys.stderr)
+        return 3
 
 
 def cmd_plot(args) -> int:
@@ -430,6 +499,10 @@ def _seconds(text: str) -> float:
     return v
 
 
+FENCE_HELP = ("the obstacles and the fence are the autopilot's fence (downloaded: exclusion circles and polygons "
+              "as obstacles, the inclusion circle or polygon as the fence about home), not the mission file's")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="companion", description="flowpilot companion: velocity-field guidance over MAVLink")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
@@ -480,6 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
     c.add_argument("--ready-timeout", type=_seconds, default=READY_TIMEOUT_S, metavar="S", help=READY_HELP)
     c.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
+    c.add_argument("--obstacles-from-fence", action="store_true", help=FENCE_HELP)
     c.set_defaults(func=cmd_check)
 
     f = sub.add_parser("fly", help="fly a mission over MAVLink")
@@ -500,6 +574,10 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default {HANDBACK_TIMEOUT_S:g}; 0: exit at once; inf: wait for ever). The companion "
                         "also exits as soon as the vehicle is disarmed (landed) while it waits")
     f.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
+    f.add_argument("--obstacles-from-fence", action="store_true", help=FENCE_HELP + "; a change of the fence in "
+                   "flight is applied at the next sample (a change that cannot be flown is refused, logged)")
+    f.add_argument("--fence-poll", type=_seconds, default=2.0, metavar="S",
+                   help="with --obstacles-from-fence: download the fence this often to notice a change (default 2)")
     f.add_argument("-q", "--quiet", action="store_true", help="no live status line")
     f.set_defaults(func=cmd_fly)
 
@@ -521,6 +599,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--home", type=_home_arg, metavar="LAT,LON[,ALT]",
                    help="the home of a mission that has none (a plan is in latitude/longitude)")
     e.set_defaults(func=cmd_export_plan)
+
+    n = sub.add_parser("fence", help="the autopilot's own fence: write a mission's obstacles and fence to it, or read it")
+    ns = n.add_subparsers(dest="fence_command", required=True)
+    nu = ns.add_parser("upload", help="write the mission's obstacles as exclusion circles and its fence as the "
+                                      "inclusion circle about home, then read them back and compare")
+    nu.add_argument("mission", help="mission YAML file")
+    nd = ns.add_parser("download", help="read the autopilot's fence into a QGroundControl .plan")
+    nd.add_argument("-o", "--output", metavar="FILE.plan", help="write to FILE.plan (default: standard output)")
+    for q in (nu, nd):
+        q.add_argument("--connect", required=True, metavar="URL", help="the autopilot's MAVLink connection")
+        q.add_argument("--timeout", type=float, default=30.0, metavar="S", help="wait this long for the autopilot")
+        q.add_argument("--signing-key", metavar="FILE", help=SIGNING_HELP)
+        q.set_defaults(func=cmd_fence)
 
     j = sub.add_parser("schema", help="print the JSON Schema of mission files (or of obstacle files)")
     j.add_argument("--obstacles", action="store_true", help="the schema of obstacle files")

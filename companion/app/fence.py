@@ -138,3 +138,54 @@ async def upload(backend, items: list[mp.Item]) -> list[mp.Item]:
         raise RuntimeError(f"the fence read back differs from what was written ({len(back)} items read back, "
                            f"{len(items)} written)")
     return back
+
+
+# --- the `companion fence` commands' link (the edge: sockets and clocks) ------------------------------
+
+
+async def connected(url: str, timeout_s: float, signing_key: bytes | None = None, want_home: bool = False):
+    """A pymavlink backend on ``url`` once the autopilot's heartbeat arrived, and the vehicle's home
+    (a GeodeticPoint from HOME_POSITION, asked for when ``want_home``; None otherwise).  Raises
+    RuntimeError naming what did not come within ``timeout_s``."""
+    import asyncio
+    import time
+
+    from companion.mavlink.backends import PymavlinkBackend
+    from companion.mavlink.session import Heartbeat, HomePosition
+
+    backend = PymavlinkBackend(signing_key=signing_key)
+    await backend.open(url)
+    deadline = time.monotonic() + timeout_s
+    heartbeat, home, asked = False, None, 0.0
+    try:
+        while not heartbeat or (want_home and home is None):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise RuntimeError(f"no autopilot heartbeat on {url} within {timeout_s:g} s" if not heartbeat
+                                   else f"no HOME_POSITION from the autopilot within {timeout_s:g} s")
+            if heartbeat and want_home and time.monotonic() >= asked:
+                asked = time.monotonic() + 2.0
+                await backend.request_home()
+            try:
+                event = await asyncio.wait_for(backend.next_event(), min(left, 0.5))
+            except asyncio.TimeoutError:
+                continue
+            if event is None:
+                raise RuntimeError(f"the link {url} closed")
+            heartbeat = heartbeat or isinstance(event, Heartbeat)
+            if isinstance(event, HomePosition):
+                home = GeodeticPoint(event.lat_deg, event.lon_deg, event.alt_m)
+    except BaseException:
+        await backend.close()
+        raise
+    return backend, home
+
+
+def plan_of_items(items: list[mp.Item], home: GeodeticPoint | None) -> dict:
+    """A QGroundControl plan holding the fence's zones as they are (circles and polygons, latitude/longitude)."""
+    from companion.mission.qgc_plan import plan_of_zones
+
+    zones, problems, _ = zones_of_items(items)
+    if problems:
+        raise FenceProblem(problems)
+    return plan_of_zones(zones, home)

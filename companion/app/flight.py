@@ -111,6 +111,8 @@ class FlyOptions:
     handback_timeout_s: float = HANDBACK_TIMEOUT_S  # stood down / failsafe: wait this long for the pilot
     warm_up: bool = True  # compile the kernels before the link is opened (companion.app.warmup)
     signing_key: bytes | None = field(default=None, repr=False)  # MAVLink 2 signing (flowpilot.signing)
+    obstacles_from_fence: bool = False  # the obstacles and fence are the autopilot's fence (companion.app.fence)
+    fence_poll_s: float = 2.0  # with obstacles_from_fence: how often the fence is downloaded to notice a change
 
 
 def _fmt(v: float, nd: int = 2) -> str:
@@ -139,6 +141,10 @@ class Flight(TakeoffMixin):
         self._last_row = None
         self._takeoff_mode_set = False
         self._pending_change: tuple[Mission, str] | None = None  # change_mission(): applied at the next sample
+        self._file_mission = mission  # the mission as loaded (the fence's zones replace its obstacles and fence)
+        self._fence_items: list | None = None  # the autopilot's fence last seen (obstacles_from_fence)
+        self.fence_notes: list[str] = []  # what the fence's conversion approximated or ignored
+        self.fence_changes: list[str] = []  # each change of the fence in flight: "applied: ..." or "refused: ..."
         self._engaged_at = 0.0
         self._end_deadline = math.inf  # when the end action stops being waited for
         self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
@@ -223,6 +229,8 @@ class Flight(TakeoffMixin):
                     tg.create_task(self._watchdog(), name="watchdog"),
                     tg.create_task(self._status(), name="status"),
                 ]
+                if self.options.obstacles_from_fence and not self.options.check_only:
+                    aux.append(tg.create_task(self._fence_watch(), name="fence"))
                 await main  # (which sets _over: the aux loops end by themselves too, since a cancel that
                 for t in aux:  # lands as an awaited acknowledgement arrives is lost in asyncio.wait_for, 3.11)
                     t.cancel()
@@ -452,6 +460,8 @@ class Flight(TakeoffMixin):
         if not ready:
             problems.append(f"the vehicle was not ready within {self.options.ready_timeout_s:g} s (--ready-timeout): "
                             f"missing {'; '.join(self.missing)}")
+        if ready and self.options.obstacles_from_fence:
+            await self._mission_from_fence()
         problems += fit_vehicle(self.pre, params, self.mission, st.home)
         if st.last_sample is not None and st.home is not None:
             problems += placement_problems(self.mission, self._state(st.last_sample).pos_enu_m)
@@ -484,6 +494,71 @@ class Flight(TakeoffMixin):
         if self.config is not None:
             self.config = self._controller_config(mission)
         log.info("mission changed: %s", why)
+
+    # --- the autopilot's fence as the obstacles (--obstacles-from-fence) -----------------------------
+
+    def _fence_home(self):
+        from companion.core.frames import GeodeticPoint
+
+        if self.mission.home is not None:
+            return self.mission.home
+        h = self.backend.status.home
+        return GeodeticPoint(h.lat_deg, h.lon_deg, h.alt_m)
+
+    async def _mission_from_fence(self) -> None:
+        """Preflight: the obstacles and fence are the autopilot's fence (refused when it cannot be flown)."""
+        from companion.app import fence
+
+        try:
+            items = await fence.download(self.backend)
+            mission, notes = fence.mission_with_fence(self._file_mission, items, self._fence_home())
+        except (RuntimeError, fence.FenceProblem) as e:
+            raise PreflightError(f"--obstacles-from-fence: {e}") from None
+        self._fence_items, self.mission, self.fence_notes = items, mission, notes
+        for note in notes:
+            log.info("%s", note)
+        log.info("obstacles from the autopilot's fence: %s -> %d obstacle(s), fence %.2f m", fence.describe(items),
+                 len(mission.obstacles), mission.limits.fence.radius_m)
+
+    async def _fence_watch(self) -> None:
+        """Download the fence every ``fence_poll_s`` (what notices a ground station's change on both
+        ArduPilot and PX4: README "Obstacles from the autopilot's fence"); a change that can be
+        flown from where the vehicle is goes to :meth:`change_mission`, one that cannot is refused
+        and logged, the obstacles flown staying as they were."""
+        from companion.app import fence
+
+        while not self._over:
+            await asyncio.sleep(self.options.fence_poll_s)
+            if self._over or self.config is None or self._fence_items is None:
+                continue
+            try:
+                items = await fence.download(self.backend)
+            except RuntimeError as e:
+                log.warning("the fence could not be read (%s): the obstacles stay as they are", e)
+                continue
+            old = self._fence_items
+            if len(items) == len(old) and all(a.same(b) for a, b in zip(items, old)):
+                continue
+            self._fence_items = items
+            st = self.backend.status
+            try:
+                mission, notes = fence.mission_with_fence(self._file_mission, items, self._fence_home())
+                problems = (placement_problems(mission, self._state(st.last_sample).pos_enu_m)
+                            if st.last_sample is not None else [])
+            except fence.FenceProblem as e:
+                problems = e.problems
+            if problems:
+                why = "; ".join(problems)
+                self.fence_changes.append(f"refused: {why}")
+                log.error("the autopilot's fence changed (%s) and cannot be flown: %s; the obstacles flown stay as "
+                          "they were", fence.describe(items), why)
+                continue
+            for note in notes:
+                log.info("%s", note)
+            why = (f"the autopilot's fence changed: {fence.describe(items)} -> {len(mission.obstacles)} obstacle(s), "
+                   f"fence {mission.limits.fence.radius_m:.2f} m")
+            self.fence_changes.append(f"applied: {why}")
+            self.change_mission(mission, why)
 
     def _missing(self) -> list[str]:
         """What the vehicle does not give yet that a flight needs, each named as a user would
@@ -874,6 +949,7 @@ class Flight(TakeoffMixin):
             "laps": round(self.progress.laps, 3),
             "failsafe": self.failsafe.reason if self.failsafe else None,
             "failsafes": list(self.failsafes),
+            "fence_changes": list(self.fence_changes),
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
             "link_quality": getattr(self.backend, "link_quality", lambda: None)(),

@@ -297,17 +297,30 @@ def plan_of(mission: Mission, home: GeodeticPoint | None = None) -> dict[str, An
         raise ValueError(f"{mission.source}: the mission has no home; a plan is in latitude/longitude: give one")
     circles = [_circle(_lat_lon(o.centre_enu_m, home), o.radius_m, False) for o in mission.obstacles]
     circles.append(_circle([home.lat_deg, home.lon_deg], mission.limits.fence.radius_m, True))
+    return _plan(circles, [], home, float(mission.limits.speed_max_m_s), float(mission.speed_m_s))
+
+
+def plan_of_zones(zones: list[Zone], home: GeodeticPoint | None) -> dict[str, Any]:
+    """A plan holding ``zones`` as they are (the autopilot's fence, downloaded), ``home`` (if known)
+    as the planned home."""
+    circles = [_circle(list(z.vertices_deg[0]), z.radius_m, z.inclusion) for z in zones if z.is_circle]
+    polygons = [{"inclusion": z.inclusion, "polygon": [list(v) for v in z.vertices_deg], "version": FENCE_ITEM_VERSION}
+                for z in zones if not z.is_circle]
+    return _plan(circles, polygons, home, 5.0, 2.0)
+
+
+def _plan(circles: list, polygons: list, home: GeodeticPoint | None, cruise_m_s: float, hover_m_s: float) -> dict[str, Any]:
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": circles, "polygons": [], "version": GEOFENCE_VERSION},
+        "geoFence": {"circles": circles, "polygons": polygons, "version": GEOFENCE_VERSION},
         "groundStation": "QGroundControl",
         "mission": {
-            "cruiseSpeed": float(mission.limits.speed_max_m_s),
+            "cruiseSpeed": cruise_m_s,
             "firmwareType": MAV_AUTOPILOT_ARDUPILOTMEGA,
             "globalPlanAltitudeMode": 1,
-            "hoverSpeed": float(mission.speed_m_s),
+            "hoverSpeed": hover_m_s,
             "items": [],
-            "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m],
+            "plannedHomePosition": [home.lat_deg, home.lon_deg, home.alt_m] if home is not None else [0.0, 0.0, 0.0],
             "vehicleType": MAV_TYPE_QUADROTOR,
             "version": MISSION_VERSION,
         },
