@@ -55,10 +55,11 @@ def flights():
 # they run one after another in one worker, the group below, while the other worker takes the
 # offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy) and
 # the flights in lockstep.
-_ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py",
+_ON_THE_WIRE = {"test_fence_endtoend.py", "test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py",
                 "test_sitl_ardupilot.py", "test_sitl_px4.py"}
 # flown in lockstep (the simulator waits for each setpoint), so indifferent to the load beside them
-_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity"}
+_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity",
+             "test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refused"}
 
 
 
