@@ -1,6 +1,6 @@
 """The autopilot's fence end to end, over the simulator's MAVLink on loopback UDP: ``companion fence
 upload`` read back and downloaded in both personalities, a fence MAVProxy uploads (its ``fence load``)
-read by ``companion check --obstacles-from-fence``, the refusals, and a flight whose obstacles are
+read by ``companion check --obstacles-from-fence``, the MAVSDK refusal, and a flight whose obstacles are
 the fence, changed in flight by a ground station (applied), then changed to one that cannot be flown
 (refused, the old obstacles kept)."""
 
@@ -58,7 +58,7 @@ def gcs_upload_fence(conn, zones, timeout_s: float = 20.0) -> int:
 def test_fence_upload_is_read_back_and_downloads_as_the_missions_obstacles(tmp_path, autopilot):
     port = free_port()
     mission = load_mission(MISSIONS / "paper_obstacles.yaml")
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", "4", "--autopilot", autopilot):
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", "8", "--gps-delay", "1", "--autopilot", autopilot):
         up = cli("fence", "upload", str(MISSIONS / "paper_obstacles.yaml"), "--connect", f"udpin:127.0.0.1:{port}")
         assert up.returncode == 0, up.stdout + up.stderr
         assert "fence written and read back: 3 exclusion circle(s), 0 polygon(s), 1 inclusion circle(s)" in up.stdout
@@ -86,7 +86,7 @@ def test_a_fence_mavproxy_uploads_gives_the_obstacles_and_an_inclusion_polygon_t
     fence_file = tmp_path / "fence.txt"
     fence_file.write_text("\n".join(lines) + "\n")
     p_companion, p_gcs = free_port(), free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}", "--speed", "2"):
+    with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}", "--speed", "8", "--gps-delay", "1"):
         log = tmp_path / "mavproxy.out"
         mavproxy = subprocess.Popen([str(MAVPROXY), "--master", f"udpin:127.0.0.1:{p_gcs}"], cwd=tmp_path,
                                     stdin=subprocess.PIPE, stdout=open(log, "w"), stderr=subprocess.STDOUT, text=True)
@@ -105,31 +105,22 @@ def test_a_fence_mavproxy_uploads_gives_the_obstacles_and_an_inclusion_polygon_t
     assert "inclusion polygon of 4 vertices: the fence is the circle around home inside it, radius 90.00 m" in check.stdout
 
 
-def test_refusals_home_outside_an_inclusion_polygon_and_the_mavsdk_backend():
-    port = free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--listen", f"udpout:127.0.0.1:{(g := free_port())}",
-                   "--speed", "2"):
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{g}", source_system=255, source_component=190)
-        conn.wait_heartbeat(timeout=20)
-        away = [(5001, 3, e, n) for e, n in ((200, 200), (300, 200), (250, 300))]
-        assert gcs_upload_fence(conn, away) == M.MAV_MISSION_ACCEPTED
-        check = cli("check", str(MISSIONS / "paper_circle.yaml"), "--connect", f"udpin:127.0.0.1:{port}",
-                    "--obstacles-from-fence", timeout_s=120)
-    assert check.returncode == 3
-    assert ("--obstacles-from-fence: fence items 0-2: home lies outside this inclusion polygon: the mission's fence is "
-            "a circle around home inside it") in check.stderr, check.stderr
-    mavsdk = cli("fly", str(MISSIONS / "paper_circle.yaml"), "--connect", "udpin:127.0.0.1:1", "--backend", "mavsdk",
-                 "--obstacles-from-fence")
-    assert mavsdk.returncode == 2 and "cannot download one" in mavsdk.stderr
+def test_the_mavsdk_backend_is_refused_clearly():
+    """MAVSDK's geofence plugin has no download (home outside an inclusion polygon and a zone too
+    small are refused in the flight below and in tests/test_mission_protocol.py)."""
+    run = cli("fly", str(MISSIONS / "paper_circle.yaml"), "--connect", "udpin:127.0.0.1:1", "--backend", "mavsdk",
+              "--obstacles-from-fence")
+    assert run.returncode == 2 and "--obstacles-from-fence with --backend mavsdk" in run.stderr
+    assert "cannot download one" in run.stderr
 
 
 @pytest.mark.slow
 def test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refused(tmp_path):
     """paper_circle (circle of centre (40, 30) m, radius 10 m) with its obstacle the autopilot's
     exclusion circle on the path at (40, 20) m, uploaded by a ground station before the flight; in
-    flight the ground station moves it to (50, 30) m (applied at the next sample), then uploads an
+    flight the ground station moves it along the path to (47.07, 22.93) m (applied at the next sample), then uploads an
     inclusion polygon home lies outside (refused, the moved circle kept)."""
-    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 45\n  action: hold")
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", end="end:\n  time_s: 38\n  action: hold")
     p_companion, p_gcs = free_port(), free_port()
     out = tmp_path / "companion.out"
     report = tmp_path / "r.json"
@@ -145,7 +136,7 @@ def test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refuse
             assert wait_for(lambda: out.exists() and "-> follow" in out.read_text(), 90), out.read_text()
             assert "obstacles from the autopilot's fence: 1 exclusion circle(s), 0 polygon(s), 1 inclusion circle(s)" \
                 in out.read_text()
-            assert gcs_upload_fence(conn, [(5003, 150, 0, 0), (5004, 2.5, 50, 30)]) == M.MAV_MISSION_ACCEPTED
+            assert gcs_upload_fence(conn, [(5003, 150, 0, 0), (5004, 2.5, 47.07, 22.93)]) == M.MAV_MISSION_ACCEPTED
             assert wait_for(lambda: "mission changed: the autopilot's fence changed" in out.read_text(), 20), out.read_text()
             away = [(5001, 3, e, n) for e, n in ((200, 200), (300, 200), (250, 300))]
             assert gcs_upload_fence(conn, away) == M.MAV_MISSION_ACCEPTED
