@@ -223,3 +223,11 @@ def test_inclusion_polygon_return_point_and_refusals():
     ]
     with pytest.raises(fence.FenceProblem, match="polygon of 4 vertices is not 4 consecutive vertices"):
         fence.mission_with_fence(m, poly[:3], HOME)
+
+
+def test_a_fence_the_path_cannot_be_flown_in_is_refused():
+    m = load_mission("missions/paper_circle.yaml")  # circle of centre (40, 30) m, radius 10 m: 60 m from home at most
+    with pytest.raises(fence.FenceProblem, match=r"path reaches 60.0 m from home, outside the fence \(50.00 m\)"):
+        fence.mission_with_fence(m, [_circle(0, 0, 50, inclusion=True)], HOME)
+    with pytest.raises(fence.FenceProblem, match="every point of the mission's path lies inside the fence's exclusion"):
+        fence.mission_with_fence(m, [_circle(40, 30, 12)], HOME)

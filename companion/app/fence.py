@@ -91,7 +91,40 @@ def mission_with_fence(mission: Mission, items: list[mp.Item], home: GeodeticPoi
     else:
         notes.append(f"{FENCE_SOURCE}: no inclusion zone: the mission's fence ({limits.fence.radius_m:g} m) is kept")
     obstacles = tuple(o for o, _ in contents.obstacles)
-    return dataclasses.replace(mission, obstacles=obstacles, limits=limits), notes
+    changed = dataclasses.replace(mission, obstacles=obstacles, limits=limits)
+    problems = path_problems(changed)
+    if problems:
+        raise FenceProblem(problems)
+    return changed, notes
+
+
+def path_problems(mission: Mission) -> list[str]:
+    """What the loader's whole-mission checks would refuse in a mission whose obstacles and fence
+    came from the autopilot: the path or the start outside the fence, every point of the path
+    inside an exclusion zone (empty: it can be flown)."""
+    import math
+
+    import numpy as np
+
+    from companion.mission.layout import _path_samples_enu_m
+
+    out = []
+    fence_m = mission.limits.fence.radius_m
+    if math.hypot(*mission.start_enu_m) > fence_m:
+        out.append(f"the mission's start is {math.hypot(*mission.start_enu_m):.1f} m from home, outside the fence "
+                   f"({fence_m:.2f} m)")
+    samples = _path_samples_enu_m(mission)
+    if samples is not None and len(samples):
+        reach = float(np.max(np.hypot(samples[:, 0], samples[:, 1])))
+        if reach > fence_m:
+            out.append(f"the mission's path reaches {reach:.1f} m from home, outside the fence ({fence_m:.2f} m)")
+        if mission.obstacles:
+            blocked = np.zeros(len(samples), dtype=bool)
+            for o in mission.obstacles:
+                blocked |= np.hypot(samples[:, 0] - o.centre_enu_m[0], samples[:, 1] - o.centre_enu_m[1]) < o.radius_m
+            if blocked.all():
+                out.append("every point of the mission's path lies inside the fence's exclusion zones")
+    return out
 
 
 def items_of_mission(mission: Mission, home: GeodeticPoint) -> list[mp.Item]:
@@ -131,7 +164,7 @@ async def upload(backend, items: list[mp.Item]) -> list[mp.Item]:
     if transfer is None:
         raise RuntimeError(MAVSDK_NO_FENCE)
     t = await transfer(mp.Upload(items=list(items)))
-    if not t.done and not t.error.startswith("every item sent"):
+    if not t.done and not t.unacknowledged:
         raise RuntimeError(f"fence upload failed: {t.error}")
     back = await download(backend)
     if len(back) != len(items) or not all(a.same(b) for a, b in zip(items, back)):

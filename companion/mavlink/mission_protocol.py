@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flowpilot.statemachine import TransitionTable
@@ -64,8 +65,6 @@ class Item:
 
     def same(self, other: Item) -> bool:
         """Equal as stored by an autopilot: params in float32, positions in 1e-7 degrees."""
-        import numpy as np
-
         f = lambda v: float(np.float32(v))  # noqa: E731
         return (self.command == other.command and self.x == other.x and self.y == other.y
                 and all(f(a) == f(b) for a, b in ((self.param1, other.param1), (self.param2, other.param2),
@@ -288,6 +287,12 @@ class Upload(_Transfer):
     items: list = field(default_factory=list)
     sent: set = field(default_factory=set)  # the sequence numbers answered at least once
 
+    @property
+    def unacknowledged(self) -> bool:
+        """Failed for want of the last MISSION_ACK only: every item was sent (read back to know)."""
+        return self.state is State.FAILED and bool(self.items) and len(self.sent) == len(self.items) and \
+            self.error.startswith("every item sent")
+
     def start(self, now_s: float) -> list:
         self._move(Event.START_UPLOAD)
         return self._send([Count(len(self.items), self.mission_type)], now_s)
@@ -314,7 +319,8 @@ class Upload(_Transfer):
             self.sent.add(msg.seq)
             out = [ItemOut(msg.seq, self.items[msg.seq], self.mission_type)]
             # the autopilot asks again itself: after the first request the client only waits
-            self._last, _ = [], self._progress(now_s)
+            self._last = []
+            self._progress(now_s)
             return out
         return []
 
