@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as M
 
@@ -231,3 +232,24 @@ def test_a_fence_the_path_cannot_be_flown_in_is_refused():
         fence.mission_with_fence(m, [_circle(0, 0, 50, inclusion=True)], HOME)
     with pytest.raises(fence.FenceProblem, match="every point of the mission's path lies inside the fence's exclusion"):
         fence.mission_with_fence(m, [_circle(40, 30, 12)], HOME)
+
+
+def test_the_session_turns_mission_messages_into_events_and_drops_a_non_finite_item():
+    sim = MavlinkVehicle(SimConfig(gps_fix_delay_s=1.0))
+    pair = _Pair(sim)
+    run_frames(sim, 1.2)
+    pair.pump()
+    ap = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    item = ap.mission_item_encode(1, 191, 3, M.MAV_FRAME_GLOBAL, fence.CMD_CIRCLE_EXCLUSION, 0, 1, 2.5, 0, 0, 0,
+                                  19.5105, -99.129, 0, FENCE)
+    bad = ap.mission_item_encode(1, 191, 4, M.MAV_FRAME_GLOBAL, fence.CMD_CIRCLE_EXCLUSION, 0, 1, 2.5, 0, 0, 0,
+                                 float("nan"), -99.129, 0, FENCE)
+    before = pair.session.counters.bad_packets
+    events = pair.session.receive(item.pack(ap) + bad.pack(ap))
+    f32_e7 = lambda v: int(round(float(np.float32(v)) * 1e7))  # noqa: E731  (MISSION_ITEM's x/y are float32)
+    assert events == [mp.MissionItemIn(3, mp.Item(fence.CMD_CIRCLE_EXCLUSION, M.MAV_FRAME_GLOBAL, 2.5, 0, 0, 0,
+                                                  f32_e7(19.5105), f32_e7(-99.129), 0.0), FENCE)]
+    assert pair.session.counters.bad_packets == before + 1
+    out = M.MAVLink(None)
+    got = out.parse_buffer(pair.session.encode_mission(mp.RequestItem(2, FENCE)))[0]
+    assert (got.get_type(), got.seq, got.mission_type, got.target_system) == ("MISSION_REQUEST_INT", 2, FENCE, 1)

@@ -15,6 +15,8 @@ The face (what :mod:`companion.app.flight` uses):
 ``newest_sample_ms``                time_boot_ms of the newest sample received (None before one)
 ``await request_streams(rate_hz)``  ask for the telemetry the loop needs at the control rate
 ``await read_params(names)``        {name: value or None}
+``await mission_transfer(t)``       run a mission-protocol Download/Upload (:mod:`~companion.mavlink.mission_protocol`)
+                                    to its end (pymavlink backend only: the autopilot's fence)
 ``await set_mode(name)`` / ``arm()`` / ``takeoff(alt_m)``  True when the autopilot accepted it
                                     (``alt_m`` above home; each backend converts to what the
                                     firmware reads: PX4's NAV_TAKEOFF altitude is above sea level)

@@ -40,6 +40,13 @@ last one known becomes a :class:`Heartbeat` event (``source`` "CURRENT_MODE", wi
 and flags of the last HEARTBEAT), so the app sees a mode change within one message interval on
 both autopilots.
 
+Mission transfers
+-----------------
+MISSION_COUNT, MISSION_ITEM(_INT), MISSION_REQUEST(_INT) and MISSION_ACK become the events of
+:mod:`companion.mavlink.mission_protocol` (a MISSION_ITEM's float position in 1e-7 degrees, as
+MISSION_ITEM_INT's; one outside latitude/longitude's range dropped and counted), and
+:meth:`MavlinkSession.encode_mission` encodes that module's requests.
+
 Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm``; PX4:
 ``mavutil.px4_map`` / ``interpret_px4_mode``).
 """
