@@ -54,22 +54,33 @@ def gcs_upload_fence(conn, zones, timeout_s: float = 20.0) -> int:
     raise AssertionError("no MISSION_ACK for the fence upload")
 
 
-@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
-def test_fence_upload_is_read_back_and_downloads_as_the_missions_obstacles(tmp_path, autopilot):
-    port = free_port()
+def test_fence_upload_is_read_back_and_downloads_as_the_missions_obstacles_in_both_personalities(tmp_path):
+    """ArduPilot's and PX4's faces side by side (the commands mostly wait for the vehicle)."""
+    from contextlib import ExitStack
+
     mission = load_mission(MISSIONS / "paper_obstacles.yaml")
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", "8", "--gps-delay", "1", "--autopilot", autopilot):
-        up = cli("fence", "upload", str(MISSIONS / "paper_obstacles.yaml"), "--connect", f"udpin:127.0.0.1:{port}")
-        assert up.returncode == 0, up.stdout + up.stderr
-        assert "fence written and read back: 3 exclusion circle(s), 0 polygon(s), 1 inclusion circle(s)" in up.stdout
-        plan = tmp_path / "fence.plan"
-        down = cli("fence", "download", "--connect", f"udpin:127.0.0.1:{port}", "-o", str(plan))
-        assert down.returncode == 0, down.stdout + down.stderr
-    got = read_plan(plan, HOME)  # the mission has no home: the simulator's HOME_POSITION placed it
-    assert len(got.obstacles) == 3
-    for a, b in zip(mission.obstacles, got.obstacles):
-        assert math.dist(a.centre_enu_m, b.centre_enu_m) < 0.02 and a.radius_m == pytest.approx(b.radius_m)
-    assert got.fence.radius_m == pytest.approx(mission.limits.fence.radius_m, abs=0.01)
+    ports = {"ardupilot": free_port(), "px4": free_port()}
+    with ExitStack() as stack:
+        for autopilot, port in ports.items():
+            stack.enter_context(simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", "8", "--gps-delay", "1",
+                                          "--autopilot", autopilot))
+
+        def both(args) -> dict:
+            procs = {a: subprocess.Popen([*CLI, "fence", *args(a)], cwd=ROOT, stdout=subprocess.PIPE,
+                                         stderr=subprocess.STDOUT, text=True) for a in ports}
+            return {a: (p.wait(60), p.stdout.read()) for a, p in procs.items()}
+
+        up = both(lambda a: ("upload", str(MISSIONS / "paper_obstacles.yaml"), "--connect", f"udpin:127.0.0.1:{ports[a]}"))
+        down = both(lambda a: ("download", "--connect", f"udpin:127.0.0.1:{ports[a]}", "-o", str(tmp_path / f"{a}.plan")))
+    for autopilot in ports:
+        assert up[autopilot][0] == 0, up[autopilot][1]
+        assert "fence written and read back: 3 exclusion circle(s), 0 polygon(s), 1 inclusion circle(s)" in up[autopilot][1]
+        assert down[autopilot][0] == 0, down[autopilot][1]
+        got = read_plan(tmp_path / f"{autopilot}.plan", HOME)  # the mission has no home: HOME_POSITION placed it
+        assert len(got.obstacles) == 3
+        for a, b in zip(mission.obstacles, got.obstacles):
+            assert math.dist(a.centre_enu_m, b.centre_enu_m) < 0.02 and a.radius_m == pytest.approx(b.radius_m)
+        assert got.fence.radius_m == pytest.approx(mission.limits.fence.radius_m, abs=0.01)
 
 
 @pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is not installed in this environment")
