@@ -7,6 +7,7 @@ the fence, changed in flight by a ground station (applied), then changed to one 
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import time
@@ -148,7 +149,7 @@ def test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refuse
             assert "obstacles from the autopilot's fence: 1 exclusion circle(s), 0 polygon(s), 1 inclusion circle(s)" \
                 in out.read_text()
             assert gcs_upload_fence(conn, [(5003, 150, 0, 0), (5004, 2.5, 47.07, 22.93)]) == M.MAV_MISSION_ACCEPTED
-            assert wait_for(lambda: "mission changed: the autopilot's fence changed" in out.read_text(), 20), out.read_text()
+            assert wait_for(lambda: re.search(r"mission changed( at t = [0-9.]+ s)?: the autopilot's fence changed", out.read_text()), 20), out.read_text()
             away = [(5001, 3, e, n) for e, n in ((200, 200), (300, 200), (250, 300))]
             assert gcs_upload_fence(conn, away) == M.MAV_MISSION_ACCEPTED
             assert wait_for(lambda: "cannot be flown" in out.read_text(), 20), out.read_text()
