@@ -267,16 +267,16 @@ def _read_end(top: _Map, read: _Read) -> EndCondition | None:
 
 def _read_obstacles(
     top: _Map, path: Path, home: GeodeticPoint | None, frame: _Frame
-) -> tuple[list[_Placed], PlanFence | None]:
-    """The mission's obstacles (inline, from an obstacle file, or from a QGroundControl plan) and
-    the fence a plan's inclusion circles give."""
+) -> tuple[list[_Placed], PlanFence | None, str | None]:
+    """The mission's obstacles (inline, from an obstacle file, or from a QGroundControl plan), the
+    fence a plan's inclusion circles give, and the obstacle file's name (None: not from one)."""
     node = top.node("obstacles")
     if node is None:
-        return [], None
+        return [], None, None
     if isinstance(node, MappingNode):
-        return _plan_at(top, path, frame, fence_allowed=True)
+        return (*_plan_at(top, path, frame, fence_allowed=True), None)
     if not (isinstance(node, ScalarNode) and node.tag == _TAG + "str"):
-        return _obstacle_list(top.file, node, "obstacles", frame), None
+        return _obstacle_list(top.file, node, "obstacles", frame), None, None
     target = Path(node.value).expanduser()
     target = target if target.is_absolute() else path.parent / target
 
@@ -288,7 +288,7 @@ def _read_obstacles(
             "relative to this mission file, or an inline list of obstacles",
         )
 
-    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable), None
+    return _obstacle_file(target, _display(target), top.file.problems, home, True, unreadable), None, _display(target)
 
 
 def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mission | None:
@@ -330,7 +330,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         turn_radius = math.ceil(speed * speed / turn_accel_m_s2(limits.angle_max_deg) * 100.0) / 100.0
     path_shape = _read_path(top, frame, read, turn_radius)
     end = _read_end(top, read)
-    placed, plan_fence = _read_obstacles(top, path, home, frame)
+    placed, plan_fence, obstacle_source = _read_obstacles(top, path, home, frame)
     simulation = _read_simulation(top)
     if plan_fence is not None and limits is not None:
         fence_map = lm.node("fence")
@@ -369,6 +369,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         home=home,
         description=description,
         simulation=simulation,
+        obstacle_source=obstacle_source,
     )
     _check_mission(mission, read, placed, file)
     return None if problems else mission
