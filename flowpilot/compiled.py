@@ -4,7 +4,8 @@ numba's on-disk cache is keyed by the source file of each compiled function only
 that inlines a kernel of another module (the control tick inlines the field, the attitude
 controller inlines the plant) would keep running stale code after that other module changed.
 flowpilot therefore puts its cache in a directory named by a hash of all its modules that use
-numba: any change to any of them starts a fresh cache.  A ``NUMBA_CACHE_DIR`` set by the user wins.
+numba: any change to any of them starts a fresh cache.  A ``NUMBA_CACHE_DIR`` set by the user is
+where these digest-named folders go.
 
 Imported (for its effect) by ``companion/__init__.py`` and ``sim/__init__.py`` before numba.
 Stands in :mod:`flowpilot` because both the companion and the simulator compile with it.
@@ -61,10 +62,17 @@ def is_warm() -> bool:
 
 
 def configure() -> None:
-    if "NUMBA_CACHE_DIR" in os.environ:
+    """Point numba at the cache folder of these sources: ``<base>/<digest>``, the base being the
+    user's ``NUMBA_CACHE_DIR`` or ``~/.cache/flowpilot-numba``.  Also under a folder the user chose,
+    each version of the sources has its own: numba alone would load a kernel that inlined another
+    module's old code (a new path kind flown as the old default) after an update.  A process
+    started by one already configured (its ``NUMBA_CACHE_DIR`` ends in the digest) keeps it."""
+    digest = _sources_digest()
+    chosen = os.environ.get("NUMBA_CACHE_DIR")
+    if chosen and Path(chosen).name == digest:
         return
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    os.environ["NUMBA_CACHE_DIR"] = str(base / "flowpilot-numba" / _sources_digest())
+    base = Path(chosen) if chosen else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "flowpilot-numba"
+    os.environ["NUMBA_CACHE_DIR"] = str(base / digest)
 
 
 def run_with_notice(work: Callable[[], object], message: str, logger: logging.Logger) -> float:

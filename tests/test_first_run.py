@@ -50,6 +50,26 @@ def test_demo_in_a_fresh_copy_with_an_empty_cache_completes(tmp_path):
     assert "compiling the guidance kernels" in output
     from numba.core.caching import _CacheLocator
 
-    filed = {p.name for p in cache.iterdir()}
+    (versions,) = list(cache.iterdir())  # the one folder of these sources' digest, inside the folder given
+    filed = {p.name for p in versions.iterdir()}
     for package in ("companion/core", "sim/physics", "sim/autopilot"):  # the folders with numba kernels
         assert _CacheLocator.get_suitable_cache_subpath(str(copy / package / "__init__.py")) in filed, filed
+
+
+def _cache_dir_in_a_child(env: dict) -> str:
+    code = "import flowpilot.compiled, os; print(os.environ['NUMBA_CACHE_DIR'])"
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_a_cache_folder_the_user_names_holds_one_folder_per_version_of_the_sources(tmp_path):
+    """numba keys its cache by each function's own file: a kernel inlining another module's code
+    (the control tick inlines the field) would load stale after an update.  So the folder a user
+    names in NUMBA_CACHE_DIR holds a folder named by the sources' digest, and a process started by
+    a configured one (the simulator, the companion) keeps that folder rather than nesting another."""
+    from flowpilot.compiled import _sources_digest
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "mine"))
+    chosen = _cache_dir_in_a_child(env)
+    assert chosen == str(tmp_path / "mine" / _sources_digest())
+    assert _cache_dir_in_a_child(dict(env, NUMBA_CACHE_DIR=chosen)) == chosen
