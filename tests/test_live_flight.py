@@ -39,7 +39,7 @@ field: {gamma_per_m: 0.4, speed_m_s: 2.0, variant: default}
 obstacles: obst.yaml
 vehicle: {drag_per_s: 0.37, drag_quadratic_per_m: 0.022}
 limits: {angle_max_deg: 30, speed_max_m_s: 5, fence: {radius_m: 150, alt_max_m: 60}}
-end: {time_s: 35, action: hold}
+end: {time_s: 45, action: hold}
 """
 FAR = "obstacles:\n  - {name: A, centre: {east_m: -30, north_m: -30}, radius_m: 2}\n"
 CENTRE = np.array([0.0, 8.0])
@@ -92,21 +92,24 @@ def test_an_obstacle_moved_onto_the_path_in_flight_is_flown_round_and_bad_edits_
         def refusals() -> int:
             return text(out).count("refused")
 
-        obst.write_text("obstacles:\n  - {name: A, centre: {east_m: -30, north_m: -30}, radius_m: 2\n")  # YAML error
+        # the obstacle onto the circle, a third of a turn ahead of the vehicle (first: the lockstep
+        # simulator flies faster than the wall clock, and the edits below each take a poll or two)
+        rel = enu_now(gcs) - CENTRE
+        ahead = math.atan2(rel[1], rel[0]) + 2 * math.pi / 3
+        e, n = CENTRE + 6.0 * np.array([math.cos(ahead), math.sin(ahead)])
+        moved = f"obstacles:\n  - {{name: A, centre: {{east_m: {e:.2f}, north_m: {n:.2f}}}, radius_m: 1}}\n"
+        obst.write_text(moved)
+        assert wait_for(lambda: "mission changed" in text(out), 20), text(out)[-2000:]
+        # then edits that are refused, the moved obstacle kept
+        obst.write_text(moved.replace("radius_m: 1}", "radius_m: 1"))  # YAML error
         assert wait_for(lambda: refusals() >= 1, 20), text(out)[-2000:]
-        obst.write_text("obstacles:\n  - {name: A, centre: {east_m: -30, north_m: -30}, radius_m: 0.05}\n")
+        obst.write_text(moved.replace("radius_m: 1}", "radius_m: 0.05}"))
         assert wait_for(lambda: refusals() >= 2, 20), text(out)[-2000:]
-        obst.write_text(FAR)  # back as it was: loads, nothing to change
+        obst.write_text(moved)  # back as it was: loads, nothing to change
         assert wait_for(lambda: "no change to the obstacles" in text(out), 20), text(out)[-2000:]
         (tmp_path / "live.yaml").write_text(MISSION.replace("altitude_m: 10", "altitude_m: 12"))
         assert wait_for(lambda: refusals() >= 3, 20), text(out)[-2000:]
         (tmp_path / "live.yaml").write_text(MISSION)
-        # the obstacle onto the circle, a third of a turn ahead of the vehicle
-        rel = enu_now(gcs) - CENTRE
-        ahead = math.atan2(rel[1], rel[0]) + 2 * math.pi / 3
-        e, n = CENTRE + 6.0 * np.array([math.cos(ahead), math.sin(ahead)])
-        obst.write_text(f"obstacles:\n  - {{name: A, centre: {{east_m: {e:.2f}, north_m: {n:.2f}}}, radius_m: 1}}\n")
-        assert wait_for(lambda: "mission changed" in text(out), 20), text(out)[-2000:]
     r = report_of(tmp_path)
     output = text(out)
     assert r["status"] == "completed", output[-3000:]
