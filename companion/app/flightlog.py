@@ -106,7 +106,8 @@ def field_meta(field: VelocityField) -> dict:
     else:
         meta["path"] = {"kind": "line", "point_enu_m": list(path.point_enu_m), "heading_enu_rad": path.heading_enu_rad}
     meta["obstacles"] = [
-        {"name": o.name, "centre_enu_m": list(o.centre_enu_m), "radius_m": o.radius_m, "sense": o.sense}
+        {"name": o.name, "centre_enu_m": list(o.centre_enu_m), "radius_m": o.radius_m, "sense": o.sense,
+         "velocity_enu_m_s": list(o.velocity_enu_m_s), "t0_s": o.t0_s}
         for o in field.obstacles
     ]
     meta["options"] = {
@@ -123,7 +124,7 @@ def record_row(t_s: float, phase: str, state: VehicleState, out: ControlOutput, 
     roll, pitch, yaw = frames.euler_from_quat(frames.quat_from_rotation(r_ned_frd))
     d = out.sample.unit_derivs
     s = field.path.signed_distance_m(state.pos_enu_m)
-    clearance, nearest = field.nearest_clearance_m(state.pos_enu_m)
+    clearance, nearest = field.nearest_clearance_m(state.pos_enu_m, t_s)
     p, v = state.pos_enu_m, state.vel_enu_m_s
     row = [
         t_s,

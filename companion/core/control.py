@@ -811,12 +811,13 @@ def tilt_and_rate(state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
 
 
 def control_step(
-    config: ControllerConfig, law: LawState, state: VehicleState, dt_s: float
+    config: ControllerConfig, law: LawState, state: VehicleState, dt_s: float, time_s: float | None = None
 ) -> tuple[ControlOutput, LawState]:
     """One control tick: field, its derivatives, the law, the chosen output.  Pure.
 
     ``dt_s`` is the time since the previous tick (it integrates the reference model, the
-    observer and the four-saturator integral).
+    observer and the four-saturator integral); ``time_s`` the sample's time on the field's clock
+    (the autopilot's boot time, s), where moving obstacles are (None: at their t0).
 
     The chain is ``p'' = g t + a_d``, ``a_d`` = the modelled drag of :class:`VehicleModel` plus the
     disturbance observer's estimate ``d`` (both zero in the paper's model).  The law runs on the
@@ -828,7 +829,7 @@ def control_step(
     thrust, an autopilot that holds a steady attitude offset), and the rate lets it follow a
     disturbance that turns with the vehicle without lag."""
     packed = config._packed if hasattr(config, "_packed") else pack_config(config)
-    args = config.field.kernel_args()
+    args = config.field.kernel_args(time_s)
     new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist = _tick_kernel(
         packed, args, law.packed(), np.asarray(state.pos_enu_m, dtype=float), np.asarray(state.vel_enu_m_s, dtype=float),
         np.ascontiguousarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float), float(dt_s),

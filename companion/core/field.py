@@ -210,19 +210,50 @@ class LinePath(_PathQueries):
 
 
 @dataclass(frozen=True)
+class Follow:
+    """Another MAVLink system an obstacle follows: by ``system_id`` (its GLOBAL_POSITION_INT) or by
+    ``icao_address`` (the ADSB_VEHICLE the autopilot relays); exactly one is set."""
+
+    system_id: int | None = None
+    icao_address: int | None = None
+
+    def __str__(self) -> str:
+        return f"system {self.system_id}" if self.system_id is not None else f"ICAO {self.icao_address:06X}"
+
+
+@dataclass(frozen=True)
 class Obstacle:
     """Virtual cylindrical obstacle: centre (east, north) metres, radius metres.  ``sense`` of the
-    vortex option: +1 counter-clockwise, -1 clockwise, 0 = follow the path's direction."""
+    vortex option: +1 counter-clockwise, -1 clockwise, 0 = follow the path's direction.  A moving
+    one has a constant ``velocity_enu_m_s``: its centre is ``centre_enu_m`` at ``t0_s`` (the
+    field's clock) and ``centre_enu_m + v (t - t0_s)`` at t (:meth:`centre_at`)."""
 
     centre_enu_m: tuple[float, float]
     radius_m: float
     name: str = ""
     sense: int = 0
+    velocity_enu_m_s: tuple[float, float] = (0.0, 0.0)
+    t0_s: float = 0.0
+    follow: Follow | None = None  # its centre, velocity and t0 come from that system's reports
 
-    def clearance_m(self, pos_enu_m) -> float:
-        """Distance from a point to the obstacle's wall (negative inside)."""
+    @property
+    def moving(self) -> bool:
+        return self.velocity_enu_m_s[0] != 0.0 or self.velocity_enu_m_s[1] != 0.0
+
+    def centre_at(self, time_s: float | None = None) -> tuple[float, float]:
+        """The centre at ``time_s`` (the field's clock: the autopilot's boot time, s): ``c0 + v (t -
+        t0)``; ``centre_enu_m`` itself for a fixed obstacle or with no time."""
+        if not self.moving or time_s is None:
+            return self.centre_enu_m
+        dt = float(time_s) - self.t0_s
+        return (self.centre_enu_m[0] + self.velocity_enu_m_s[0] * dt, self.centre_enu_m[1] + self.velocity_enu_m_s[1] * dt)
+
+    def clearance_m(self, pos_enu_m, time_s: float | None = None) -> float:
+        """Distance from a point to the obstacle's wall (negative inside), at ``time_s`` for a
+        moving obstacle (:meth:`centre_at`)."""
         p = np.asarray(pos_enu_m, dtype=float)[:2]
-        return float(np.hypot(p[0] - self.centre_enu_m[0], p[1] - self.centre_enu_m[1]) - self.radius_m)
+        c = self.centre_at(time_s)
+        return float(np.hypot(p[0] - c[0], p[1] - c[1]) - self.radius_m)
 
 
 @dataclass(frozen=True)
@@ -265,6 +296,8 @@ class Body:
     sense: float
     member_centres_enu_m: tuple[tuple[float, float], ...] = ()
     hull: tuple[int, ...] = (0,)
+    velocity_enu_m_s: tuple[float, float] = (0.0, 0.0)  # a moving obstacle's (its body is its own disc)
+    t0_s: float = 0.0
 
     @property
     def merged(self) -> bool:
@@ -422,6 +455,8 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path_di
             merging = False
             for a in range(len(groups)):
                 for b in range(a + 1, len(groups)):
+                    if any(obstacles[i].moving for i in groups[a] + groups[b]):
+                        continue  # a moving obstacle is its own body: the gap to it changes
                     if near(groups[a], groups[b], options.merge_gap_m) or near(groups[b], groups[a], options.merge_gap_m):
                         groups[a] = sorted(groups[a] + groups[b])
                         del groups[b]
@@ -445,6 +480,8 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path_di
                 sense,
                 tuple((float(centres[i][0]), float(centres[i][1])) for i in members),
                 tuple(order),
+                obstacles[members[0]].velocity_enu_m_s if len(members) == 1 else (0.0, 0.0),
+                obstacles[members[0]].t0_s if len(members) == 1 else 0.0,
             )
         )
     return tuple(bodies)
@@ -644,13 +681,37 @@ def _evade_body(v, body, hull, sense, vortex, upstream, p):
     return _evade_wall(v, row, nxt[2], sense, vortex, upstream, p)
 
 
+MOVING_SHARE = 0.5  # of the field's speed: the fastest obstacle the field evades (module docstring)
 _BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for, away from stagnation points
 _PROBE_M = 0.5  # how far from the position the field's spatial rate of change is measured
 _STAGNATION_FLOW = 0.3  # with the braking: the flow's magnitude below which the speed falls with it
 
 
 @_jit
+def _relative(p, body, time_s):
+    """The position jet relative to a body's frame at its ``t0``: ``p - v (t - t0)``, the offset a
+    jet in time (``v (t - t0)``, ``v``, 0, 0), so the hull rows (placed at t0) serve at any time."""
+    if body[3] == 0.0 and body[4] == 0.0:
+        return p
+    q = p.copy()
+    dt = time_s - body[5]
+    q[0, 0] -= body[3] * dt
+    q[1, 0] -= body[4] * dt
+    if q.shape[1] > 1:
+        q[0, 1] -= body[3]
+        q[1, 1] -= body[4]
+    return q
+
+
+@_jit
 def _unit_and_slowing(fa, p):
+    """:func:`_unit_slowing_drift` without the drift."""
+    v, slowing, _ = _unit_slowing_drift(fa, p)
+    return v, slowing
+
+
+@_jit
+def _unit_slowing_drift(fa, p):
     """The unit field at a position jet p (2, n): the attractive field bent by each body, furthest
     first (inside a body, its own push out of it: a merged body's members do not bend the field
     again, since their walls inside the hull would lead the vehicle into the hull's pockets); and,
@@ -662,26 +723,54 @@ def _unit_and_slowing(fa, p):
     grow without bound; times the slowing it is the ideal fluid's own velocity ``E / sqrt(|E|^2 +
     (c a)^2)``, smooth through the stagnation point of the closest body (where they lie: on or
     beside its wall), so the feed-forward the law takes from the field stays bounded."""
-    kind, params, direction, gamma, smooth, bodies, vortex, hull, upstream = (
-        fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[9], fa[10])
+    kind, params, direction, gamma, smooth, bodies, vortex, kv, hull, upstream, time_s = (
+        fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[7], fa[9], fa[10], fa[11])
     v = _attractive(kind, params, direction, gamma, smooth, p)
     n = p.shape[1]
     slowing = jets.constant(1.0, n)
+    drift = np.zeros(2)  # the closest body's velocity over Kv (0 for a fixed one)
     count = bodies.shape[0]
     if count == 0:
-        return v, slowing
+        return v, slowing, drift
     clearance = np.empty(count)
     for i in range(count):
-        clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), p[0, 0], p[1, 0])[2]
+        q = _relative(p, bodies[i], time_s)
+        clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), q[0, 0], q[1, 0])[2]
     for i in np.argsort(-clearance, kind="mergesort"):
-        v, magnitude, a = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, p)
+        q = _relative(p, bodies[i], time_s)
+        drift[0] = bodies[i, 3] / kv
+        drift[1] = bodies[i, 4] / kv
+        if drift[0] == 0.0 and drift[1] == 0.0:
+            v, magnitude, a = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, q)
+        else:
+            # a moving body: the cylinder flow of the relative stream V - sigma (sigma = u / Kv,
+            # |sigma| < 1/2), then the body's own velocity added back, V = sigma + lam e with lam > 0
+            # the one that makes |V| = 1 (eq. 45 in the body's frame: e is tangent on the wall)
+            sig = np.zeros_like(v)
+            sig[0, 0] = drift[0]
+            sig[1, 0] = drift[1]
+            e, magnitude, a = _evade_body(jets.normalize2(v - sig), bodies[i], hull, bodies[i, 0], vortex, upstream, q)
+            se = jets.dot2(sig, e)
+            lam = jets.sqrt(jets.mul(se, se) + jets.constant(1.0 - drift[0] ** 2 - drift[1] ** 2, n)) - se
+            v = sig + jets.scale2(lam, e)
         m2 = jets.mul(magnitude, magnitude)
         if m2[0] <= 0.0:
             slowing = jets.constant(0.0, n)
         else:
             ca = a * _STAGNATION_FLOW
             slowing = jets.mul(slowing, jets.sqrt(jets.div(m2, m2 + jets.mul(ca, ca))))
-    return v, slowing
+    return v, slowing, drift
+
+
+@_jit
+def _slowed(v, factor, drift):
+    """``sigma + factor (V - sigma)``: a speed factor acting on the velocity relative to the closest
+    body (sigma its velocity over Kv, 0 for a fixed one), so what is tangent to its wall in its
+    frame stays tangent whatever the factor."""
+    sig = np.zeros_like(v)
+    sig[0, 0] = drift[0]
+    sig[1, 0] = drift[1]
+    return sig + jets.scale2(factor, v - sig)
 
 
 @_jit
@@ -711,8 +800,8 @@ def _speed_factor(fa, p, flow):
     for axis in range(2):
         q = p.copy()
         q[axis, 0] += h
-        v, slowing = _unit_and_slowing(fa, q)
-        dv = (jets.scale2(slowing, v) - flow) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
+        v, slowing, drift = _unit_slowing_drift(fa, q)
+        dv = (_slowed(v, slowing, drift) - flow) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
         demand = demand + jets.dot2(dv, dv)
     x2 = demand * (kv / (gain * h)) ** 2
     return jets.constant(_BRAKE_FLOOR, n) + jets.recip(jets.sqrt(x2 + jets.constant(1.0, n))) * (1.0 - _BRAKE_FLOOR)
@@ -727,9 +816,9 @@ def _compose(fa, p, scaled):
     bodies (B, 3: sense, first hull row, hull rows), vortex, Kv, braking gain (0: none), hull rows
     (H, 9: :meth:`Body.hull_features`), upstream vortex (0: none)."""
     if scaled and fa[8] > 0.0:
-        v, slowing = _unit_and_slowing(fa, p)
-        flow = jets.scale2(slowing, v)
-        return jets.scale2(_speed_factor(fa, p, flow), flow)
+        v, slowing, drift = _unit_slowing_drift(fa, p)
+        flow = _slowed(v, slowing, drift)
+        return _slowed(flow, _speed_factor(fa, p, flow), drift)
     return _unit(fa, p)
 
 
@@ -771,18 +860,27 @@ class VelocityField:
 
     def __post_init__(self) -> None:
         bodies = field_bodies(self.obstacles, self.options, self.path.direction)
+        for i, o in enumerate(self.obstacles):
+            speed = math.hypot(*o.velocity_enu_m_s)
+            if speed >= MOVING_SHARE * self.speed_m_s:
+                raise ValueError(
+                    f"obstacle {o.name or i} moves at {speed:g} m/s: at most {MOVING_SHARE:g} of the field's speed "
+                    f"({MOVING_SHARE * self.speed_m_s:g} m/s of {self.speed_m_s:g}) can be evaded")
         body_rows, hull_rows = [], []
         for body in bodies:
             features = body.hull_features()
-            body_rows.append((body.sense, len(hull_rows), len(features)))
+            body_rows.append((body.sense, len(hull_rows), len(features), *body.velocity_enu_m_s, body.t0_s))
             hull_rows.extend(features)
         object.__setattr__(self, "bodies", bodies)
-        object.__setattr__(self, "_body_rows", np.array(body_rows, dtype=float).reshape(-1, 3))
+        object.__setattr__(self, "_body_rows", np.array(body_rows, dtype=float).reshape(-1, 6))
         object.__setattr__(self, "_hull_rows", np.array(hull_rows, dtype=float).reshape(-1, 9))
         object.__setattr__(self, "_path_params", self.path.kernel_params())
+        moving = [o.t0_s for o in self.obstacles if o.moving]
+        object.__setattr__(self, "_t0_default", moving[0] if len(set(moving)) == 1 else 0.0)
 
-    def kernel_args(self) -> tuple:
-        """The arguments of the compiled field kernels for this field (for compiled callers)."""
+    def kernel_args(self, time_s: float | None = None) -> tuple:
+        """The arguments of the compiled field kernels for this field at ``time_s`` (the field's
+        clock, s; None: every moving obstacle at its t0), for compiled callers."""
         return (
             int(self.path.kind),
             self._path_params,
@@ -795,17 +893,18 @@ class VelocityField:
             float(self.options.brake_gain_per_s),
             self._hull_rows,
             float(self.options.upstream_vortex),
+            float(self._t0_default if time_s is None else time_s),
         )
 
-    def unit_jet(self, pos_jet: np.ndarray) -> np.ndarray:
+    def unit_jet(self, pos_jet: np.ndarray, time_s: float | None = None) -> np.ndarray:
         """Unit field as a jet (2, n) for a position jet (2, n) of Taylor coefficients."""
-        return _field_unit(self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
+        return _field_unit(self.kernel_args(time_s), np.ascontiguousarray(pos_jet, dtype=float))
 
-    def velocity_jet(self, pos_jet: np.ndarray) -> np.ndarray:
+    def velocity_jet(self, pos_jet: np.ndarray, time_s: float | None = None) -> np.ndarray:
         """W (the desired velocity over Kv) as a jet (2, n) for a position jet (2, n)."""
-        return _field_velocity(self.kernel_args(), np.ascontiguousarray(pos_jet, dtype=float))
+        return _field_velocity(self.kernel_args(time_s), np.ascontiguousarray(pos_jet, dtype=float))
 
-    def evaluate(self, pos_enu_m, vel_enu_m_s, acc_enu_m_s2, jerk_enu_m_s3) -> FieldSample:
+    def evaluate(self, pos_enu_m, vel_enu_m_s, acc_enu_m_s2, jerk_enu_m_s3, time_s: float | None = None) -> FieldSample:
         """W and its first three time derivatives (ENU, shape (4, 2)), W the desired velocity over
         Kv (V where there is no braking), at a horizontal position moving with the given velocity,
         acceleration and jerk (each a 2-vector, ENU)."""
@@ -814,29 +913,29 @@ class VelocityField:
         p[:, 1] = np.asarray(vel_enu_m_s, dtype=float)[:2]
         p[:, 2] = 0.5 * np.asarray(acc_enu_m_s2, dtype=float)[:2]
         p[:, 3] = np.asarray(jerk_enu_m_s3, dtype=float)[:2] / 6.0
-        return FieldSample(jets.derivatives(_field_velocity(self.kernel_args(), p)).T.copy())
+        return FieldSample(jets.derivatives(_field_velocity(self.kernel_args(time_s), p)).T.copy())
 
-    def unit_at(self, pos_enu_m) -> np.ndarray:
+    def unit_at(self, pos_enu_m, time_s: float | None = None) -> np.ndarray:
         """V at one position (2,)."""
         p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_unit(self.kernel_args(), p)[:, 0].copy()
+        return _field_unit(self.kernel_args(time_s), p)[:, 0].copy()
 
-    def velocity_at(self, pos_enu_m) -> np.ndarray:
+    def velocity_at(self, pos_enu_m, time_s: float | None = None) -> np.ndarray:
         """W = the desired velocity over Kv at one position (2,): V slowed by the braking."""
         p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_velocity(self.kernel_args(), p)[:, 0].copy()
+        return _field_velocity(self.kernel_args(time_s), p)[:, 0].copy()
 
-    def grid(self, xs_m: np.ndarray, ys_m: np.ndarray) -> np.ndarray:
+    def grid(self, xs_m: np.ndarray, ys_m: np.ndarray, time_s: float | None = None) -> np.ndarray:
         """V over the grid xs x ys: array (len(ys), len(xs), 2), for plots (Fig. 2 and 4)."""
         gx, gy = np.meshgrid(np.asarray(xs_m, dtype=float), np.asarray(ys_m, dtype=float))
-        flat = _field_grid(self.kernel_args(), gx.ravel().copy(), gy.ravel().copy(), False)
+        flat = _field_grid(self.kernel_args(time_s), gx.ravel().copy(), gy.ravel().copy(), False)
         return flat.reshape(gx.shape + (2,))
 
-    def nearest_clearance_m(self, pos_enu_m) -> tuple[float, int]:
+    def nearest_clearance_m(self, pos_enu_m, time_s: float | None = None) -> tuple[float, int]:
         """Clearance to the nearest obstacle's real wall (not the margin) and its index; (inf, -1)
         without obstacles."""
         if not self.obstacles:
             return float("inf"), -1
-        c = [o.clearance_m(pos_enu_m) for o in self.obstacles]
+        c = [o.clearance_m(pos_enu_m, time_s) for o in self.obstacles]
         i = int(np.argmin(c))
         return float(c[i]), i

@@ -260,7 +260,8 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         name=mission_name,
         source=name,
         path=path_shape,
-        obstacles=tuple(p.obstacle for p in placed),
+        obstacles=tuple(p.obstacle for p in placed if p.obstacle.follow is None),
+        followed=tuple(p.obstacle for p in placed if p.obstacle.follow is not None),
         start_enu_m=start,
         altitude_m=altitude,
         yaw_deg=yaw,
@@ -280,5 +281,5 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         description=description,
         simulation=simulation,
     )
-    _check_mission(mission, read, placed, file)
+    _check_mission(mission, read, [p for p in placed if p.obstacle.follow is None], file)
     return None if problems else mission

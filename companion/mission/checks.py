@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from companion.core.control import G_M_S2
-from companion.core.field import CirclePath, LinePath, Obstacle
+from companion.core.field import MOVING_SHARE, CirclePath, LinePath, Obstacle
 from companion.mission.layout import _at, _path_samples_enu_m
 from companion.mission.model import TURN_LEAN_SHARE as _LEAN_SHARE, Mission
 from companion.mission.placement import _Placed
@@ -61,6 +61,7 @@ def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Place
     round (an obstacle's field disc, or the hull of a merged group): the field pushes the
     vehicle out of them, so a path wholly inside them can never be reached."""
     samples = _path_samples_enu_m(mission)
+    placed = [p for p in placed if not p.obstacle.moving]  # a moving one covers a part only for a while
     if samples is None or not placed:
         return
     circle = isinstance(mission.path, CirclePath)
@@ -81,7 +82,7 @@ def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Place
             "(or part of it) out of the obstacles, or shrink them",
         )
         return
-    bodies = mission.velocity_field().bodies
+    bodies = [b for b in mission.velocity_field().bodies if not any(mission.obstacles[i].moving for i in b.members)]
     covering = _covering([b.clearances_m(samples) < 0.0 for b in bodies])
     if covering is None:
         return
@@ -143,8 +144,24 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
             "start anywhere else (off the centre by more than 1 mm)",
         )
 
+    # moving obstacles: slower than the vehicle by enough to be evaded (core.field.MOVING_SHARE)
+    too_fast = False
+    for p in placed:
+        o = p.obstacle
+        moving = math.hypot(*o.velocity_enu_m_s)
+        if moving >= MOVING_SHARE * mission.speed_m_s:
+            too_fast = True
+            p.file.report(
+                p.velocity_line,
+                f"{p.field}.velocity",
+                f"{moving:.3g} m/s is not below {MOVING_SHARE:g} x field.speed_m_s = {MOVING_SHARE * mission.speed_m_s:.3g} m/s: "
+                "an obstacle as fast as the vehicle cannot be evaded (the field needs the vehicle's speed relative "
+                "to the obstacle to get round it); slow the obstacle or raise field.speed_m_s",
+            )
+
     # the path must be reachable
-    _check_path_reachable(mission, read, placed, file)
+    if not too_fast:
+        _check_path_reachable(mission, read, placed, file)
 
     # speed
     speed = mission.speed_m_s
@@ -205,6 +222,8 @@ def _check_mission(mission: Mission, read: _Read, placed: Sequence[_Placed], fil
         _check_line(mission, path, read, file, fence_text)
     for p in placed:
         o = p.obstacle
+        if o.moving:
+            continue  # it crosses the fence as it moves: not the mission's to keep inside
         reach = math.hypot(*o.centre_enu_m) + o.radius_m
         if reach > fence.radius_m:
             p.file.report(p.line, p.field, f"reaches {reach:.4g} m from home, outside the fence ({fence_text})")

@@ -21,6 +21,7 @@ from companion.mission.schema import (
     _OBSTACLE,
     _OBSTACLE_FILE,
     _OBSTACLE_FILE_REQUIRED,
+    _OBSTACLE_REQUIRED,
     _PATH,
     _PLAN,
     _GEODETIC,
@@ -98,7 +99,8 @@ def _defs() -> dict[str, Any]:
             "description": "local ENU metres from home, or WGS-84 degrees (needs a home), never a mix",
             "oneOf": [_object(_LOCAL, tuple(_LOCAL)), _object(_GEODETIC, tuple(_GEODETIC))],
         },
-        "obstacle": _object(_OBSTACLE, ("centre", "radius_m")),
+        "obstacle": {**_object(_OBSTACLE, _OBSTACLE_REQUIRED),
+                     "anyOf": [{"required": ["centre"]}, {"required": ["follow"]}]},
         "obstacles": {
             "oneOf": [
                 {"type": "string", "minLength": 1, "description": "an obstacle file, relative to this file"},

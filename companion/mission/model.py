@@ -11,6 +11,7 @@ Nothing here reads files or checks values: a Mission made in code is taken as gi
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -25,7 +26,7 @@ from companion.core.control import (
     VehicleModel,
     rate_limits_frd_rad_s,
 )
-from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle, VelocityField
+from companion.core.field import CirclePath, FieldOptions, Follow, LinePath, Obstacle, VelocityField
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.simulation import SimulationEnvironment
 
@@ -100,6 +101,41 @@ class Mission:
     home: GeodeticPoint | None = None
     description: str = ""
     simulation: SimulationEnvironment | None = None  # the file's simulation: section (companion simulate)
+    # obstacles that follow another MAVLink system: in ``obstacles`` only from their first report
+    # (:meth:`with_report`), placed there by the flight
+    followed: tuple[Obstacle, ...] = ()
+
+    @property
+    def moving(self) -> bool:
+        """Whether any obstacle moves or follows another system."""
+        return bool(self.followed) or any(o.moving for o in self.obstacles)
+
+    def with_epoch(self, t0_s: float) -> "Mission":
+        """The mission with each obstacle of constant velocity (not following) at its centre at
+        ``t0_s`` (the field's clock: the moment the follow phase starts)."""
+        return dataclasses.replace(self, obstacles=tuple(
+            dataclasses.replace(o, t0_s=float(t0_s)) if o.moving and o.follow is None else o for o in self.obstacles))
+
+    def with_report(self, follow: Follow, centre_enu_m, velocity_enu_m_s, t_s: float) -> "Mission":
+        """The mission with the obstacle following ``follow`` at ``centre_enu_m`` at ``t_s`` and
+        moving on at ``velocity_enu_m_s`` (constant-velocity extrapolation until the next report);
+        the obstacle's place in ``obstacles`` is kept, a first report appends it."""
+        template = next(o for o in self.followed if o.follow == follow)
+        reported = dataclasses.replace(template, centre_enu_m=(float(centre_enu_m[0]), float(centre_enu_m[1])),
+                                       velocity_enu_m_s=(float(velocity_enu_m_s[0]), float(velocity_enu_m_s[1])),
+                                       t0_s=float(t_s))
+        obstacles = list(self.obstacles)
+        at = [i for i, o in enumerate(obstacles) if o.follow == follow]
+        if at:
+            obstacles[at[0]] = reported
+        else:
+            obstacles.append(reported)
+        return dataclasses.replace(self, obstacles=tuple(obstacles))
+
+    def unreported(self) -> tuple[Obstacle, ...]:
+        """The followed obstacles with no report yet."""
+        seen = {o.follow for o in self.obstacles if o.follow is not None}
+        return tuple(o for o in self.followed if o.follow not in seen)
 
     @property
     def turn_accel_m_s2(self) -> float:

@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from companion.core.field import Obstacle
+from companion.core.field import Follow, Obstacle
 from companion.core.frames import GeodeticPoint, enu_from_ned, geodetic_from_ned, ned_from_enu, ned_from_geodetic
 from companion.mission.errors import MissionProblem
 from companion.mission.schema import (
@@ -27,8 +27,10 @@ from companion.mission.schema import (
     _LOCAL,
     _LOCAL_KEYS,
     _OBSTACLE,
+    _FOLLOW,
     _OBSTACLE_FILE,
     _PLAN,
+    _VELOCITY,
     _SENSES,
 )
 from companion.mission.yaml_nodes import _TAG, _File, _Map, _describe, _line, _mapping, _read_file
@@ -127,6 +129,7 @@ class _Placed:
     line: int
     field: str
     radius_line: int
+    velocity_line: int = 1  # the line of its velocity (its radius' without one)
 
     @property
     def label(self) -> str:
@@ -148,7 +151,16 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
         if m is None:
             continue
         name = m.value("name")
-        centre = _position_at(m, "centre", "the obstacle's centre, a position")
+        follow, velocity, bad = _motion(m)
+        if follow is not None:
+            centre = None
+            for key in ("centre", "velocity"):
+                if m.has(key):
+                    file.report(m.key_line(key), m.path(key), f"not with follow: the reports of {follow} give the "
+                                "obstacle's position and velocity")
+                    bad = True
+        else:
+            centre = _position_at(m, "centre", "the obstacle's centre, a position")
         radius = m.value("radius_m")
         sense = m.value("sense")
         if name:
@@ -157,12 +169,41 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
                     m.key_line("name"), m.path("name"), f"duplicate obstacle name '{name}' (also on line {names[name]})"
                 )
             names[name] = m.key_line("name")
-        enu = frame.enu(centre) if centre is not None else None
-        if name is None or enu is None or radius is None or (m.has("sense") and sense is None):
+        enu = frame.enu(centre) if centre is not None else ((0.0, 0.0) if follow is not None else None)
+        if bad or name is None or enu is None or radius is None or (m.has("sense") and sense is None):
             continue
-        obstacle = Obstacle(enu, radius, name=name, sense=_SENSES.get(sense, 0))
-        placed.append(_Placed(obstacle, file, _line(item), item_path, m.key_line("radius_m")))
+        obstacle = Obstacle(enu, radius, name=name, sense=_SENSES.get(sense, 0), velocity_enu_m_s=velocity,
+                            follow=follow)
+        placed.append(_Placed(obstacle, file, _line(item), item_path, m.key_line("radius_m"),
+                              m.key_line("velocity") if m.has("velocity") else m.key_line("radius_m")))
     return placed
+
+
+def _motion(m: _Map) -> tuple[Follow | None, tuple[float, float], bool]:
+    """An obstacle's ``follow`` (None: none) and ``velocity`` ((0, 0): none), and whether either
+    was unusable (reported)."""
+    follow, velocity, bad = None, (0.0, 0.0), False
+    if m.has("velocity"):
+        vm = m.mapping("velocity", _VELOCITY)
+        values = (vm.value("east_m_s"), vm.value("north_m_s")) if vm is not None else (None, None)
+        if None in values:
+            bad = True
+        else:
+            velocity = (float(values[0]), float(values[1]))
+    if m.has("follow"):
+        fm = m.mapping("follow", _FOLLOW)
+        if fm is None:
+            return None, velocity, True
+        system_id, icao = fm.value("system_id"), fm.value("icao_address")
+        given = [k for k in _FOLLOW if fm.has(k)]
+        if len(given) != 1:
+            m.file.report(m.key_line("follow"), m.path("follow"),
+                          f"give exactly one of {', '.join(_FOLLOW)}, got {', '.join(given) or 'neither'}")
+            return None, velocity, True
+        if system_id is None and icao is None:
+            return None, velocity, True
+        follow = Follow(system_id=system_id, icao_address=icao)
+    return follow, velocity, bad
 
 
 def _obstacle_file(

@@ -136,12 +136,29 @@ _END = MappingProxyType({
     "time_s": _Number(unit="s", lo=0.0, lo_open=True, default=None),
     "action": _Choice(_ACTIONS, _default_of(EndCondition, "action")),
 })
+_VELOCITY = MappingProxyType({
+    "east_m_s": _Number(unit="m/s", description="towards east"),
+    "north_m_s": _Number(unit="m/s", description="towards north"),
+})
+_FOLLOW = MappingProxyType({
+    "system_id": _Number(unit="MAVLink system id", lo=1, hi=255, integer=True, default=None,
+                         description="its GLOBAL_POSITION_INT (position and velocity)"),
+    "icao_address": _Number(unit="24-bit ICAO address", lo=0, hi=0xFFFFFF, integer=True, default=None,
+                            description="its ADSB_VEHICLE, relayed by the autopilot"),
+})
 _OBSTACLE = MappingProxyType({
     "name": _Text("", description="unique when given"),
     "centre": _POSITION,
     "radius_m": _Number(unit="m", lo=_OBSTACLE_RADIUS_MIN_M),
     "sense": _Choice(tuple(_SENSES), None, "default: the path's"),
+    "velocity": _Section(_VELOCITY, required=tuple(_VELOCITY), nullable=False,
+                         description="constant, from the moment the follow phase first starts (centre is "
+                                     "where it is then); its speed below half field.speed_m_s"),
+    "follow": _Section(_FOLLOW, nullable=False,
+                       description="another MAVLink system, exactly one of system_id / icao_address: its "
+                                   "reports give the centre and velocity (no centre, no velocity here)"),
 })
+_OBSTACLE_REQUIRED = ("radius_m",)  # and the centre, unless it follows another system
 _PLAN = MappingProxyType({"plan": _Text(non_empty=True, description="a QGroundControl .plan file, relative to this file")})
 _OBSTACLES = _Special(
     "obstacles", "an obstacle file (relative to this file), an inline list, or {plan: FILE.plan} (QGroundControl)"
@@ -182,6 +199,8 @@ _CIRCLE_KEYS = tuple(_CIRCLE)
 _LINE_KEYS = tuple(_LINE)
 _FIELD_KEYS = tuple(_FIELD)
 _OBSTACLE_KEYS = tuple(_OBSTACLE)
+_VELOCITY_KEYS = tuple(_VELOCITY)
+_FOLLOW_KEYS = tuple(_FOLLOW)
 _OBSTACLE_FILE_KEYS = tuple(_OBSTACLE_FILE)
 _SATURATION_KEYS = tuple(_SATURATION)
 _HOLD_KEYS = tuple(_HOLD)
