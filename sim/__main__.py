@@ -3,6 +3,7 @@
     flowpilot-sim [--listen URL ...] [--speed N | --lockstep] [--home LAT,LON,ALT]
                   [--wind N,E,D[,GUST_STD]] [--seed N] [--params FILE] [--param NAME=VALUE ...]
                   [--autopilot ardupilot|px4] [--fault [LINK:][in:|out:]SPEC ...] [--signing-key FILE]
+                  [--traffic KEY=VALUE,... ...]
 
 Links (``--listen``, repeatable; default ``tcpin:0.0.0.0:5760`` and ``udpout:127.0.0.1:14550``,
 like ArduPilot SITL): ``udpout:HOST:PORT``, ``udpin:HOST:PORT``, ``tcpin:HOST:PORT``,
@@ -45,6 +46,11 @@ Start: before it opens any link the simulator compiles its kernels (numba), flyi
 of the vehicle in memory (:func:`sim.runner.warm_up`); on the first run after an install or an
 update that takes about a minute (a message says so), afterwards about a second.  So no client
 ever meets a simulator that stalls to compile.
+
+Traffic (``--traffic``, repeatable; :mod:`sim.mavlink.traffic`): a second vehicle on a straight line
+at constant velocity, e.g. ``--traffic east_m=30,north_m=-20,vel_north_m_s=0.8,start_s=20``, reported
+at ``rate_hz`` of simulated time as ADSB_VEHICLE (from the autopilot, as ArduPilot's AP_ADSB) and as
+GLOBAL_POSITION_INT from its own system id, on every link.
 
 Exit: Ctrl-C or SIGTERM closes the links, logs each link's counters, and exits with status 0.
 """
@@ -105,6 +111,15 @@ def _param(text: str) -> tuple[str, float]:
         raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number") from None
 
 
+def _traffic(text: str):
+    from sim.mavlink.traffic import TrafficVehicle
+
+    try:
+        return TrafficVehicle.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="flowpilot-sim",
@@ -142,6 +157,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="personality: ArduCopter (default) or PX4")
     p.add_argument("--gps-delay", type=float, default=3.0, metavar="S",
                    help="simulated seconds until the GPS fix (default 3)")
+    p.add_argument("--traffic", action="append", default=[], type=_traffic, metavar="KEY=VALUE,...",
+                   help="a second vehicle on a straight line, reported at a few Hz as ADSB_VEHICLE from the autopilot "
+                        "and as GLOBAL_POSITION_INT from its own system id on every link: east_m, north_m (from home), "
+                        "vel_east_m_s, vel_north_m_s, start_s (simulated time it starts moving), alt_m, system_id "
+                        "(default 2), icao (default 0xC0FFEE), rate_hz (default 4); repeatable")
     p.add_argument("--signing-key", metavar="FILE",
                    help="MAVLink 2 signing key file (64 hex digits, mode 0600; companion signing-key new FILE): sign "
                         "everything sent, refuse unsigned, wrongly signed and replayed messages (RADIO_STATUS excepted)")
@@ -208,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
                            param_overrides=tuple(args.param), wind=wind, noise=noise, seed=args.seed,
                            gps_fix_delay_s=args.gps_delay,
                            lockstep_link=args.lockstep_link if args.lockstep else None,
-                           unix_epoch_usec=int(time.time() * 1e6), signing_key=signing_key)
+                           unix_epoch_usec=int(time.time() * 1e6), signing_key=signing_key,
+                           traffic=tuple(args.traffic))
         sim = MavlinkVehicle(config)
         pacing = Pacing(speed=args.speed, lockstep=args.lockstep, grace_s=args.lockstep_grace)
     except (ValueError, KeyError, OSError) as exc:

@@ -291,6 +291,12 @@ def cmd_fly(args) -> int:
     if problem:
         print(problem, file=sys.stderr)
         return 2
+    if mission.followed and args.backend == "mavsdk":
+        from companion.mavlink.backends import MAVSDK_NO_TRAFFIC
+
+        names = ", ".join(f"{o.name or '(unnamed)'} ({o.follow})" for o in mission.followed)
+        print(f"{args.mission}: obstacles {names} follow other systems: {MAVSDK_NO_TRAFFIC}", file=sys.stderr)
+        return 2
     options = FlyOptions(
         connect=args.connect,
         backend=args.backend,

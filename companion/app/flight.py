@@ -23,6 +23,8 @@ no heartbeat for 3 s                       as above
 position estimate bad (GPS fix < 3D, or     land (there is no position to hold)
 a non-finite position)
 outside the mission fence                   hold
+a followed obstacle's reports stopped      hold: its position is extrapolated at its last
+(none for ``FOLLOW_TIMEOUT_S``, 3 s)        velocity until then
 closer to an obstacle's real wall than      hold
 ``limits.min_clearance_m``
 faster than ``limits.speed_max_m_s``        hold
@@ -37,6 +39,16 @@ failsafe's hold or land, the end action, Ctrl-C's hold), a GUIDED/OFFBOARD heart
 pilot's hand-back only once a heartbeat in another mode has shown the command's effect
 (:data:`companion.app.phases.AUTHORITY`): heartbeats sent before the switch still say GUIDED.
 Ctrl-C or SIGTERM while flying hands the vehicle to hold (LOITER) and exits.
+
+Moving obstacles (:mod:`companion.core.field`): one of constant velocity is at its ``centre`` when
+the follow phase first starts (t0, the engaging sample's time; a later engagement keeps it
+moving from there).  One that follows another MAVLink system (``follow:``) is placed in the field
+by each report of that system (its GLOBAL_POSITION_INT, or the ADSB_VEHICLE the autopilot
+relays): centre, velocity and t0 = the newest sample's time at receipt, through
+:meth:`Flight.change_mission` (applied at the next sample; the field extrapolates at constant
+velocity in between, so its derivatives are exact there).  Preflight waits for a first report of
+each (a vehicle is never engaged beside traffic it has not heard); reports that stop for
+``FOLLOW_TIMEOUT_S`` trip the hold failsafe.
 
 Before the link is opened every numba kernel of the flight path is compiled (or loaded from the
 cache): :mod:`companion.app.warmup`.  Preflight then waits (``ready_timeout_s``, default 120 s) until
@@ -70,11 +82,12 @@ import numpy as np
 
 from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_meta, record_row
 from companion.app.preflight import (Preflight, PreflightError, fit_vehicle, mission_state, parameter_names,
-                                    placement_problems, thrust_setpoint)
+                                    placement_problems, thrust_setpoint, traffic_enu)
 from companion.app.takeoff import TakeoffMixin
 from companion.core.control import LawState, VehicleState, control_step
+from companion.core.field import MOVING_SHARE
 from companion.mavlink.backends import make_backend
-from companion.mavlink.session import GpsStatus, Heartbeat, Sample
+from companion.mavlink.session import GpsStatus, Heartbeat, Sample, Traffic
 from companion.mission import Mission
 from companion.app.phases import (AUTHORITY, CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Authority, Ev,
                               Failsafe, ModeEv, Phase, check_position)
@@ -85,6 +98,7 @@ from companion.mavlink.tlog import TlogWriter
 log = logging.getLogger("companion.fly")
 
 LINK_TIMEOUT_S = 3.0
+FOLLOW_TIMEOUT_S = 3.0  # a followed obstacle unheard this long (field clock): hold
 SIGNING_GRACE_S = 2.0  # connecting: refused packets only, this long, and the key is named as the reason
 MAX_STEP_S = 0.1  # the longest step the law integrates at once (5 periods at 50 Hz; stable for its observer)
 MAX_GAP_S = 1.0  # a longer gap between answered samples restarts the law
@@ -121,6 +135,10 @@ class Flight(TakeoffMixin):
     def __init__(self, mission: Mission, options: FlyOptions, backend=None) -> None:
         self.mission = mission
         self.options = options
+        if mission.followed and backend is None and options.backend == "mavsdk":
+            from companion.mavlink.backends import MAVSDK_NO_TRAFFIC
+
+            raise ValueError(MAVSDK_NO_TRAFFIC)
         self.backend = backend or make_backend(options.backend, options.signing_key)
         self.phase = Phase.CONNECTING
         self.pre = Preflight()
@@ -138,7 +156,9 @@ class Flight(TakeoffMixin):
         self._samples_window: list[float] = []
         self._last_row = None
         self._takeoff_mode_set = False
-        self._pending_change: tuple[Mission, str] | None = None  # change_mission(): applied at the next sample
+        self._pending_change: tuple[Mission, str, bool] | None = None  # change_mission(): applied at the next sample
+        self._epoch_set = False  # obstacles of constant velocity placed at their centre at t0 (first engagement)
+        self.traffic_reports = 0  # reports of followed obstacles applied
         self._engaged_at = 0.0
         self._end_deadline = math.inf  # when the end action stops being waited for
         self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
@@ -360,6 +380,8 @@ class Flight(TakeoffMixin):
         elif isinstance(event, Sample):
             self._last_sample_wall = now
             self._samples_window.append(now)
+        elif isinstance(event, Traffic):
+            self._on_traffic(event)
 
     async def _flight(self) -> None:
         try:
@@ -454,7 +476,7 @@ class Flight(TakeoffMixin):
                             f"missing {'; '.join(self.missing)}")
         problems += fit_vehicle(self.pre, params, self.mission, st.home)
         if st.last_sample is not None and st.home is not None:
-            problems += placement_problems(self.mission, self._state(st.last_sample).pos_enu_m)
+            problems += placement_problems(self._newest_mission(), self._state(st.last_sample).pos_enu_m)
         if problems:
             raise PreflightError("; ".join(problems))
         self.config = self._controller_config(self.mission)
@@ -469,21 +491,53 @@ class Flight(TakeoffMixin):
             output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
             tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
 
-    def change_mission(self, mission: Mission, why: str) -> None:
+    def change_mission(self, mission: Mission, why: str, quiet: bool = False) -> None:
         """Fly ``mission`` (already validated) from the next sample on: its field, obstacles, fence
         and limits replace the present ones, the law's state is kept.  The one way anything changes
-        what is flown during a flight; the change is logged with ``why``."""
-        self._pending_change = (mission, why)
+        what is flown during a flight; the change is logged with ``why`` (at DEBUG with ``quiet``:
+        the reports of followed obstacles, up to 10 a second)."""
+        if self._pending_change is not None and not self._pending_change[2]:  # an announced change stays announced
+            why, quiet = f"{self._pending_change[1]}; {why}", False
+        self._pending_change = (mission, why, quiet)
+
+    def _newest_mission(self) -> Mission:
+        """The mission as it will be flown from the next sample (a change pending included)."""
+        return self._pending_change[0] if self._pending_change is not None else self.mission
 
     def _apply_pending_change(self) -> None:
         if self._pending_change is None:
             return
-        mission, why = self._pending_change
+        mission, why, quiet = self._pending_change
         self._pending_change = None
         self.mission = mission
         if self.config is not None:
             self.config = self._controller_config(mission)
-        log.info("mission changed: %s", why)
+        log.log(logging.DEBUG if quiet else logging.INFO, "mission changed: %s", why)
+
+    def _on_traffic(self, tr: Traffic) -> None:
+        """A report of another vehicle: the obstacle following it moves there (see the module
+        docstring); reports of vehicles no obstacle follows are ignored."""
+        mission = self._newest_mission()
+        followed = [o.follow for o in mission.followed
+                    if (tr.system_id is not None and o.follow.system_id == tr.system_id)
+                    or (tr.icao_address is not None and o.follow.icao_address == tr.icao_address)]
+        st = self.backend.status
+        if not followed or st.home is None or st.last_sample is None:
+            return
+        if not all(math.isfinite(v) for v in (tr.lat_deg, tr.lon_deg, tr.vel_north_m_s, tr.vel_east_m_s)):
+            return
+        centre, velocity = traffic_enu(self.pre, st.home, tr.lat_deg, tr.lon_deg, tr.vel_north_m_s, tr.vel_east_m_s)
+        speed, share = float(np.hypot(*velocity)), MOVING_SHARE * mission.speed_m_s
+        if speed >= share:  # the field cannot evade it: kept at the last velocity it can (and logged)
+            log.warning("%s moves at %.2f m/s, not below %.2f m/s (%g of field.speed_m_s): taken at %.2f m/s",
+                        followed[0], speed, share, MOVING_SHARE, 0.99 * share)
+            velocity = velocity * (0.99 * share / speed)
+        t_s = st.last_sample.time_boot_ms / 1000.0
+        first = not any(o.follow == followed[0] for o in mission.obstacles)
+        self.change_mission(mission.with_report(followed[0], centre, velocity, t_s),
+                            f"{followed[0]} at E {centre[0]:.1f} N {centre[1]:.1f}, {speed:.2f} m/s"
+                            + (" (its first report)" if first else ""), quiet=not first)
+        self.traffic_reports += 1
 
     def _missing(self) -> list[str]:
         """What the vehicle does not give yet that a flight needs, each named as a user would
@@ -511,6 +565,9 @@ class Flight(TakeoffMixin):
             out.append(f"GPS fix (fix type {st.gps_fix}; 3 is a 3D fix)")
         if st.home is None:
             out.append("home (no HOME_POSITION yet)")
+        for o in self._newest_mission().unreported():
+            how = "GLOBAL_POSITION_INT" if o.follow.system_id is not None else "ADSB_VEHICLE"
+            out.append(f"traffic (no {how} of {o.follow} yet, which obstacle {o.name or '(unnamed)'} follows)")
         if self.options.arm and not st.armed:
             # the companion is to arm: an autopilot whose own checks fail would refuse (PX4 does
             # for some seconds after its estimate arrives)
@@ -689,6 +746,11 @@ class Flight(TakeoffMixin):
         s = st.last_sample
         self.law = LawState.engage(self._state(s))
         self._last_time_ms = None
+        mission = self._newest_mission()
+        if not self._epoch_set and any(o.moving and o.follow is None for o in mission.obstacles):
+            self.change_mission(mission.with_epoch(s.time_boot_ms / 1000.0),
+                                f"the obstacles of constant velocity start from their centres at t0 = {s.time_boot_ms / 1000.0:.2f} s")
+        self._epoch_set = True
         self._engaged_at = time.perf_counter() if not answer_from_s else answer_from_s
         self._last_sample_wall = time.monotonic()
         self.failsafe = None
@@ -725,14 +787,19 @@ class Flight(TakeoffMixin):
         # from outside the fence, too close to an obstacle or too fast
         lim = self.mission.limits
         speed = float(np.hypot(*state.vel_enu_m_s[:2]))
-        clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m)) for o in self.mission.obstacles]
+        time_s = s.time_boot_ms / 1000.0
+        clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m, time_s)) for o in self.mission.obstacles]
         tripped = check_position(state.pos_enu_m, speed, lim.fence.radius_m, lim.fence.alt_max_m, lim.speed_max_m_s,
                                  clearances, lim.min_clearance_m)
+        stale = [o for o in self.mission.obstacles if o.follow is not None and time_s - o.t0_s > FOLLOW_TIMEOUT_S]
+        if tripped is None and stale:
+            tripped = Failsafe(f"no report of {stale[0].follow} (obstacle {stale[0].name or '(unnamed)'}) for "
+                               f"{time_s - stale[0].t0_s:.1f} s (FOLLOW_TIMEOUT_S {FOLLOW_TIMEOUT_S:g})")
         if tripped is not None:
             await self._trip(tripped)
             return
         try:
-            out, law = control_step(self.config, self.law, state, dt)
+            out, law = control_step(self.config, self.law, state, dt, time_s)
             thrust = thrust_setpoint(self.pre, out)  # what is sent: the climb rate's level on ArduCopter
             finite = np.all(np.isfinite(out.quat_ned_frd)) and np.all(np.isfinite(out.rate_frd_rad_s)) and math.isfinite(thrust)
             if not finite:

@@ -126,14 +126,14 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
     return problems
 
 
-def placement_problems(mission: Mission, pos_enu_m) -> list[str]:
+def placement_problems(mission: Mission, pos_enu_m, time_s: float | None = None) -> list[str]:
     """Why ``mission`` cannot be engaged (or changed to, in flight) with the vehicle at
-    ``pos_enu_m`` (ENU metres from home): inside an obstacle's field margin, or outside the fence.
-    Empty: it can."""
+    ``pos_enu_m`` (ENU metres from home) at ``time_s`` (the field's clock; None: moving obstacles
+    at their t0): inside an obstacle's field margin, or outside the fence.  Empty: it can."""
     margin = mission.field_options.margin_m
     problems = []
     for o in mission.obstacles:
-        c = o.clearance_m(pos_enu_m)
+        c = o.clearance_m(pos_enu_m, time_s)
         if c < margin:
             problems.append(f"the vehicle is {c:.2f} m from obstacle {o.name or o.centre_enu_m}'s wall, inside "
                             f"the field margin {margin:g} m: move it out before engaging")
@@ -142,6 +142,17 @@ def placement_problems(mission: Mission, pos_enu_m) -> list[str]:
         problems.append(f"the vehicle is {distance_m:.1f} m from home, outside the fence radius "
                         f"{mission.limits.fence.radius_m:g} m")
     return problems
+
+
+def traffic_enu(pre: Preflight, home: HomePosition, lat_deg: float, lon_deg: float,
+                vel_north_m_s: float, vel_east_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Another vehicle's reported position and velocity in the mission's frame (ENU metres from the
+    mission's home, m/s), through the vehicle's home as :func:`mission_state` takes the samples."""
+    vehicle_home = frames.GeodeticPoint(home.lat_deg, home.lon_deg, home.alt_m)
+    ned = frames.ned_from_geodetic(frames.GeodeticPoint(lat_deg, lon_deg, home.alt_m), vehicle_home)
+    pos = frames.enu_from_ned(ned) + pre.home_offset_enu_m
+    vel = frames.enu_from_ned(np.array([vel_north_m_s, vel_east_m_s, 0.0]))
+    return pos[:2], vel[:2]
 
 
 def mission_state(pre: Preflight, s: Sample) -> VehicleState:

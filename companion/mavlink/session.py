@@ -164,7 +164,20 @@ def prearm_status(present: int, health: int) -> PrearmStatus:
     return PrearmStatus(bool(health & bit) if present & bit else None)
 
 
-Event = Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
+@dataclass(frozen=True)
+class Traffic:
+    """Another vehicle's position report: by ``system_id`` (its own GLOBAL_POSITION_INT) or by
+    ``icao_address`` (an ADSB_VEHICLE the autopilot relays); WGS-84 degrees, NED velocity m/s."""
+
+    lat_deg: float
+    lon_deg: float
+    vel_north_m_s: float
+    vel_east_m_s: float
+    system_id: int | None = None
+    icao_address: int | None = None
+
+
+Event = Traffic | Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
 
 
 @dataclass
@@ -625,6 +638,19 @@ class MavlinkSession:
 
     def _on_SYS_STATUS(self, msg) -> Event:
         return prearm_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_health)
+
+    def _on_ADSB_VEHICLE(self, msg) -> Event | None:
+        """Traffic the autopilot relays (ArduPilot's AP_ADSB): degE7, course cdeg, speed cm/s;
+        only with valid coordinates, heading and velocity."""
+        if msg.flags & 13 != 13:  # ADSB_FLAGS_VALID_COORDS | VALID_HEADING | VALID_VELOCITY
+            return None
+        course, speed = math.radians(msg.heading * 0.01), msg.hor_velocity * 0.01
+        return Traffic(msg.lat * 1e-7, msg.lon * 1e-7, speed * math.cos(course), speed * math.sin(course),
+                       icao_address=msg.ICAO_address)
+
+    def _other_GLOBAL_POSITION_INT(self, msg) -> Event:
+        """Another system's own position (degE7) and NED velocity (cm/s)."""
+        return Traffic(msg.lat * 1e-7, msg.lon * 1e-7, msg.vx * 0.01, msg.vy * 0.01, system_id=msg.get_srcSystem())
 
     # --- output -------------------------------------------------------------------------------
 

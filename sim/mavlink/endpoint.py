@@ -64,6 +64,7 @@ from sim.mavlink.parameters import PARAM_HANDLERS, ParametersMixin
 from sim.mavlink.setpoints import SETPOINT_HANDLERS, SetpointsMixin
 from sim.mavlink.streams import STREAM_COMMANDS, STREAM_HANDLERS, StreamsMixin
 from sim.mavlink.telemetry import TelemetryMixin
+from sim.mavlink.traffic import TrafficMixin, TrafficVehicle
 from sim.mavlink.transfers import MISSION_HANDLERS, MissionItem, MissionState, MissionTransfersMixin
 from sim.autopilot.mavparams import ParamTable, load_param_file
 from sim.physics.params import QuadParams
@@ -103,6 +104,7 @@ class SimConfig:
     unix_epoch_usec  wall-clock time of the start, for SYSTEM_TIME (0: report 0) and the signing
                      timestamps (0: 2015-01-01 plus the simulated time)
     signing_key      the 32-byte MAVLink 2 signing key (None: signing off until a SETUP_SIGNING)
+    traffic          other vehicles reported on every link (:mod:`sim.mavlink.traffic`)
     """
 
     personality: Personality = ARDUPILOT
@@ -117,6 +119,7 @@ class SimConfig:
     unix_epoch_usec: int = 0
     quad: QuadParams = QuadParams()
     signing_key: bytes | None = None
+    traffic: tuple[TrafficVehicle, ...] = ()
 
 
 # --- links -------------------------------------------------------------------------------------------
@@ -142,6 +145,7 @@ class Link:
         self.remote_type: int | None = None
         self.messages_received = 0
         self.setpoints_received = 0  # setpoint messages for us (the lockstep peer's answers to frames)
+        self.traffic_mav: dict[int, mavlink2.MAVLink] = {}  # other systems' encoders (sim.mavlink.traffic)
 
     def reset(self) -> None:
         """Forget the peer (a TCP client went away): rates back to defaults, transfers idle."""
@@ -156,7 +160,7 @@ class Link:
 
 
 class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixin, SetpointsMixin,
-                     MissionTransfersMixin):
+                     MissionTransfersMixin, TrafficMixin):
     """The simulated vehicle behind its MAVLink links (see the module docstring)."""
 
     def __init__(self, config: SimConfig = SimConfig()) -> None:
@@ -178,6 +182,7 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         self._tm: Telemetry | None = None  # this frame's snapshot (sim.mavlink.telemetry)
         self._tm_geo: tuple | None = None
         self._statustext_id = 0
+        self._traffic_due: dict[int, float] = {}  # traffic index -> the tick its next report is due
         self.signing: SigningState | None = None  # one for every link, each signing with its own link id
         if config.signing_key is not None:
             self.signing = SigningState(config.signing_key, timestamp=self.signing_now())

@@ -136,6 +136,7 @@ class StreamsMixin:
                     if msg is not None:
                         self._send(link, msg)
             self._send_param_burst(link)
+        self._send_traffic()
 
     def _build(self, link: Link, mid: int, tm: Telemetry):
         b = TELEMETRY_BUILDERS.get(mid)
