@@ -2,9 +2,9 @@
 # A moving obstacle crossing the path: constant velocity, from the moment the follow phase starts.
 name: moving_crossing
 description: >-
-  East along a straight line at 2 m/s; an obstacle of radius 1.5 m starts 12 m south of the line,
+  East along a straight line at 2 m/s; an obstacle of radius 1.5 m starts 10 m south of the line,
   25 m east, when the follow phase starts, and crosses the line northwards at 0.8 m/s: the
-  vehicle meets it at the line.
+  vehicle, 12.5 s later at its east, would meet it head on at the line.
 home: {lat_deg: 19.5105, lon_deg: -99.1290, alt_m: 2240}
 start: {east_m: 0, north_m: 0}
 altitude_m: 5
@@ -15,7 +15,7 @@ field:
   speed_m_s: 2.0
 obstacles:
   - name: crossing
-    centre: {east_m: 25, north_m: -12}
+    centre: {east_m: 25, north_m: -10}
     radius_m: 1.5
     velocity: {east_m_s: 0, north_m_s: 0.8}
 vehicle:

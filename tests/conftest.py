@@ -58,7 +58,9 @@ def flights():
 _ON_THE_WIRE = {"test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py",
                 "test_sitl_ardupilot.py", "test_sitl_px4.py"}
 # flown in lockstep (the simulator waits for each setpoint), so indifferent to the load beside them
-_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity"}
+_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity",
+             "test_an_obstacle_of_constant_velocity_crossing_the_path_is_flown_round",
+             "test_an_obstacle_following_the_simulators_traffic_is_flown_round"}
 
 
 

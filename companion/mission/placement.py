@@ -152,11 +152,11 @@ def _obstacle_list(file: _File, node: Node, field_path: str, frame: _Frame) -> l
             continue
         name = m.value("name")
         follow, velocity, bad = _motion(m)
-        if follow is not None:
+        if m.has("follow"):  # (a bad follow is reported; a centre is not asked for either way)
             centre = None
             for key in ("centre", "velocity"):
                 if m.has(key):
-                    file.report(m.key_line(key), m.path(key), f"not with follow: the reports of {follow} give the "
+                    file.report(m.key_line(key), m.path(key), "not with follow: the reports of the system it follows give the "
                                 "obstacle's position and velocity")
                     bad = True
         else:
