@@ -24,7 +24,7 @@ vehicle:
 limits:
   angle_max_deg: 30
   speed_max_m_s: 3
-  telemetry_timeout_s: 0.5
+  telemetry_timeout_s: 1.0
   fence: {radius_m: 80, alt_max_m: 15}
 end:
   time_s: 30

@@ -39,7 +39,11 @@ def kernels_compiled():
 
 def flown(tmp_path, mission: str, *sim_args: str):
     port = free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--param", "GUID_OPTIONS=8", *sim_args,
+    # --lockstep-link 0: simulated time stays at 0 until the companion speaks, so the follow phase
+    # starts at the same simulated time (6.8 s) whatever the machine's load, and the traffic's
+    # start (start_s=7) meets the vehicle at the line
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--lockstep-link", "0", "--param",
+                   "GUID_OPTIONS=8", *sim_args,
                    log_path=tmp_path / "sim.out"):
         rc, report, out = fly(MISSIONS / mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
     assert report.get("status") == "completed", out[-3000:]
@@ -87,7 +91,8 @@ def test_an_obstacle_following_the_simulators_traffic_is_flown_round(tmp_path):
     from sim.mavlink.traffic import TrafficVehicle
 
     report, out, c = flown(tmp_path, "moving_follow.yaml", "--traffic", TRAFFIC)
-    assert "system 2 at E 25.0 N -10.0" in out and "(its first report)" in out, out[-3000:]
+    assert "system 2 at E 25.0 N -10.0, 0.00 m/s (its first report)" in out, out[-3000:]  # heard before moving
+    assert out.count("mission changed") == 1  # the reports at 4 Hz are applied at DEBUG
     traffic = TrafficVehicle.parse(TRAFFIC)
     radius = load_mission(MISSIONS / "moving_follow.yaml").followed[0].radius_m
     e = encounter(c, traffic.position_enu_m, radius, c["t_s"][0])

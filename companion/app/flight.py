@@ -497,7 +497,7 @@ class Flight(TakeoffMixin):
         what is flown during a flight; the change is logged with ``why`` (at DEBUG with ``quiet``:
         the reports of followed obstacles, up to 10 a second)."""
         if self._pending_change is not None and not self._pending_change[2]:  # an announced change stays announced
-            why, quiet = f"{self._pending_change[1]}; {why}", False
+            why, quiet = (self._pending_change[1], False) if quiet else (f"{self._pending_change[1]}; {why}", False)
         self._pending_change = (mission, why, quiet)
 
     def _newest_mission(self) -> Mission:

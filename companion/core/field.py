@@ -68,6 +68,41 @@ bend the field again: their walls inside the hull would lead the vehicle into it
                (:func:`_unit_and_slowing`), where W falls to 0 smoothly as an ideal fluid's
                velocity does.  0: W = V (the published field).
 
+Moving obstacles
+----------------
+An obstacle may move at a constant velocity u (``Obstacle.velocity_enu_m_s``): its centre is
+``c(t) = c0 + u (t - t0)``, t on the field's clock (the autopilot's boot time, s: the samples'
+``time_boot_ms``; :meth:`VelocityField.kernel_args` takes it).  The field is then a function of
+the position and the time, evaluated on the jet of the position: the body's offset is itself a jet
+in time, ``(u (t - t0), u, 0, 0)``, so the relative position ``p - c(t)`` is a jet and everything
+after it is the same jet arithmetic (:func:`_relative`); the derivatives stay exact, the
+obstacle moving on as the vehicle does.  A moving obstacle is never merged with another (the gap
+between them changes): it is its own body.
+
+What a moving cylinder does to the field is the ideal fluid's answer: in the obstacle's frame the
+stream is the incoming field less the obstacle's velocity, ``V - sigma`` with ``sigma = u / Kv``
+(the field's units); the cylinder flow (42)-(45) of that *relative* stream gives a direction e,
+tangent to the wall; the obstacle's own velocity is added back, ``V' = sigma + lam e``, lam > 0
+the one that makes |V'| = 1 (eq. 45's normalisation, done in the obstacle's frame:
+``lam = sqrt((sigma.e)^2 + 1 - |sigma|^2) - sigma.e``).  Far from the obstacle e is the relative
+stream's own direction and V' = V; on its wall ``V' - sigma`` is tangent: the velocity relative
+to the obstacle does not close the gap.  The braking and the slowing at stagnation points scale
+the velocity *relative to the closest body* (:func:`_slowed`: ``W = sigma + f (V - sigma)``,
+sigma that body's, 0 for a fixed one), so for the velocity actually commanded, ``Kv W``, the
+wall condition holds in the obstacle's frame whatever f: ``(Kv W - u).n = 0`` on the closest
+body's wall (as for fixed bodies, the walls of bodies further away hold it only approximately).
+At a stagnation point of the relative flow the vehicle moves with the obstacle.  |W| <= 1
+everywhere (a segment from sigma, inside the unit disc, to the unit circle), so the speed asked
+for never exceeds Kv, which the mission checks already hold to the speed and lean limits.
+
+An obstacle too fast cannot be evaded: the relative stream's speed is at least ``1 - |sigma|``
+and the vehicle needs it to get round.  ``MOVING_SHARE`` (0.5): an obstacle must move slower
+than half the field's speed (the loader names the file, line and field; the field raises
+ValueError).  At half, the vehicle keeps at least half its path speed relative to the obstacle
+whichever way it comes, the relative flow is never slower than the braking floor would make a
+fixed obstacle's, and lam stays above 1/2, away from the zero where the normalisation in the
+obstacle's frame would lose its direction.
+
 Singular places (each has a defined value; none raises, none returns NaN)
 -----------------------------------------------------------------------
 * Circle centre: the normal is undefined; within 1e-9 m of the centre ``n = (1, 0)`` (east) with
