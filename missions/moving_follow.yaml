@@ -26,5 +26,5 @@ limits:
   telemetry_timeout_s: 1.0
   fence: {radius_m: 80, alt_max_m: 15}
 end:
-  time_s: 30
+  time_s: 20
   action: hold

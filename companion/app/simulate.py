@@ -207,7 +207,9 @@ def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
         path_error = np.array([abs(path.signed_distance_m((x, y))) for x, y in zip(east, north)])
     clearance = np.full(len(east), np.nan)
     for o in obstacles:
-        clearance = np.fmin(clearance, np.hypot(east - o.centre_enu_m[0], north - o.centre_enu_m[1]) - o.radius_m)
+        cx = o.centre_enu_m[0] + o.velocity_enu_m_s[0] * (c["t_s"] - o.t0_s)  # where it is at each tick
+        cy = o.centre_enu_m[1] + o.velocity_enu_m_s[1] * (c["t_s"] - o.t0_s)
+        clearance = np.fmin(clearance, np.hypot(east - cx, north - cy) - o.radius_m)
     qw, qx, qy, qz = c["qw"], c["qx"], c["qy"], c["qz"]
     tilt_cos = 1.0 - 2.0 * (qx * qx + qy * qy) / (qw * qw + qx * qx + qy * qy + qz * qz)
     return {
@@ -307,7 +309,7 @@ def simulate(
             state = _measured(plant, noise, normals[k])
         else:
             state = truth = VehicleState.from_ned(pn, vn, q, plant.rate_frd_rad_s)
-        out, law = control_step(config, law, state, ctrl_dt)
+        out, law = control_step(config, law, state, ctrl_dt, t)  # (moving obstacles: t0 = 0, the start)
         e = out.vel_error_enu_m_s
         ticks[k] = (t, p[0], p[1], v[0], v[1], e[0], e[1], q[0], q[1], q[2], q[3])
         if setup.record_rows:
