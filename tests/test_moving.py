@@ -314,3 +314,39 @@ def test_traffic_specs_are_refused_naming_the_key(text, words):
 
     with pytest.raises(ValueError, match=words):
         TrafficVehicle.parse(text)
+
+
+# --- the flight's handling of reports -------------------------------------------------------------
+
+
+class _Backend:
+    """What Flight reads of a backend when a report arrives: the vehicle's status."""
+
+    def __init__(self, home, sample) -> None:
+        from companion.mavlink.session import VehicleStatus
+
+        self.status = VehicleStatus(home=home, last_sample=sample)
+
+
+def test_a_flight_places_a_followed_obstacle_by_each_report_and_waits_for_the_first(tmp_path):
+    from companion.app.flight import Flight, FlyOptions
+    from companion.mavlink.session import HomePosition, Sample
+
+    mission = load_mission(ROOT / "missions" / "moving_follow.yaml")
+    home = HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3))
+    sample = Sample(12_500, np.zeros(3), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    flight = Flight(mission, FlyOptions(connect="udpin:127.0.0.1:1", log_dir=tmp_path, warm_up=False),
+                    backend=_Backend(home, sample))
+    assert any("no GLOBAL_POSITION_INT of system 2 yet" in m for m in flight._missing())
+    point = frames.geodetic_from_ned(np.array([-10.0, 25.0, -5.0]), frames.GeodeticPoint(19.5105, -99.1290, 2240.0))
+    flight._on_traffic(Traffic(point.lat_deg, point.lon_deg, 0.8, 0.0, icao_address=0xC0FFEE))  # not followed
+    assert flight._newest_mission().obstacles == ()
+    flight._on_traffic(Traffic(point.lat_deg, point.lon_deg, 0.8, 0.0, system_id=2))
+    (o,) = flight._newest_mission().obstacles
+    assert o.centre_enu_m == pytest.approx((25.0, -10.0), abs=1e-3) and o.velocity_enu_m_s == pytest.approx((0.0, 0.8))
+    assert o.t0_s == 12.5 and not any("GLOBAL_POSITION_INT" in m for m in flight._missing())
+    # too fast to evade: taken just below half the field's speed
+    flight._on_traffic(Traffic(point.lat_deg, point.lon_deg, 3.0, 0.0, system_id=2))
+    (o,) = flight._newest_mission().obstacles
+    assert math.hypot(*o.velocity_enu_m_s) == pytest.approx(0.99 * MOVING_SHARE * mission.speed_m_s)
+    assert flight.traffic_reports == 2
