@@ -6,7 +6,9 @@ from the autopilot link with pymavlink's MAVLink 2 codec and returns :mod:`event
 CRC, truncated, garbage) are dropped and counted, and so are messages whose numbers no autopilot
 sends (a non-finite position, velocity, home or parameter value, a quaternion not of unit norm,
 a home outside latitude/longitude's range): no event carries a NaN; messages from other systems or components (a
-ground station, a camera) are ignored and counted.  The autopilot is the first system whose
+ground station, a camera) are ignored and counted, except those a ``_other_<TYPE>`` handler reads
+(another vehicle's GLOBAL_POSITION_INT: a :class:`Traffic` event, as is an ADSB_VEHICLE the
+autopilot relays).  The autopilot is the first system whose
 HEARTBEAT names a real autopilot (not a GCS, not an onboard computer); from then on only its
 autopilot component is listened to.
 
