@@ -350,3 +350,13 @@ def test_a_flight_places_a_followed_obstacle_by_each_report_and_waits_for_the_fi
     (o,) = flight._newest_mission().obstacles
     assert math.hypot(*o.velocity_enu_m_s) == pytest.approx(0.99 * MOVING_SHARE * mission.speed_m_s)
     assert flight.traffic_reports == 2
+
+
+def test_reports_that_stop_trip_the_hold_failsafe_after_the_timeout():
+    from companion.app.flight import FOLLOW_TIMEOUT_S, followed_stale
+
+    heard = Obstacle((0.0, 0.0), 1.0, "t", velocity_enu_m_s=(0.5, 0.0), t0_s=10.0, follow=Follow(system_id=2))
+    fixed = Obstacle((5.0, 0.0), 1.0, t0_s=0.0)
+    assert followed_stale((fixed, heard), 10.0 + FOLLOW_TIMEOUT_S) is None  # extrapolated until then
+    tripped = followed_stale((fixed, heard), 10.1 + FOLLOW_TIMEOUT_S)
+    assert tripped is not None and tripped.hand_to == "hold" and "system 2" in tripped.reason

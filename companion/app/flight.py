@@ -110,6 +110,16 @@ _HOME_REQUEST_S = 5.0
 _ESTIMATOR_MESSAGES = 10  # of each, arrived without a valid sample between them: the estimator's doing
 
 
+def followed_stale(obstacles, time_s: float, timeout_s: float = FOLLOW_TIMEOUT_S) -> Failsafe | None:
+    """The hold failsafe when an obstacle that follows another system has had no report for more
+    than ``timeout_s`` at ``time_s`` (the field's clock; its t0 is its last report's time)."""
+    for o in obstacles:
+        if o.follow is not None and time_s - o.t0_s > timeout_s:
+            return Failsafe(f"no report of {o.follow} (obstacle {o.name or '(unnamed)'}) for "
+                            f"{time_s - o.t0_s:.1f} s (FOLLOW_TIMEOUT_S {timeout_s:g})")
+    return None
+
+
 @dataclass(frozen=True)
 class FlyOptions:
     connect: str
@@ -791,10 +801,7 @@ class Flight(TakeoffMixin):
         clearances = [(o.name or str(o.centre_enu_m), o.clearance_m(state.pos_enu_m, time_s)) for o in self.mission.obstacles]
         tripped = check_position(state.pos_enu_m, speed, lim.fence.radius_m, lim.fence.alt_max_m, lim.speed_max_m_s,
                                  clearances, lim.min_clearance_m)
-        stale = [o for o in self.mission.obstacles if o.follow is not None and time_s - o.t0_s > FOLLOW_TIMEOUT_S]
-        if tripped is None and stale:
-            tripped = Failsafe(f"no report of {stale[0].follow} (obstacle {stale[0].name or '(unnamed)'}) for "
-                               f"{time_s - stale[0].t0_s:.1f} s (FOLLOW_TIMEOUT_S {FOLLOW_TIMEOUT_S:g})")
+        tripped = tripped or followed_stale(self.mission.obstacles, time_s)
         if tripped is not None:
             await self._trip(tripped)
             return
