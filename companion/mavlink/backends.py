@@ -333,9 +333,9 @@ class PymavlinkBackend:
 MAVSDK_NO_SIGNING = ("MAVSDK-Python (v4) has no MAVLink 2 signing: it can neither sign what it sends nor refuse "
                      "unsigned messages; fly a signed link with --backend pymavlink")
 
-MAVSDK_NO_TRAFFIC = ("MAVSDK-Python (v4) gives neither other systems' GLOBAL_POSITION_INT nor ADSB_VEHICLE (its "
-                     "telemetry is the connected vehicle's own): an obstacle that follows another system needs "
-                     "--backend pymavlink")
+MAVSDK_NO_TRAFFIC = ("the MAVSDK backend reads neither other systems' GLOBAL_POSITION_INT nor ADSB_VEHICLE (MAVSDK's "
+                     "telemetry is the connected vehicle's own; its transponder plugin is not wired in): an obstacle "
+                     "that follows another system needs --backend pymavlink")
 
 
 def make_backend(name: str, signing_key: bytes | None = None):
