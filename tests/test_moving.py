@@ -360,3 +360,12 @@ def test_reports_that_stop_trip_the_hold_failsafe_after_the_timeout():
     assert followed_stale((fixed, heard), 10.0 + FOLLOW_TIMEOUT_S) is None  # extrapolated until then
     tripped = followed_stale((fixed, heard), 10.1 + FOLLOW_TIMEOUT_S)
     assert tripped is not None and tripped.hand_to == "hold" and "system 2" in tripped.reason
+
+
+def test_the_mavsdk_backend_refuses_a_mission_with_followed_obstacles(capsys):
+    from companion.app.cli import main
+
+    mission = str(ROOT / "missions" / "moving_follow.yaml")
+    assert main(["fly", mission, "--connect", "udpin:127.0.0.1:9", "--backend", "mavsdk"]) == 2
+    err = capsys.readouterr().err
+    assert "traffic (system 2)" in err and "--backend pymavlink" in err
