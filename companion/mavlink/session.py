@@ -6,8 +6,10 @@ from the autopilot link with pymavlink's MAVLink 2 codec and returns :mod:`event
 CRC, truncated, garbage) are dropped and counted, and so are messages whose numbers no autopilot
 sends (a non-finite position, velocity, home or parameter value, a quaternion not of unit norm,
 a home outside latitude/longitude's range): no event carries a NaN; messages from other systems or components (a
-ground station, a camera) are ignored and counted, except those a ``_other_<TYPE>`` handler reads
-(another vehicle's GLOBAL_POSITION_INT: a :class:`Traffic` event, as is an ADSB_VEHICLE the
+ground station, a camera) are ignored and counted, except a COMMAND_LONG / COMMAND_INT addressed
+to the companion itself (its system, component 191), which is a :class:`GcsCommand` event
+(answered with :meth:`MavlinkSession.encode_command_ack`), and those a ``_other_<TYPE>`` handler
+reads (another vehicle's GLOBAL_POSITION_INT: a :class:`Traffic` event, as is an ADSB_VEHICLE the
 autopilot relays).  The autopilot is the first system whose
 HEARTBEAT names a real autopilot (not a GCS, not an onboard computer); from then on only its
 autopilot component is listened to.
@@ -42,6 +44,13 @@ last one known becomes a :class:`Heartbeat` event (``source`` "CURRENT_MODE", wi
 and flags of the last HEARTBEAT), so the app sees a mode change within one message interval on
 both autopilots.
 
+Mission transfers
+-----------------
+MISSION_COUNT, MISSION_ITEM(_INT), MISSION_REQUEST(_INT) and MISSION_ACK become the events of
+:mod:`companion.mavlink.mission_protocol` (a MISSION_ITEM's float position in 1e-7 degrees, as
+MISSION_ITEM_INT's; one outside latitude/longitude's range dropped and counted), and
+:meth:`MavlinkSession.encode_mission` encodes that module's requests.
+
 Modes are named as pymavlink names them (ArduCopter: ``mavutil.mode_mapping_acm``; PX4:
 ``mavutil.px4_map`` / ``interpret_px4_mode``).
 """
@@ -60,6 +69,7 @@ from pymavlink import mavutil
 # CURRENT_MODE, which PX4 1.15 sends
 from pymavlink.dialects.v20 import all as mavlink
 
+from companion.mavlink import mission_protocol as mp
 from flowpilot.signing import SigningState, count_refusal, timestamp_from_unix
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -179,7 +189,21 @@ class Traffic:
     icao_address: int | None = None
 
 
-Event = Traffic | Heartbeat | Sample | CommandAck | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
+@dataclass(frozen=True)
+class GcsCommand:
+    """A COMMAND_LONG or COMMAND_INT addressed to the companion (its system, component 191), from a
+    ground station (forwarded by the autopilot) or the autopilot itself: the seven params as sent
+    (COMMAND_INT's x and y are the integers, ``frame`` its MAV_FRAME; COMMAND_LONG: ``frame`` None),
+    and who sent it (the COMMAND_ACK goes back there)."""
+
+    command: int
+    params: tuple[float, ...]
+    frame: int | None
+    source_system: int
+    source_component: int
+
+
+Event = Traffic | Heartbeat | Sample | CommandAck | GcsCommand | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
 
 
 @dataclass
@@ -610,6 +634,29 @@ class MavlinkSession:
         self._last_heartbeat = hb
         return hb
 
+    def _command_for_us(self, msg, params: tuple, frame: int | None) -> GcsCommand | None:
+        """A command addressed to the companion itself (its system and component) becomes an
+        event; addressed to the autopilot or broadcast (component 0) it is the autopilot's to
+        answer (PX4 flies its own Orbit on a DO_ORBIT for it): ignored and counted."""
+        if msg.target_system != self._mav.srcSystem or msg.target_component != self._mav.srcComponent:
+            self.counters.ignored += 1
+            return None
+        if not all(math.isfinite(p) or math.isnan(p) for p in params):  # an infinity: a broken sender
+            self.counters.bad_packets += 1
+            return None
+        return GcsCommand(msg.command, params, frame, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _other_COMMAND_LONG(self, msg) -> GcsCommand | None:
+        return self._command_for_us(msg, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                                          msg.param7), None)
+
+    def _other_COMMAND_INT(self, msg) -> GcsCommand | None:
+        return self._command_for_us(msg, (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                                          msg.z), msg.frame)
+
+    _on_COMMAND_LONG = _other_COMMAND_LONG  # the autopilot's own commands for the companion
+    _on_COMMAND_INT = _other_COMMAND_INT
+
     def _on_COMMAND_ACK(self, msg) -> Event:
         return CommandAck(msg.command, msg.result)
 
@@ -654,6 +701,30 @@ class MavlinkSession:
         """Another system's own position (degE7) and NED velocity (cm/s)."""
         return Traffic(msg.lat * 1e-7, msg.lon * 1e-7, msg.vx * 0.01, msg.vy * 0.01, system_id=msg.get_srcSystem())
 
+    # the mission protocol's answers (companion.mavlink.mission_protocol runs the transfers)
+
+    def _on_MISSION_COUNT(self, msg) -> Event:
+        return mp.MissionCountIn(msg.count, msg.mission_type)
+
+    def _on_MISSION_ITEM_INT(self, msg) -> Event:
+        return mp.MissionItemIn(msg.seq, mp.Item(msg.command, msg.frame, msg.param1, msg.param2, msg.param3, msg.param4,
+                                                 msg.x, msg.y, msg.z), msg.mission_type)
+
+    def _on_MISSION_ITEM(self, msg) -> Event | None:
+        if not (abs(msg.x) <= 90.0 and abs(msg.y) <= 180.0):  # NaN too: no item holds one
+            self.counters.bad_packets += 1
+            return None
+        return mp.MissionItemIn(msg.seq, mp.Item(msg.command, msg.frame, msg.param1, msg.param2, msg.param3, msg.param4,
+                                                 int(round(msg.x * 1e7)), int(round(msg.y * 1e7)), msg.z), msg.mission_type)
+
+    def _on_MISSION_REQUEST_INT(self, msg) -> Event:
+        return mp.MissionRequestIn(msg.seq, msg.mission_type)
+
+    _on_MISSION_REQUEST = _on_MISSION_REQUEST_INT  # ArduPilot asks for upload items with MISSION_REQUEST
+
+    def _on_MISSION_ACK(self, msg) -> Event:
+        return mp.MissionAckIn(msg.type, msg.mission_type)
+
     # --- output -------------------------------------------------------------------------------
 
     def _pack(self, msg) -> bytes:
@@ -668,6 +739,25 @@ class MavlinkSession:
     def _target(self) -> tuple[int, int]:
         return self.target_system or 1, self.target_component or 1
 
+    def encode_mission(self, out) -> bytes:
+        """One message of a mission transfer (:mod:`companion.mavlink.mission_protocol`)."""
+        m, (ts, tc) = self._mav, self._target
+        if isinstance(out, mp.RequestList):
+            msg = m.mission_request_list_encode(ts, tc, out.mission_type)
+        elif isinstance(out, mp.RequestItem):
+            msg = m.mission_request_int_encode(ts, tc, out.seq, out.mission_type)
+        elif isinstance(out, mp.Count):
+            msg = m.mission_count_encode(ts, tc, out.count, out.mission_type)
+        elif isinstance(out, mp.ItemOut):
+            it = out.item
+            msg = m.mission_item_int_encode(ts, tc, out.seq, it.frame, it.command, 0, 1, it.param1, it.param2,
+                                            it.param3, it.param4, it.x, it.y, it.z, out.mission_type)
+        elif isinstance(out, mp.Ack):
+            msg = m.mission_ack_encode(ts, tc, out.result, out.mission_type)
+        else:
+            raise TypeError(f"not a mission protocol message: {out!r}")
+        return self._pack(msg)
+
     def encode_heartbeat(self) -> bytes:
         """The companion's own 1 Hz heartbeat, as an onboard computer."""
         return self._pack(
@@ -679,6 +769,14 @@ class MavlinkSession:
     def encode_command(self, command: int, *params: float) -> bytes:
         p = list(params) + [0.0] * (7 - len(params))
         return self._pack(self._mav.command_long_encode(*self._target, command, 0, *p))
+
+    def encode_command_ack(self, command: int, result: int, target_system: int, target_component: int) -> bytes:
+        """COMMAND_ACK for a command received (:class:`GcsCommand`), to its sender."""
+        return self._pack(self._mav.command_ack_encode(command, result, 0, 0, target_system, target_component))
+
+    def encode_statustext(self, severity: int, text: str) -> bytes:
+        """STATUSTEXT (the first 50 characters): what a ground station shows its operator."""
+        return self._pack(self._mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
     def encode_message_interval(self, message_id: int, rate_hz: float) -> bytes:
         """MAV_CMD_SET_MESSAGE_INTERVAL: `message_id` every 1/rate_hz seconds."""
