@@ -8,7 +8,9 @@ sends (a non-finite position, velocity, home or parameter value, a quaternion no
 a home outside latitude/longitude's range): no event carries a NaN; messages from other systems or components (a
 ground station, a camera) are ignored and counted, except a COMMAND_LONG / COMMAND_INT addressed
 to the companion itself (its system, component 191), which is a :class:`GcsCommand` event
-(answered with :meth:`MavlinkSession.encode_command_ack`).  The autopilot is the first system whose
+(answered with :meth:`MavlinkSession.encode_command_ack`), and those a ``_other_<TYPE>`` handler
+reads (another vehicle's GLOBAL_POSITION_INT: a :class:`Traffic` event, as is an ADSB_VEHICLE the
+autopilot relays).  The autopilot is the first system whose
 HEARTBEAT names a real autopilot (not a GCS, not an onboard computer); from then on only its
 autopilot component is listened to.
 
@@ -175,6 +177,19 @@ def prearm_status(present: int, health: int) -> PrearmStatus:
 
 
 @dataclass(frozen=True)
+class Traffic:
+    """Another vehicle's position report: by ``system_id`` (its own GLOBAL_POSITION_INT) or by
+    ``icao_address`` (an ADSB_VEHICLE the autopilot relays); WGS-84 degrees, NED velocity m/s."""
+
+    lat_deg: float
+    lon_deg: float
+    vel_north_m_s: float
+    vel_east_m_s: float
+    system_id: int | None = None
+    icao_address: int | None = None
+
+
+@dataclass(frozen=True)
 class GcsCommand:
     """A COMMAND_LONG or COMMAND_INT addressed to the companion (its system, component 191), from a
     ground station (forwarded by the autopilot) or the autopilot itself: the seven params as sent
@@ -188,7 +203,7 @@ class GcsCommand:
     source_component: int
 
 
-Event = Heartbeat | Sample | CommandAck | GcsCommand | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
+Event = Traffic | Heartbeat | Sample | CommandAck | GcsCommand | ParamValue | StatusText | HomePosition | GpsStatus | LandedState | PrearmStatus
 
 
 @dataclass
@@ -672,6 +687,19 @@ class MavlinkSession:
 
     def _on_SYS_STATUS(self, msg) -> Event:
         return prearm_status(msg.onboard_control_sensors_present, msg.onboard_control_sensors_health)
+
+    def _on_ADSB_VEHICLE(self, msg) -> Event | None:
+        """Traffic the autopilot relays (ArduPilot's AP_ADSB): degE7, course cdeg, speed cm/s;
+        only with valid coordinates, heading and velocity."""
+        if msg.flags & 13 != 13:  # ADSB_FLAGS_VALID_COORDS | VALID_HEADING | VALID_VELOCITY
+            return None
+        course, speed = math.radians(msg.heading * 0.01), msg.hor_velocity * 0.01
+        return Traffic(msg.lat * 1e-7, msg.lon * 1e-7, speed * math.cos(course), speed * math.sin(course),
+                       icao_address=msg.ICAO_address)
+
+    def _other_GLOBAL_POSITION_INT(self, msg) -> Event:
+        """Another system's own position (degE7) and NED velocity (cm/s)."""
+        return Traffic(msg.lat * 1e-7, msg.lon * 1e-7, msg.vx * 0.01, msg.vy * 0.01, system_id=msg.get_srcSystem())
 
     # the mission protocol's answers (companion.mavlink.mission_protocol runs the transfers)
 

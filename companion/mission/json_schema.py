@@ -21,6 +21,7 @@ from companion.mission.schema import (
     _OBSTACLE,
     _OBSTACLE_FILE,
     _OBSTACLE_FILE_REQUIRED,
+    _OBSTACLE_REQUIRED,
     _PATH,
     _PATH_TEXT,
     _PLAN,
@@ -100,7 +101,8 @@ def _defs() -> dict[str, Any]:
             "oneOf": [_object(_LOCAL, tuple(_LOCAL)), _object(_GEODETIC, tuple(_GEODETIC))],
         },
         "positions": {"type": "array", "items": {"$ref": "#/definitions/position"}, "minItems": 3},
-        "obstacle": _object(_OBSTACLE, ("centre", "radius_m")),
+        "obstacle": {**_object(_OBSTACLE, _OBSTACLE_REQUIRED),
+                     "anyOf": [{"required": ["centre"]}, {"required": ["follow"]}]},
         "obstacles": {
             "oneOf": [
                 {"type": "string", "minLength": 1, "description": "an obstacle file, relative to this file"},
