@@ -53,19 +53,14 @@ def flights():
 # ./test.sh runs two pytest-xdist workers (--dist loadgroup).  The flights against the simulator
 # and the SITLs over real sockets keep wall-clock time (timeouts, speed-ups, setpoint delays), so
 # they run one after another in one worker, the group below, while the other worker takes the
-# offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy) and
-# the flights in lockstep.
-_ON_THE_WIRE = {"test_fence_endtoend.py", "test_fly.py", "test_fly_mavsdk.py", "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py",
-                "test_sitl_ardupilot.py", "test_sitl_px4.py"}
-# flown in lockstep (the simulator waits for each setpoint), so indifferent to the load beside them
-_LOCKSTEP = {"test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity",
-             "test_an_obstacle_of_constant_velocity_crossing_the_path_is_flown_round",
-             "test_an_obstacle_following_the_simulators_traffic_is_flown_round",
-             "test_an_obstacle_moved_onto_the_path_in_flight_is_flown_round_and_bad_edits_are_refused",
-             "test_do_orbit_from_a_ground_station_on_the_second_link_is_acknowledged_and_flown",
-             "test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refused"}
-
-
+# offline tests (the math, the loader, offline flights, the first-run demo in a fresh copy).  The
+# flights in lockstep (the simulator waits for each setpoint) are indifferent to the load beside
+# them but make a lot of it (two processes handing frames back and forth as fast as they can): beside
+# a SITL flight at 2x they starved PX4 of CPU (it lagged its setpoints and flew into an obstacle), so
+# they run in the same worker, one after another with the others.
+_ON_THE_WIRE = {"test_fence_endtoend.py", "test_fly.py", "test_fly_mavsdk.py", "test_fly_moving.py", "test_live_flight.py",
+                "test_load.py", "test_signing_endtoend.py", "test_sim_endtoend.py", "test_sitl_ardupilot.py",
+                "test_sitl_px4.py"}
 
 
 def pytest_configure(config):
@@ -90,7 +85,5 @@ def pytest_configure(config):
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if getattr(item, "originalname", item.name) in _LOCKSTEP:
-            item.add_marker(pytest.mark.xdist_group("lockstep"))
-        elif item.path.name in _ON_THE_WIRE:
+        if item.path.name in _ON_THE_WIRE:
             item.add_marker(pytest.mark.xdist_group("wire"))

@@ -126,6 +126,12 @@ class SimProcess:
                 self.proc.communicate()
 
 
+def from_vehicle(m) -> bool:
+    """Whether a message is the simulated vehicle's own (system 1, the autopilot component), not
+    one the simulator routed from a client on another link."""
+    return m.get_srcSystem() == 1 and m.get_srcComponent() == 1
+
+
 def wait_for(conn, mtype: str, cond=lambda m: True, timeout: float = 10.0):
     """The first message of ``mtype`` from a pymavlink connection satisfying ``cond``."""
     deadline = time.monotonic() + timeout

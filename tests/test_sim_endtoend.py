@@ -18,7 +18,7 @@ from pymavlink import mavutil
 
 from companion.core.frames import quat_from_euler
 from sim.physics.params import QuadParams
-from sim_support import M, PY, REPO, LockstepPeer, SimProcess, free_port, latest, wait_for
+from sim_support import M, PY, REPO, LockstepPeer, SimProcess, free_port, from_vehicle, latest, wait_for
 
 pytestmark = pytest.mark.slow
 IRIS = QuadParams()
@@ -120,12 +120,13 @@ def test_mavproxy_scripted_mode_arm_takeoff(tmp_path):
             type_("takeoff 10")
             expect("NAV_TAKEOFF: ACCEPTED")
             top = wait_for(observer, "GLOBAL_POSITION_INT", lambda m: m.relative_alt > 9800, 30)
-            hb = wait_for(observer, "HEARTBEAT")
+            # the vehicle's own heartbeat: MAVProxy's reach the observer too (routed, as ArduPilot does)
+            hb = wait_for(observer, "HEARTBEAT", from_vehicle)
             assert hb.custom_mode == GUIDED and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
             assert top.relative_alt < 10300
             type_("mode land")
             expect("Mode LAND")
-            wait_for(observer, "HEARTBEAT", lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30)
+            wait_for(observer, "HEARTBEAT", lambda m: from_vehicle(m) and not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 30)
         finally:
             mp.stdin.close()
             mp.terminate()
