@@ -9,6 +9,7 @@ another system's GLOBAL_POSITION_INT, and the simulator's ``--traffic`` reports 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -205,6 +206,19 @@ def test_the_shipped_moving_missions_load():
     again = heard.with_report(Follow(system_id=2), (5.0, 4.0), (0.0, 0.0), 12.0)
     assert len(again.obstacles) == 1 and again.obstacles[0].centre_enu_m == (5.0, 4.0)
     assert heard.velocity_field().obstacles[0].radius_m == 1.5
+
+
+def test_a_change_of_the_other_obstacles_in_flight_keeps_the_followed_ones_where_their_reports_put_them():
+    """A live edit or a fence change is built from the files: without keeping_reports the followed
+    obstacle (placed by reports only) would vanish until its next report."""
+    follow = load_mission(ROOT / "missions" / "moving_follow.yaml")
+    heard = follow.with_report(Follow(system_id=2), (3.0, 4.0), (0.1, 0.2), 11.0)
+    edited = dataclasses.replace(follow, obstacles=(Obstacle((20.0, 5.0), 1.0, name="new"),))
+    kept = edited.keeping_reports(heard)
+    assert [o.name for o in kept.obstacles] == ["new", heard.obstacles[0].name]
+    assert kept.obstacles[1].centre_at(12.0) == pytest.approx((3.1, 4.2))
+    unfollowed = dataclasses.replace(edited, followed=())  # an edit that stops following it: gone
+    assert unfollowed.keeping_reports(heard).obstacles == edited.obstacles
 
 
 def test_loader_refuses_a_moving_obstacle_too_fast_to_evade(tmp_path):

@@ -106,6 +106,7 @@ def path_problems(mission: Mission) -> list[str]:
 
     import numpy as np
 
+    from companion.mission.checks import _covering, _inside_discs
     from companion.mission.layout import _path_samples_enu_m
 
     out = []
@@ -119,10 +120,9 @@ def path_problems(mission: Mission) -> list[str]:
         if reach > fence_m:
             out.append(f"the mission's path reaches {reach:.1f} m from home, outside the fence ({fence_m:.2f} m)")
         if mission.obstacles:
-            blocked = np.zeros(len(samples), dtype=bool)
-            for o in mission.obstacles:
-                blocked |= np.hypot(samples[:, 0] - o.centre_enu_m[0], samples[:, 1] - o.centre_enu_m[1]) < o.radius_m
-            if blocked.all():
+            centres = np.array([o.centre_enu_m for o in mission.obstacles], dtype=float)
+            radii = np.array([o.radius_m for o in mission.obstacles], dtype=float)
+            if _covering(_inside_discs(samples, centres, radii)) is not None:  # the loader's test
                 out.append("every point of the mission's path lies inside the fence's exclusion zones")
     return out
 

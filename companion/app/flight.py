@@ -677,7 +677,9 @@ class Flight(TakeoffMixin):
             log.info("%s: no change to the obstacles", source)
             self._file_mission = new
             return
-        candidate = replace(self.mission, obstacles=new.obstacles, obstacle_source=new.obstacle_source)
+        flown = self._newest_mission()
+        candidate = replace(flown, obstacles=new.obstacles, followed=new.followed,
+                            obstacle_source=new.obstacle_source).keeping_reports(flown)
         pos = self._position_enu_m()
         problems = placement_problems(candidate, pos) if pos is not None else []
         if problems:
@@ -751,6 +753,8 @@ class Flight(TakeoffMixin):
                 continue
             for note in notes:
                 log.info("%s", note)
+            flown = self._newest_mission()  # (its path may be a DO_ORBIT's, its followed obstacles reported)
+            mission = replace(flown, obstacles=mission.obstacles, limits=mission.limits).keeping_reports(flown)
             why = (f"the autopilot's fence changed: {fence.describe(items)} -> {len(mission.obstacles)} obstacle(s), "
                    f"fence {mission.limits.fence.radius_m:.2f} m")
             self._record("the autopilot's fence", why, True)

@@ -138,6 +138,14 @@ class Mission:
             obstacles.append(reported)
         return dataclasses.replace(self, obstacles=tuple(obstacles))
 
+    def keeping_reports(self, flown: "Mission") -> "Mission":
+        """This mission (its obstacles changed in flight: an edit, the fence) with the followed
+        obstacles ``flown`` has placed by their reports, for those this one still follows (so a change
+        of the other obstacles does not drop them until their next report)."""
+        follows = {o.follow for o in self.followed}
+        kept = tuple(o for o in flown.obstacles if o.follow is not None and o.follow in follows)
+        return dataclasses.replace(self, obstacles=tuple(o for o in self.obstacles if o.follow is None) + kept)
+
     def unreported(self) -> tuple[Obstacle, ...]:
         """The followed obstacles with no report yet."""
         seen = {o.follow for o in self.obstacles if o.follow is not None}
