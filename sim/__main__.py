@@ -44,7 +44,7 @@ RADIO pass unsigned); a SETUP_SIGNING on a trusted link changes the key.
 
 Start: before it opens any link the simulator compiles its kernels (numba), flying a throwaway copy
 of the vehicle in memory (:func:`sim.runner.warm_up`); on the first run after an install or an
-update that takes about a minute (a message says so), afterwards about a second.  So no client
+update that takes a minute or two (a message says so), afterwards about a second.  So no client
 ever meets a simulator that stalls to compile.
 
 Traffic (``--traffic``, repeatable; :mod:`sim.mavlink.traffic`): a second vehicle on a straight line
@@ -239,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     from flowpilot.compiled import run_with_notice
 
     run_with_notice(lambda: warm_up(config), "compiling the simulator's kernels (first run after install/update, "
-                    "about a minute)...", log)
+                    "a minute or two)...", log)
 
     def announce(described: list[str]) -> None:
         mode = "lockstep" if args.lockstep else ("max speed" if math.isinf(args.speed) else f"speed x{args.speed:g}")

@@ -134,7 +134,7 @@ def cmd_simulate(args) -> int:
     from flowpilot import compiled as _compiled_cache
 
     if not _compiled_cache.is_warm():
-        print("compiling the guidance and plant kernels (once after an install or an update, about a minute)")
+        print("compiling the guidance and plant kernels (once after an install or an update, a minute or two)")
     world = ""
     if any(setup.wind_ned_m_s) or setup.gust_std_m_s or any(setup.sensor_noise):
         world = (f", wind {' '.join(f'{x:g}' for x in setup.wind_ned_m_s)} m/s NED, gusts {setup.gust_std_m_s:g} m/s, "

@@ -29,7 +29,7 @@ import numpy as np
 
 log = logging.getLogger("companion.warmup")
 
-MESSAGE = "compiling the guidance kernels (first run after install/update, about a minute)..."
+MESSAGE = "compiling the guidance kernels (first run after install/update, a minute or two)..."
 
 
 def _states(mission) -> list:
