@@ -164,6 +164,18 @@ def test_preflight_refuses_a_vehicle_that_does_not_fit(tmp_path, params, expecte
     assert flight.backend.setpoints == [] and flight.backend.modes == []  # nothing commanded
 
 
+def test_a_change_in_flight_is_refused_outside_the_fence_and_preflight_leaves_the_fence_to_the_failsafe():
+    """placement_problems: the fence is checked for a change in flight (a shrunk fence, an orbit),
+    not before arming (PX4 sets home again when it arms; the fence failsafe checks every sample)."""
+    from companion.app.preflight import placement_problems
+
+    mission = circle()
+    outside = (mission.limits.fence.radius_m + 5.0, 0.0)
+    assert any("outside the fence radius" in p for p in placement_problems(mission, outside))
+    assert placement_problems(mission, outside, fence=False) == []
+    assert placement_problems(mission, (0.0, 0.0)) == []
+
+
 def test_preflight_refuses_a_vehicle_inside_an_obstacle_margin(tmp_path):
     mission = load_mission(ROOT / "missions" / "paper_experiment.yaml")
 

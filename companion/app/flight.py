@@ -524,7 +524,7 @@ class Flight(TakeoffMixin):
             await self._mission_from_fence()
         problems += fit_vehicle(self.pre, params, self.mission, st.home)
         if st.last_sample is not None and st.home is not None:
-            problems += placement_problems(self._newest_mission(), self._state(st.last_sample).pos_enu_m)
+            problems += placement_problems(self._newest_mission(), self._state(st.last_sample).pos_enu_m, fence=False)
         if problems:
             raise PreflightError("; ".join(problems))
         self.config = self._controller_config(self.mission)

@@ -126,10 +126,13 @@ def fit_vehicle(pre: Preflight, params: dict, mission: Mission, home: HomePositi
     return problems
 
 
-def placement_problems(mission: Mission, pos_enu_m, time_s: float | None = None) -> list[str]:
+def placement_problems(mission: Mission, pos_enu_m, time_s: float | None = None, fence: bool = True) -> list[str]:
     """Why ``mission`` cannot be engaged (or changed to, in flight) with the vehicle at
     ``pos_enu_m`` (ENU metres from home) at ``time_s`` (the field's clock; None: moving obstacles
-    at their t0): inside an obstacle's field margin, or outside the fence.  Empty: it can."""
+    at their t0): inside an obstacle's field margin, or (with ``fence``) outside the fence.
+    Empty: it can.  Preflight leaves the fence out: PX4 sets home again when it arms, so a
+    position relative to the home it reported before arming can be far off (165.9 m seen on PX4
+    SITL, on the ground at home); in flight the fence failsafe checks every sample."""
     margin = mission.field_options.margin_m
     problems = []
     for o in mission.obstacles:
@@ -138,7 +141,7 @@ def placement_problems(mission: Mission, pos_enu_m, time_s: float | None = None)
             problems.append(f"the vehicle is {c:.2f} m from obstacle {o.name or o.centre_enu_m}'s wall, inside "
                             f"the field margin {margin:g} m: move it out before engaging")
     distance_m = float(np.hypot(pos_enu_m[0], pos_enu_m[1]))
-    if distance_m > mission.limits.fence.radius_m:
+    if fence and distance_m > mission.limits.fence.radius_m:
         problems.append(f"the vehicle is {distance_m:.1f} m from home, outside the fence radius "
                         f"{mission.limits.fence.radius_m:g} m")
     return problems
