@@ -56,8 +56,9 @@ def mission_file(name: str, backend: str, tmp):
     return source if backend == "pymavlink" else short_mission(tmp, source, end=SHORT_END[name])
 
 
-# The MAVSDK backend's flights of the two obstacle missions run only with FLOWPILOT_SITL_ALL=1, to
-# keep CI within its time; the pymavlink backend flies those missions whole in every run.
+# The MAVSDK backend's flights of the two obstacle missions, and the pymavlink backend's of
+# paper_experiment (the head-on scene, flown on ArduCopter SITL in every run), run only with
+# FLOWPILOT_SITL_ALL=1, to keep CI within its time.
 _ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
                                reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
 
@@ -65,7 +66,7 @@ _ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
 @pytest.mark.parametrize("name, backend", [
     ("paper_circle", "pymavlink"),
     ("paper_obstacles", "pymavlink"),
-    ("paper_experiment", "pymavlink"),
+    pytest.param("paper_experiment", "pymavlink", marks=_ALL_ONLY),
     ("paper_circle", "mavsdk"),
     pytest.param("paper_obstacles", "mavsdk", marks=_ALL_ONLY),
     pytest.param("paper_experiment", "mavsdk", marks=_ALL_ONLY),
