@@ -47,6 +47,12 @@ PX4_LOCK_NAME = "flowpilot-px4-sitl.lock"
 # ArduCopter SITL instance N listens for RC input on UDP 5501 + 10 N
 ARDUCOPTER_RC_PORT_BASE = 5501
 
+# SITL flights that another flight in every run covers (a mission flown on the other autopilot or
+# with the other backend, or one whose scene another mission contains) run only with
+# FLOWPILOT_SITL_ALL=1, to keep CI within its time
+ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
+                              reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
+
 
 @dataclass(frozen=True)
 class Home:

@@ -53,6 +53,7 @@ class ScriptedBackend:
         self.queue: asyncio.Queue = asyncio.Queue()
         self.setpoints: list = []
         self.modes: list[str] = []
+        self.holds: list[float] = []  # send_hold's climb rates, in order
         self.stopped = 0
         self.script = None
 
@@ -85,8 +86,8 @@ class ScriptedBackend:
     def send_attitude(self, t, q, w, thrust):
         self.setpoints.append((t, np.array(q), thrust))
 
-    def send_hold(self, t):
-        pass
+    def send_hold(self, t, climb_m_s=0.0):
+        self.holds.append(climb_m_s)
 
     async def stop_setpoints(self):
         self.stopped += 1
@@ -674,6 +675,72 @@ def test_a_takeoff_refused_on_a_resend_watches_the_climb(tmp_path, caplog):
 def test_a_takeoff_refused_at_its_first_try_ends_the_takeoff(tmp_path, caplog):
     moves = _lost_ack_takeoff(tmp_path, caplog, attempts=1)
     assert any(m.startswith("takeoff -> aborted: take-off refused") for m in moves), moves
+
+
+PX4_PARAMS = {"MPC_THR_HOVER": 0.5, "MPC_TILTMAX_AIR": 45.0, "COM_OF_LOSS_T": 1.0, "MC_ROLLRATE_MAX": 220.0,
+              "MC_PITCHRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0}
+
+
+def px4_heartbeat(mode: str, armed: bool) -> Heartbeat:
+    return Heartbeat("px4", mode, armed, mavlink.MAV_STATE_ACTIVE, 0, 0)
+
+
+class StalledTakeoffPx4(ScriptedBackend):
+    """PX4 as SIH now and then is: NAV_TAKEOFF accepted, mode TAKEOFF, and no climb; the vehicle
+    climbs only once it is in OFFBOARD with an upward velocity setpoint streaming."""
+
+    def __init__(self) -> None:
+        super().__init__(params=PX4_PARAMS)
+        self.takeoffs = 0
+
+    async def set_mode(self, name):
+        self.modes.append(name)
+        self.queue.put_nowait(px4_heartbeat(name, self.status.armed))
+        return True
+
+    async def arm(self):
+        self.queue.put_nowait(px4_heartbeat(self.status.mode or "LOITER", True))
+        return True
+
+    async def takeoff(self, alt):
+        self.takeoffs += 1
+        self.queue.put_nowait(px4_heartbeat("TAKEOFF", True))
+        return True
+
+
+def test_a_px4_takeoff_that_does_not_leave_the_ground_is_flown_in_offboard(tmp_path, caplog, monkeypatch):
+    """PX4 1.15 SIH held a vehicle in TAKEOFF at its arming height in about one flight in five
+    (tests/test_sitl_px4.py, 60 s then aborted): after TAKEOFF_STALL_S with less than a metre
+    climbed the companion streams upward velocity setpoints, selects OFFBOARD and climbs."""
+    monkeypatch.setattr(takeoff_module, "TAKEOFF_STALL_S", 0.4)
+    backend = StalledTakeoffPx4()
+
+    async def feed(q):
+        q.put_nowait(px4_heartbeat("LOITER", False))
+        q.put_nowait(PrearmStatus(True))
+        q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
+        q.put_nowait(GpsStatus(3, 12))
+        q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
+        up = 0.0
+        for k in range(1, 150):
+            await asyncio.sleep(0.02)
+            if k % 10 == 0:
+                q.put_nowait(px4_heartbeat(backend.status.mode, backend.status.armed))
+            if backend.status.mode == "OFFBOARD" and backend.holds and backend.holds[-1] > 0:
+                up = min(10.0, up + 0.5)
+            q.put_nowait(sample(1000 + 20 * k, up=up))
+
+    caplog.set_level("INFO", logger="companion.fly")
+    run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
+    messages = [r.getMessage() for r in caplog.records]
+    assert backend.takeoffs == 1
+    assert any("climbing in OFFBOARD at 1.0 m/s instead" in m for m in messages), messages
+    assert backend.modes[:1] == ["OFFBOARD"], backend.modes
+    climbs = [h for h in backend.holds if h > 0]
+    assert len(climbs) >= 20 and all(h == takeoff_module.TAKEOFF_CLIMB_M_S for h in climbs)
+    assert 0.0 in backend.holds[backend.holds.index(climbs[-1]):], "the climb ends in a zero-velocity setpoint"
+    moves = [m for m in messages if "takeoff ->" in m]
+    assert moves and moves[0].startswith("takeoff -> follow"), moves
 
 
 class CountingBackend(ScriptedBackend):

@@ -38,7 +38,9 @@ FLY_TIMEOUT_S = 200.0  # the ready wait (120 s) plus the flight, with room for a
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
 
 
-@pytest.mark.parametrize("name", ["paper_circle", "paper_obstacles", "paper_experiment"])
+# paper_circle's circle is in paper_obstacles too: it is flown with FLOWPILOT_SITL_ALL=1 (sitl.ALL_ONLY)
+@pytest.mark.parametrize("name", [pytest.param("paper_circle", marks=sitl.ALL_ONLY), "paper_obstacles",
+                                  "paper_experiment"])
 def test_paper_mission_on_arducopter_sitl(name, tmp_path):
     sitl.require(sitl.ARDUCOPTER_DIR / "arducopter")
     mission_path = MISSIONS / f"{name}.yaml"

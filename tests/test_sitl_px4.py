@@ -4,8 +4,10 @@ with both backends (pymavlink and MAVSDK).
 Each test boots PX4 (airframe 10040, SIH's 1 kg quadrotor X) and starts ``companion fly MISSION
 --arm --takeoff --backend B`` at the same moment, as a companion computer boots with its vehicle:
 the companion waits for the estimator (ATTITUDE_QUATERNION only after about 34 s of vehicle time,
-while it aligns) and for PX4 to accept arming (its pre-arm checks pass a few seconds later), arms, takes off (NAV_TAKEOFF), streams setpoints, selects OFFBOARD, flies the
-whole mission and does its end action.  Asserted as on ArduCopter
+while it aligns) and for PX4 to accept arming (its pre-arm checks pass a few seconds later), arms,
+takes off (NAV_TAKEOFF; in OFFBOARD when PX4 holds the vehicle on the ground in TAKEOFF, which SIH
+does about one flight in four or five), streams setpoints, selects OFFBOARD, flies the whole mission
+and does its end action.  Asserted as on ArduCopter
 (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe, no collision, no setpoint
 beyond the lean limit and the vehicle within it plus 10 %, the loop at the telemetry rate, every
 setpoint within one control period of vehicle time of its sample.
@@ -29,7 +31,6 @@ took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
 
 from __future__ import annotations
 
-import os
 
 import pytest
 
@@ -56,20 +57,16 @@ def mission_file(name: str, backend: str, tmp):
     return source if backend == "pymavlink" else short_mission(tmp, source, end=SHORT_END[name])
 
 
-# The MAVSDK backend's flights of the two obstacle missions, and the pymavlink backend's of
-# paper_experiment (the head-on scene, flown on ArduCopter SITL in every run), run only with
-# FLOWPILOT_SITL_ALL=1, to keep CI within its time.
-_ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
-                               reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
-
-
+# Every run: paper_obstacles with the pymavlink backend (the circle and the obstacles) and
+# paper_circle with the MAVSDK backend.  With FLOWPILOT_SITL_ALL=1 (sitl.ALL_ONLY) the other four:
+# paper_experiment's head-on scene is flown on ArduCopter SITL in every run.
 @pytest.mark.parametrize("name, backend", [
-    ("paper_circle", "pymavlink"),
+    pytest.param("paper_circle", "pymavlink", marks=sitl.ALL_ONLY),
     ("paper_obstacles", "pymavlink"),
-    pytest.param("paper_experiment", "pymavlink", marks=_ALL_ONLY),
+    pytest.param("paper_experiment", "pymavlink", marks=sitl.ALL_ONLY),
     ("paper_circle", "mavsdk"),
-    pytest.param("paper_obstacles", "mavsdk", marks=_ALL_ONLY),
-    pytest.param("paper_experiment", "mavsdk", marks=_ALL_ONLY),
+    pytest.param("paper_obstacles", "mavsdk", marks=sitl.ALL_ONLY),
+    pytest.param("paper_experiment", "mavsdk", marks=sitl.ALL_ONLY),
 ])
 def test_paper_mission_on_px4_sitl(name, backend, tmp_path):
     sitl.require(sitl.PX4_DIR / "bin" / "px4")

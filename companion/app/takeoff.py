@@ -19,6 +19,10 @@ from companion.mavlink.session import Heartbeat
 log = logging.getLogger("companion.fly")
 
 TAKEOFF_TIMEOUT_S = 60.0
+TAKEOFF_STALL_S = 15.0  # PX4: a take-off that has not left the ground by then is flown in OFFBOARD
+TAKEOFF_LEFT_GROUND_M = 1.0
+TAKEOFF_CLIMB_M_S = 1.0
+SETPOINT_PERIOD_S = 0.05
 ARM_RETRY_WINDOW_S = 30.0  # an arming refusal is retried this long (PX4 refuses while its checks settle)
 ARM_RETRY_S = 1.0
 
@@ -93,10 +97,27 @@ class TakeoffMixin:
         # the climb is measured from where the vehicle stood: PX4's local z at rest is not home's
         # (it drifts by a metre or two while the vehicle waits), and the autopilot climbs from there
         ground_up_m = self._state(st.last_sample).pos_enu_m[2] if st.last_sample is not None else 0.0
-        reached = await self._wait_for(
-            lambda: takeoff_failed() is not None or (
-                st.last_sample is not None and self._state(st.last_sample).pos_enu_m[2] - ground_up_m > 0.9 * alt),
-            TAKEOFF_TIMEOUT_S, "taking off")
+
+        def climbed_m() -> float:
+            return self._state(st.last_sample).pos_enu_m[2] - ground_up_m if st.last_sample is not None else 0.0
+
+        def done() -> bool:
+            return takeoff_failed() is not None or climbed_m() > 0.9 * alt
+
+        deadline = time.monotonic() + TAKEOFF_TIMEOUT_S
+        reached = await self._wait_for(done, TAKEOFF_STALL_S if self.pre.firmware == "px4" else TAKEOFF_TIMEOUT_S,
+                                       "taking off")
+        if not reached and self.phase is Phase.TAKEOFF and st.armed and climbed_m() < TAKEOFF_LEFT_GROUND_M:
+            # PX4 1.15 (SIH) now and then accepts NAV_TAKEOFF, enters TAKEOFF and then holds the
+            # vehicle at the height where it armed, motors near idle, for as long as one waits
+            # (NAV_TAKEOFF sent again, or LOITER then NAV_TAKEOFF, does not start it); a climb in
+            # OFFBOARD, velocity setpoints straight up, does
+            log.warning("the vehicle has climbed %.1f m in the %.0f s since PX4 accepted the take-off (mode %s): "
+                        "climbing in OFFBOARD at %.1f m/s instead", climbed_m(), TAKEOFF_STALL_S, st.mode,
+                        TAKEOFF_CLIMB_M_S)
+            reached = await self._climb_in_offboard(done, deadline)
+        elif not reached and self.phase is Phase.TAKEOFF:
+            reached = await self._wait_for(done, max(0.0, deadline - time.monotonic()), "taking off")
         if self.phase is not Phase.TAKEOFF:
             return False
         failure = takeoff_failed()
@@ -109,6 +130,27 @@ class TakeoffMixin:
             self._move(Ev.TAKEOFF_FAILED, f"did not reach {alt:g} m in {TAKEOFF_TIMEOUT_S:g} s")
             return False
         return True
+
+    async def _climb_in_offboard(self, done, deadline: float) -> bool:
+        """Stream velocity setpoints straight up (PX4 takes OFFBOARD only with a stream), select
+        OFFBOARD and keep streaming until ``done()`` or ``deadline``; the climb ends in a zero-velocity
+        setpoint, which the caller's OFFBOARD hand-over goes on streaming."""
+        st = self.backend.status
+        for _ in range(20):
+            self.backend.send_hold(st.last_sample.time_boot_ms, climb_m_s=TAKEOFF_CLIMB_M_S)
+            await asyncio.sleep(SETPOINT_PERIOD_S)
+        if not await self.backend.set_mode("OFFBOARD"):
+            log.error("OFFBOARD refused: the take-off cannot be flown")
+            return False
+        reached = False
+        while self.phase is Phase.TAKEOFF and time.monotonic() < deadline:
+            self.backend.send_hold(st.last_sample.time_boot_ms, climb_m_s=TAKEOFF_CLIMB_M_S)
+            if await self._wait_for(done, SETPOINT_PERIOD_S, "climbing in OFFBOARD"):
+                reached = True
+                break
+        if st.last_sample is not None:
+            self.backend.send_hold(st.last_sample.time_boot_ms)
+        return reached
 
     def _airborne(self) -> bool:
         """Armed and in the air above a third of the mission's altitude (a restart after the

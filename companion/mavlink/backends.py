@@ -21,7 +21,8 @@ The face (what :mod:`companion.app.flight` uses):
                                     (``alt_m`` above home; each backend converts to what the
                                     firmware reads: PX4's NAV_TAKEOFF altitude is above sea level)
 ``send_attitude(time_boot_ms, quat_ned_frd, rate_frd_rad_s, thrust)``  one setpoint, now
-``send_hold(time_boot_ms)``         one zero-velocity setpoint (the stream PX4 needs before OFFBOARD)
+``send_hold(time_boot_ms, climb_m_s=0)`` one velocity setpoint, straight up at climb_m_s (zero: the
+                                     stream PX4 needs before OFFBOARD; a climb: a take-off in OFFBOARD)
 ``await stop_setpoints()``          make sure nothing keeps sending setpoints on our behalf
 ``heartbeat()``                     the companion's own heartbeat
 ``status``                          a VehicleStatus the *app* updates as it consumes events (so
@@ -353,8 +354,8 @@ class PymavlinkBackend:
     def send_statustext(self, severity: int, text: str) -> None:
         self._send(self.session.encode_statustext(severity, text))
 
-    def send_hold(self, time_boot_ms: int) -> None:
-        self._send(self.session.encode_position_hold_velocity(time_boot_ms))
+    def send_hold(self, time_boot_ms: int, climb_m_s: float = 0.0) -> None:
+        self._send(self.session.encode_position_hold_velocity(time_boot_ms, climb_m_s))
 
     async def stop_setpoints(self) -> None:
         """Nothing to stop: this backend sends a setpoint only when the app asks for one."""

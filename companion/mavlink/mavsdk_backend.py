@@ -750,12 +750,12 @@ class MavsdkBackend:
         attitude = Attitude(math.degrees(roll), math.degrees(pitch), math.degrees(yaw), thrust_value)
         self._set(admit, lambda o: o.set_attitude(attitude))
 
-    def send_hold(self, time_boot_ms: int) -> None:
-        """A zero-velocity setpoint at the current heading."""
+    def send_hold(self, time_boot_ms: int, climb_m_s: float = 0.0) -> None:
+        """A velocity setpoint straight up at ``climb_m_s`` (zero: hold) at the current heading."""
         yaw_deg = math.degrees(self._yaw_rad)
         admit = _Admit("SET_POSITION_TARGET_LOCAL_NED", time.perf_counter(),
                        yaw_rad=math.radians(float(np.float32(yaw_deg))))
-        self._set(admit, lambda o: o.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, yaw_deg)))
+        self._set(admit, lambda o: o.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -float(climb_m_s), yaw_deg)))
 
     def _stop_offboard(self) -> None:
         with self._admit_lock:

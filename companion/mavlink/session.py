@@ -845,8 +845,9 @@ class MavlinkSession:
             self._mav.set_attitude_target_encode(int(time_boot_ms) & 0xFFFFFFFF, *self._target, mask, q, *r, float(thrust))
         )
 
-    def encode_position_hold_velocity(self, time_boot_ms: int) -> bytes:
-        """SET_POSITION_TARGET_LOCAL_NED with zero velocity: brake (used on PX4 before OFFBOARD)."""
+    def encode_position_hold_velocity(self, time_boot_ms: int, climb_m_s: float = 0.0) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED with a velocity of ``climb_m_s`` straight up (zero: brake;
+        used on PX4 before OFFBOARD, and for a take-off flown in OFFBOARD)."""
         ignore = (
             mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
             | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
@@ -856,7 +857,7 @@ class MavlinkSession:
         return self._pack(
             self._mav.set_position_target_local_ned_encode(
                 int(time_boot_ms) & 0xFFFFFFFF, *self._target, mavlink.MAV_FRAME_LOCAL_NED, ignore,
-                0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                0, 0, 0, 0, 0, -float(climb_m_s), 0, 0, 0, 0, 0,
             )
         )
 
