@@ -97,3 +97,17 @@ def short_mission(tmp: Path, source: Path, **replace: str) -> Path:
     out = tmp / source.name
     out.write_text("\n".join(lines) + "\n")
     return out
+
+
+def session_with_autopilot(custom_mode: int = 4):
+    """A companion MavlinkSession that has heard an ArduCopter's heartbeat (system 1, component
+    1, ``custom_mode``), and that autopilot's encoder, for tests that feed the session messages."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from companion.mavlink.session import MavlinkSession
+
+    session = MavlinkSession()
+    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    session.receive(ap.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0,
+                                        custom_mode, 4).pack(ap))
+    return session, ap

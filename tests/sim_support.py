@@ -15,6 +15,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim.mavlink import MavlinkVehicle
+from tests.harness import free_port  # noqa: F401  (the simulator tests import it from here)
 
 M = mavlink2
 REPO = Path(__file__).resolve().parents[1]
@@ -71,14 +72,6 @@ def run_frames(sim: MavlinkVehicle, seconds: float, *clients: MemClient) -> None
         sim.step_frame()
         for c in clients:
             c.collect()
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 class SimProcess:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import os
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -13,10 +14,9 @@ from companion.app import live
 from companion.app.orbit import INT32_MAX, orbit_mission
 from companion.core.field import CirclePath, Obstacle
 from companion.core.frames import GeodeticPoint, geodetic_from_ned, ned_from_enu
-from companion.mavlink.session import GcsCommand, MavlinkSession
+from companion.mavlink.session import GcsCommand
 from companion.mission import load_mission
-
-import numpy as np
+from tests.harness import session_with_autopilot
 
 NAN = float("nan")
 HOME = GeodeticPoint(19.5105, -99.1290, 2240.0)
@@ -46,15 +46,8 @@ def mission(tmp_path):
 # --- the session --------------------------------------------------------------------------------------
 
 
-def _session_with_autopilot() -> tuple[MavlinkSession, mavlink.MAVLink]:
-    s = MavlinkSession()
-    ap = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    s.receive(ap.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4).pack(ap))
-    return s, ap
-
-
 def test_a_command_for_the_companion_from_a_ground_station_is_an_event_and_others_are_ignored():
-    s, _ = _session_with_autopilot()
+    s, _ = session_with_autopilot()
     gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     long_ = gcs.command_long_encode(1, 191, mavlink.MAV_CMD_DO_ORBIT, 0, -8, 2, 0, 0, NAN, NAN, NAN).pack(gcs)
     (ev,) = s.receive(long_)

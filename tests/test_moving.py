@@ -19,9 +19,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.core import frames
 from companion.core.field import MOVING_SHARE, CirclePath, FieldOptions, Follow, LinePath, Obstacle, VelocityField
-from companion.mavlink.session import MavlinkSession, Traffic
+from companion.mavlink.session import Traffic
 from companion.mission import MissionError, load_mission
 from tests.numerics import fd_weights
+from tests.harness import session_with_autopilot
 
 ROOT = Path(__file__).resolve().parents[1]
 KV = 2.0
@@ -268,15 +269,8 @@ def test_an_icao_follow_loads_and_the_start_check_stays_for_a_moving_obstacle(tm
 # --- the reports on the wire ------------------------------------------------------------------------
 
 
-def autopilot_session() -> tuple[MavlinkSession, mavlink2.MAVLink]:
-    session = MavlinkSession()
-    ap = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    session.receive(ap.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(ap))
-    return session, ap
-
-
 def test_the_session_reads_adsb_vehicle_and_another_systems_global_position_int():
-    session, ap = autopilot_session()
+    session, ap = session_with_autopilot(custom_mode=0)
     flags = mavlink2.ADSB_FLAGS_VALID_COORDS | mavlink2.ADSB_FLAGS_VALID_HEADING | mavlink2.ADSB_FLAGS_VALID_VELOCITY
     adsb = ap.adsb_vehicle_encode(0xC0FFEE, 195105000, -991290000, 1, 2245000, 9000, 80, 0, b"X", 14, 0, flags, 0)
     (event,) = session.receive(adsb.pack(ap))

@@ -40,7 +40,6 @@ from companion.mission.placement import (
     _obstacle_list,
     _plan_at,
     _position,
-    _position_at,
 )
 from companion.mission.qgc_plan import PlanFence
 from companion.mission.simulation import _read_simulation
@@ -122,8 +121,7 @@ def _read_path(top: _Map, frame: _Frame, read: _Read, turn_radius_m: float | Non
         read.circle = c = p.mapping("circle", _CIRCLE, required="")
         if c is None:
             return None
-        centre_pos = _position_at(c, "centre", "the circle's centre, a position")
-        centre = frame.enu(centre_pos) if centre_pos is not None else None
+        centre = frame.enu_at(c, "centre", "the circle's centre, a position")
         radius = c.value("radius_m")
         direction = c.value("direction")
         if centre is None or radius is None or direction is None:
@@ -135,8 +133,7 @@ def _read_path(top: _Map, frame: _Frame, read: _Read, turn_radius_m: float | Non
         read.ellipse = e = p.mapping("ellipse", _ELLIPSE, required="")
         if e is None:
             return None
-        centre_pos = _position_at(e, "centre", "the ellipse's centre, a position")
-        centre = frame.enu(centre_pos) if centre_pos is not None else None
+        centre = frame.enu_at(e, "centre", "the ellipse's centre, a position")
         major, minor, heading, direction = (e.value(k) for k in ("semi_major_m", "semi_minor_m", "heading_deg", "direction"))
         if None not in (major, minor) and minor > major:
             top.file.report(e.key_line("semi_minor_m"), "path.ellipse.semi_minor_m",
@@ -150,8 +147,7 @@ def _read_path(top: _Map, frame: _Frame, read: _Read, turn_radius_m: float | Non
     read.line = ln = p.mapping("line", _LINE, required="")
     if ln is None:
         return None
-    point_pos = _position_at(ln, "point", "a point of the line, a position")
-    point = frame.enu(point_pos) if point_pos is not None else None
+    point = frame.enu_at(ln, "point", "a point of the line, a position")
     heading = ln.value("heading_deg")
     if point is None or heading is None:
         return None
@@ -311,10 +307,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     if top.has("home") and home is None:
         return None  # every position depends on it; its own problems are reported
     frame = _Frame(home, home, "add home: {lat_deg, lon_deg, alt_m} to the mission")
-    start_pos = _position_at(
-        top, "start", "where the vehicle starts following, {east_m, north_m} or {lat_deg, lon_deg}"
-    )
-    start = frame.enu(start_pos) if start_pos is not None else None
+    start = frame.enu_at(top, "start", "where the vehicle starts following, {east_m, north_m} or {lat_deg, lon_deg}")
     altitude = top.value("altitude_m")
     yaw = top.value("yaw_deg")
     fm = read.field_map = top.section("field", _FIELD)

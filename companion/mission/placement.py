@@ -102,6 +102,12 @@ class _Frame:
         self.local_home = local_home
         self.hint = hint
 
+    def enu_at(self, m: _Map, key: str, what: str) -> tuple[float, float] | None:
+        """The position written at ``m[key]`` (``what`` it is, for a missing-key message) in ENU
+        metres, or None when it is missing or wrong (reported)."""
+        p = _position_at(m, key, what)
+        return self.enu(p) if p is not None else None
+
     def enu(self, p: _Position) -> tuple[float, float] | None:
         if p.geodetic:
             home = self.target if self.target is not None else self.local_home
