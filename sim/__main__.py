@@ -1,6 +1,6 @@
 """``flowpilot-sim`` / ``python -m sim``: the simulated quadrotor behind real MAVLink links.
 
-    flowpilot-sim [--listen URL ...] [--speed N | --lockstep] [--home LAT,LON,ALT]
+    flowpilot-sim [--listen URL ...] [--speed N] [--lockstep] [--home LAT,LON,ALT]
                   [--wind N,E,D[,GUST_STD]] [--seed N] [--params FILE] [--param NAME=VALUE ...]
                   [--autopilot ardupilot|px4] [--fault [LINK:][in:|out:]SPEC ...] [--signing-key FILE]
                   [--traffic KEY=VALUE,... ...]
@@ -28,8 +28,8 @@ Time:
   real time; with ``--lockstep-link`` simulated time stays at 0 until that link's first message
   (heartbeats still go out every second).  If the peer sends nothing for the grace time
   (``--lockstep-grace``, default 0.5 s of wall time), the simulator stops waiting and runs in
-  real time until the peer sends again, so arming and take-off driven from a ground station
-  never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
+  real time (``--speed N`` with ``--lockstep``: N times real time) until the peer sends again, so
+  arming and take-off driven by commands never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
   run is deterministic: same seed, same messages from the peer, same flight.
 
 Link faults (``--fault``, repeatable; :mod:`sim.mavlink.faults`): packet loss, latency and jitter,
@@ -68,7 +68,7 @@ LOCKSTEP_HELP = (
     "advance simulated time one frame (20 ms, or 10 ms when a link wants > 50 Hz telemetry) at a time: "
     "after each frame's telemetry wait until the lockstep peer (--lockstep-link, else the first link "
     "sending SET_ATTITUDE_TARGET/SET_POSITION_TARGET_* or an onboard-controller HEARTBEAT) has sent a "
-    "message; after --lockstep-grace s of silence run in real time until it sends again"
+    "message; after --lockstep-grace s of silence run in real time (at --speed N if given) until it sends again"
 )
 
 
@@ -131,10 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--listen", action="append", metavar="URL",
                    help="link URL: udpout:HOST:PORT, udpin:HOST:PORT, tcpin:HOST:PORT, tcp:HOST:PORT or pty "
                         "(repeatable; default tcpin:0.0.0.0:5760 and udpout:127.0.0.1:14550)")
-    pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=_speed, default=1.0, metavar="N",
-                      help="N times real time, or 'max' (default 1)")
-    pace.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
+    p.add_argument("--speed", type=_speed, default=1.0, metavar="N",
+                   help="N times real time, or 'max' (default 1); with --lockstep, the pace while no peer "
+                        "answers (connecting, a take-off driven by commands)")
+    p.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
     p.add_argument("--lockstep-link", type=int, metavar="N", help="index (from 0, in --listen order) of the lockstep peer")
     p.add_argument("--lockstep-grace", type=float, default=0.5, metavar="S",
                    help="wall seconds to wait for the lockstep peer before running in real time (default 0.5)")
@@ -242,7 +242,8 @@ def main(argv: list[str] | None = None) -> int:
                     "a minute or two)...", log)
 
     def announce(described: list[str]) -> None:
-        mode = "lockstep" if args.lockstep else ("max speed" if math.isinf(args.speed) else f"speed x{args.speed:g}")
+        speed = "max speed" if math.isinf(args.speed) else f"speed x{args.speed:g}"
+        mode = (f"lockstep ({speed} without a peer)" if args.speed != 1.0 else "lockstep") if args.lockstep else speed
         print(f"flowpilot-sim: {args.autopilot}, home {args.home.lat_deg:.6f},{args.home.lon_deg:.6f},"
               f"{args.home.alt_m:.1f}, {mode}", flush=True)
         for i, d in enumerate(described):

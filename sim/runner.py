@@ -10,9 +10,9 @@ faster than 50 Hz), sends what the frame produced on every link, and then paces:
 * **lockstep** (``lockstep=True``): after sending a frame's telemetry, wait until the lockstep
   peer (:attr:`sim.mavlink.MavlinkVehicle.lockstep_peer`) has sent at least one message received
   after that frame's telemetry went out, then advance the next frame.  If the peer sends nothing
-  for ``grace_s`` of wall time, stop waiting and run in real time until it sends a setpoint again
-  (so connecting, arming and take-off, driven by commands rather than by answers to frames, run
-  in real time, and a paused client never deadlocks).  A frame whose telemetry did not reach the
+  for ``grace_s`` of wall time, stop waiting and run in real time (``speed`` times it) until it
+  sends a setpoint again (so connecting, arming and take-off, driven by commands rather than by
+  answers to frames, run at that pace, and a paused client never deadlocks).  A frame whose telemetry did not reach the
   peer whole (the link's faults lost, damaged or held back some of it) may leave it nothing to
   answer and is not waited for: it lasts its own duration of wall time, so an outage lasts as
   long for the peer's clocks (its failsafe timers) as for the vehicle.  Before any
@@ -59,7 +59,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Pacing:
     """speed: simulated seconds per wall second (math.inf: as fast as possible); lockstep: pace
-    by the lockstep peer instead (speed ignored); grace_s: wall seconds to wait for the peer."""
+    by the lockstep peer instead (speed then paces only the frames without a peer: before one is
+    known, or while it is silent); grace_s: wall seconds to wait for the peer."""
 
     speed: float = 1.0
     lockstep: bool = False
@@ -325,8 +326,8 @@ class SimRunner:
             if lock is Lock.FREE and sim.links[sim.lockstep_peer].setpoints_received != self._free_mark:
                 self._lock_event(LockEvent.PEER_MESSAGE)
                 continue
-            self._frame()  # no peer yet, or a silent one: real time
-            await self._pace_real_time(1.0)
+            self._frame()  # no peer yet, or a silent one: real time, or Pacing.speed times it
+            await self._pace_real_time(self.pacing.speed)
 
     def _lockstep_frame(self) -> None:
         """Advance one frame, send it, and wait (without blocking) for the peer's answer.  A frame

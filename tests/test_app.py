@@ -709,7 +709,7 @@ class StalledTakeoffPx4(ScriptedBackend):
 
 
 def test_a_px4_takeoff_that_does_not_leave_the_ground_is_flown_in_offboard(tmp_path, caplog, monkeypatch):
-    """PX4 1.15 SIH held a vehicle in TAKEOFF at its arming height in about one flight in five
+    """PX4 1.15 SIH held a vehicle in TAKEOFF at its arming height in about one flight in four
     (tests/test_sitl_px4.py, 60 s then aborted): after TAKEOFF_STALL_S with less than a metre
     climbed the companion streams upward velocity setpoints, selects OFFBOARD and climbs."""
     monkeypatch.setattr(takeoff_module, "TAKEOFF_STALL_S", 0.4)

@@ -137,7 +137,8 @@ def test_flight_round_the_fences_zone_with_a_change_applied_and_a_bad_one_refuse
     out = tmp_path / "companion.out"
     report = tmp_path / "r.json"
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--lockstep", "--lockstep-link", "0", "--param", "GUID_OPTIONS=8", log_path=tmp_path / "sim.out"):
+                   "--lockstep", "--lockstep-link", "0", "--speed", "3", "--param", "GUID_OPTIONS=8",
+                   log_path=tmp_path / "sim.out"):  # --speed: the take-off (no lockstep peer yet) at 3x
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{p_gcs}", source_system=255, source_component=190)
         conn.wait_heartbeat(timeout=20)
         assert gcs_upload_fence(conn, [(5003, 150, 0, 0), (5004, 2.5, 40, 20)]) == M.MAV_MISSION_ACCEPTED

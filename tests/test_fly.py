@@ -102,6 +102,12 @@ def following(tmp: Path, mission: Path, speed: str = "3", *sim_args: str):
             stop(proc)
 
 
+# the lockstep flights' frames without a lockstep peer (connecting, a take-off driven by commands)
+# at 3 times real time (flowpilot-sim --lockstep --speed 3), to keep CI within its time; the
+# flights with link faults keep real time there, so that an outage lasts as long for both sides
+FREE_SPEED = "3"
+
+
 def heartbeat_in(ground, custom_mode: int, timeout_s: float):
     """The first HEARTBEAT showing `custom_mode` within the time, or None."""
     return wait_for(lambda: (lambda m: m if m is not None and m.custom_mode == custom_mode else None)(
@@ -125,8 +131,8 @@ def test_paper_missions_over_udp_agree_with_offline_autopilot_fidelity(tmp_path,
     """Flown in lockstep (the simulator waits for each setpoint before its next frame), so the
     figures compared with the offline flight do not depend on how busy the machine is."""
     port = free_port()
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--param", "GUID_OPTIONS=8",
-                   log_path=tmp_path / "sim.out"):
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--speed", FREE_SPEED, "--param",
+                   "GUID_OPTIONS=8", log_path=tmp_path / "sim.out"):
         rc, report, out = fly(MISSIONS / f"{name}.yaml", f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
     assert report.get("status") == "completed", out[-3000:]
     assert rc == 0
@@ -382,7 +388,7 @@ def test_px4_paper_missions_with_arm_and_takeoff(tmp_path, name):
     port = free_port()
     # lockstep: the simulated PX4's offboard-loss timer (COM_OF_LOSS_T) runs in simulated time, so
     # at N times speed a busy machine would read as a lost companion
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--autopilot", "px4",
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--speed", FREE_SPEED, "--autopilot", "px4",
                    log_path=tmp_path / "sim.out"):
         rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff",
                               "--handback-timeout", "0")
@@ -436,7 +442,8 @@ def test_paper_missions_after_a_pilot_takes_off_by_hand(tmp_path, name, autopilo
     out = tmp_path / "companion.out"
     extra = ("--param", "GUID_OPTIONS=8") if autopilot == "ardupilot" else ()
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--lockstep", "--lockstep-link", "0", "--autopilot", autopilot, *extra, log_path=tmp_path / "sim.out"):
+                   "--lockstep", "--lockstep-link", "0", "--speed", FREE_SPEED, "--autopilot", autopilot, *extra,
+                   log_path=tmp_path / "sim.out"):
         proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--log-dir",
                          str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", "--handback-timeout", "0",
                          log_path=out)

@@ -30,10 +30,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.core.frames import quat_from_euler
 from companion.mavlink.session import Sample
-from companion.mavlink.mavsdk_backend import ADMIT_MAX_AGE_S, MavsdkBackend, _Reencoder, mavsdk_url
+from companion.mavlink.mavsdk_backend import ADMIT_MAX_AGE_S, MavsdkBackend, _Admit, _Reencoder, mavsdk_url
 from tests.harness import ROOT, companion, free_port, short_mission, simulator, stop, wait_for
 
-SPEED = 5.0
+SPEED = 3.0  # (at 5 a loaded two-core machine starved the MAVSDK backend once: 3,632 samples skipped)
 PERIOD_WALL_S = 0.02 / SPEED  # one control period (50 Hz) of simulated time, in wall seconds
 SETPOINTS = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT")
 GUIDED, LOITER = 4, 5  # ArduCopter custom modes
@@ -440,3 +440,16 @@ def test_takeover_hand_back_and_ctrl_c_leave_no_setpoint_being_resent(tmp_path):
     assert tap.setpoints_between(t_ctrl_c) == [], "setpoints reached the vehicle after Ctrl-C"
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["status"] == "interrupted"
+
+
+def test_the_outgoing_filter_lets_a_climb_through_only_as_the_climb_asked_for():
+    """send_hold's setpoint leaves MAVSDK only with the velocity the call asked for: a hold (zero)
+    or a take-off's climb straight up (vz = -climb in NED); the other is MAVSDK's resend of an
+    earlier call, dropped."""
+    hold = _Admit("SET_POSITION_TARGET_LOCAL_NED", 0.0, yaw_rad=0.5)
+    climb = _Admit("SET_POSITION_TARGET_LOCAL_NED", 0.0, yaw_rad=0.5, down_m_s=float(np.float32(-1.0)))
+    at_rest = {"vx": 0.0, "vy": 0.0, "vz": -0.0, "yaw": 0.5}
+    rising = dict(at_rest, vz=-1.0)
+    assert hold.matches("SET_POSITION_TARGET_LOCAL_NED", at_rest) and not hold.matches("SET_POSITION_TARGET_LOCAL_NED", rising)
+    assert climb.matches("SET_POSITION_TARGET_LOCAL_NED", rising) and not climb.matches("SET_POSITION_TARGET_LOCAL_NED", at_rest)
+    assert not climb.matches("SET_ATTITUDE_TARGET", rising)

@@ -57,7 +57,8 @@ def flying(tmp: Path, *extra: str, links: tuple[str, ...] = (), started=lambda: 
     out = tmp / "companion.out"
     more = [a for url in links for a in ("--listen", url)]
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}", *more,
-                   "--lockstep", "--param", "GUID_OPTIONS=8", log_path=tmp / "sim.out"):
+                   "--lockstep", "--speed", "3", "--param", "GUID_OPTIONS=8",
+                   log_path=tmp / "sim.out"):  # --speed: the take-off (no lockstep peer yet) at 3x
         proc = companion("fly", str(tmp / "live.yaml"), "--connect", f"udpin:127.0.0.1:{p_companion}", "--arm",
                          "--takeoff", "--log-dir", str(tmp / "logs"), "--report", str(tmp / "r.json"), "-q", *extra,
                          log_path=out)

@@ -409,9 +409,12 @@ def test_pty_link_serves_a_serial_client_with_parameters_from_a_file(tmp_path):
         conn.close()
 
 
-def test_speed_n_runs_n_times_faster_and_the_status_line_says_so():
+@pytest.mark.parametrize("pacing", [(), ("--lockstep",)], ids=["speed", "lockstep-without-a-peer"])
+def test_speed_n_runs_n_times_faster_and_the_status_line_says_so(pacing):
+    """--speed 4: four times real time; with --lockstep, the frames without a lockstep peer (a
+    ground station is none) go at that pace too."""
     port = free_port()
-    with SimProcess("--listen", f"udpout:127.0.0.1:{port}", "--speed", "4", "--status-interval", "0.5") as sim:
+    with SimProcess("--listen", f"udpout:127.0.0.1:{port}", "--speed", "4", *pacing, "--status-interval", "0.5") as sim:
         conn = mavlink_to(f"udpin:127.0.0.1:{port}")
         conn.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SYSTEM_TIME, 100000, 0, 0, 0, 0, 0)
         first, t0 = latest(conn, "SYSTEM_TIME"), time.monotonic()
@@ -420,6 +423,8 @@ def test_speed_n_runs_n_times_faster_and_the_status_line_says_so():
         factor = (last.time_boot_ms - first.time_boot_ms) / 1000.0 / (t1 - t0)
         rc, err = sim.stop()
     assert factor == pytest.approx(4.0, rel=0.1)
+    if pacing:
+        return
     status = [l for l in err.splitlines() if "STABILIZE" in l and " alt " in l]
     assert status and "rx " in status[-1] and "bad " in status[-1] and "x  4.0" in status[-1]
 

@@ -6,7 +6,7 @@ Each test boots PX4 (airframe 10040, SIH's 1 kg quadrotor X) and starts ``compan
 the companion waits for the estimator (ATTITUDE_QUATERNION only after about 34 s of vehicle time,
 while it aligns) and for PX4 to accept arming (its pre-arm checks pass a few seconds later), arms,
 takes off (NAV_TAKEOFF; in OFFBOARD when PX4 holds the vehicle on the ground in TAKEOFF, which SIH
-does about one flight in four or five), streams setpoints, selects OFFBOARD, flies the whole mission
+does about one flight in four), streams setpoints, selects OFFBOARD, flies the whole mission
 and does its end action.  Asserted as on ArduCopter
 (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe, no collision, no setpoint
 beyond the lean limit and the vehicle within it plus 10 %, the loop at the telemetry rate, every

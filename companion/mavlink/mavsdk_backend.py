@@ -194,7 +194,8 @@ class _Admit:
     at_s: float  # time.perf_counter() of the call
     quat: tuple = ()  # SET_ATTITUDE_TARGET: (w, x, y, z) as MAVSDK computes it
     thrust: float = 0.0
-    yaw_rad: float = 0.0  # SET_POSITION_TARGET_LOCAL_NED (the zero-velocity hold)
+    yaw_rad: float = 0.0  # SET_POSITION_TARGET_LOCAL_NED (the hold, or a climb straight up)
+    down_m_s: float = 0.0  # its vz (float32, as MAVSDK sends it)
 
     def matches(self, name: str, fields: dict) -> bool:
         if name != self.name:
@@ -207,7 +208,7 @@ class _Admit:
                         and abs(float(fields["thrust"]) - self.thrust) < _Q_MATCH)
             velocity = [float(fields[k]) for k in ("vx", "vy", "vz")]
             dyaw = math.remainder(float(fields["yaw"]) - self.yaw_rad, 2 * math.pi)
-            return velocity == [0.0, 0.0, 0.0] and abs(dyaw) < _Q_MATCH
+            return velocity == [0.0, 0.0, self.down_m_s] and abs(dyaw) < _Q_MATCH
         except (KeyError, TypeError, ValueError):
             return False
 
@@ -754,7 +755,7 @@ class MavsdkBackend:
         """A velocity setpoint straight up at ``climb_m_s`` (zero: hold) at the current heading."""
         yaw_deg = math.degrees(self._yaw_rad)
         admit = _Admit("SET_POSITION_TARGET_LOCAL_NED", time.perf_counter(),
-                       yaw_rad=math.radians(float(np.float32(yaw_deg))))
+                       yaw_rad=math.radians(float(np.float32(yaw_deg))), down_m_s=float(np.float32(-float(climb_m_s))))
         self._set(admit, lambda o: o.set_velocity_ned(VelocityNedYaw(0.0, 0.0, -float(climb_m_s), yaw_deg)))
 
     def _stop_offboard(self) -> None:
