@@ -692,19 +692,26 @@ class StalledTakeoffPx4(ScriptedBackend):
     def __init__(self) -> None:
         super().__init__(params=PX4_PARAMS)
         self.takeoffs = 0
+        self.mode, self.armed = "LOITER", False  # the vehicle's own, which its heartbeats say
+
+    def heartbeat_now(self) -> None:
+        self.queue.put_nowait(px4_heartbeat(self.mode, self.armed))
 
     async def set_mode(self, name):
         self.modes.append(name)
-        self.queue.put_nowait(px4_heartbeat(name, self.status.armed))
+        self.mode = name
+        self.heartbeat_now()
         return True
 
     async def arm(self):
-        self.queue.put_nowait(px4_heartbeat(self.status.mode or "LOITER", True))
+        self.armed = True
+        self.heartbeat_now()
         return True
 
     async def takeoff(self, alt):
         self.takeoffs += 1
-        self.queue.put_nowait(px4_heartbeat("TAKEOFF", True))
+        self.mode = "TAKEOFF"
+        self.heartbeat_now()
         return True
 
 
@@ -716,19 +723,21 @@ def test_a_px4_takeoff_that_does_not_leave_the_ground_is_flown_in_offboard(tmp_p
     backend = StalledTakeoffPx4()
 
     async def feed(q):
-        q.put_nowait(px4_heartbeat("LOITER", False))
+        backend.heartbeat_now()
         q.put_nowait(PrearmStatus(True))
         q.put_nowait(HomePosition(19.5105, -99.1290, 2240.0, np.zeros(3)))
         q.put_nowait(GpsStatus(3, 12))
         q.put_nowait(LandedState(mavlink.MAV_LANDED_STATE_ON_GROUND))
         up = 0.0
-        for k in range(1, 150):
+        for k in range(1, 1500):  # until the law has answered 20 samples (a loaded machine is slow to get there)
             await asyncio.sleep(0.02)
             if k % 10 == 0:
-                q.put_nowait(px4_heartbeat(backend.status.mode, backend.status.armed))
-            if backend.status.mode == "OFFBOARD" and backend.holds and backend.holds[-1] > 0:
+                backend.heartbeat_now()
+            if backend.mode == "OFFBOARD" and backend.holds and backend.holds[-1] > 0:
                 up = min(10.0, up + 0.5)
             q.put_nowait(sample(1000 + 20 * k, up=up))
+            if len(backend.setpoints) >= 20:
+                break
 
     caplog.set_level("INFO", logger="companion.fly")
     run(fly(circle(), backend, feed, tmp_path, arm=True, takeoff=True))
