@@ -15,8 +15,8 @@ setpoint within one control period of vehicle time of its sample.
 ``paper_experiment`` has a home (Mexico City, 2240 m): SIH starts there (SIH_LOC_LAT0, _LON0,
 _H0); the other two fly from SIH's default site (45.467 N, 73.758 W).
 
-The pymavlink backend flies the missions whole, as on ArduCopter.  The MAVSDK backend flies them
-shortened, to keep CI within its time: 20 s of following instead of 60 (``paper_circle``,
+Both backends fly the missions shortened, to keep CI within its time (the pymavlink backend flies
+them whole with FLOWPILOT_SITL_ALL=1, as on ArduCopter): 20 s of following instead of 60 (``paper_circle``,
 ``paper_obstacles``: the take-off, OFFBOARD and the approach past the three obstacles, which ends
 after about 18 s, are all in it), 15 s instead of two laps (``paper_experiment``: the head-on
 dodge, which is over after about 8 s, and the landing).
@@ -31,6 +31,7 @@ took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
 
 from __future__ import annotations
 
+import os
 
 import pytest
 
@@ -53,8 +54,11 @@ SHORT_END = {
 
 
 def mission_file(name: str, backend: str, tmp):
+    """The mission shortened (SHORT_END) for the MAVSDK backend, and for the pymavlink backend's
+    flights of CI (flown whole with FLOWPILOT_SITL_ALL=1)."""
     source = MISSIONS / f"{name}.yaml"
-    return source if backend == "pymavlink" else short_mission(tmp, source, end=SHORT_END[name])
+    whole = backend == "pymavlink" and os.environ.get("FLOWPILOT_SITL_ALL")
+    return source if whole else short_mission(tmp, source, end=SHORT_END[name])
 
 
 # Every run: paper_obstacles with the pymavlink backend (the circle and the obstacles) and
