@@ -104,7 +104,9 @@ def following(tmp: Path, mission: Path, speed: str = "3", *sim_args: str):
 
 # the lockstep flights' frames without a lockstep peer (connecting, a take-off driven by commands)
 # at 3 times real time (flowpilot-sim --lockstep --speed 3), to keep CI within its time; the
-# flights with link faults keep real time there, so that an outage lasts as long for both sides
+# flights with link faults keep real time there, so that an outage lasts as long for both sides,
+# and so do the PX4 ones: PX4's offboard-loss timer runs in simulated time, and on a loaded
+# machine a companion late by a grace period at 3x read as lost (telemetry failsafe, one run)
 FREE_SPEED = "3"
 
 
@@ -388,7 +390,7 @@ def test_px4_paper_missions_with_arm_and_takeoff(tmp_path, name):
     port = free_port()
     # lockstep: the simulated PX4's offboard-loss timer (COM_OF_LOSS_T) runs in simulated time, so
     # at N times speed a busy machine would read as a lost companion
-    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--speed", FREE_SPEED, "--autopilot", "px4",
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--lockstep", "--autopilot", "px4",
                    log_path=tmp_path / "sim.out"):
         rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff",
                               "--handback-timeout", "0")
@@ -442,8 +444,8 @@ def test_paper_missions_after_a_pilot_takes_off_by_hand(tmp_path, name, autopilo
     out = tmp_path / "companion.out"
     extra = ("--param", "GUID_OPTIONS=8") if autopilot == "ardupilot" else ()
     with simulator("--listen", f"udpout:127.0.0.1:{p_companion}", "--listen", f"udpout:127.0.0.1:{p_gcs}",
-                   "--lockstep", "--lockstep-link", "0", "--speed", FREE_SPEED, "--autopilot", autopilot, *extra,
-                   log_path=tmp_path / "sim.out"):
+                   "--lockstep", "--lockstep-link", "0", "--speed", FREE_SPEED if autopilot == "ardupilot" else "1",
+                   "--autopilot", autopilot, *extra, log_path=tmp_path / "sim.out"):
         proc = companion("fly", str(mission), "--connect", f"udpin:127.0.0.1:{p_companion}", "--log-dir",
                          str(tmp_path / "logs"), "--report", str(tmp_path / "r.json"), "-q", "--handback-timeout", "0",
                          log_path=out)
