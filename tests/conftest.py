@@ -63,34 +63,22 @@ _ON_THE_WIRE = {"test_fence_endtoend.py", "test_fly.py", "test_fly_mavsdk.py", "
                 "test_sitl_px4.py"}
 
 
-_WARM_UP_SIMULATOR = """
-from sim.autopilot.personality import PERSONALITIES
-from sim.mavlink import SimConfig
-from sim.runner import warm_up
-for autopilot in ("ardupilot", "px4"):
-    warm_up(SimConfig(personality=PERSONALITIES[autopilot]))
-"""
-
-
 def pytest_configure(config):
     """Before xdist starts its workers (in the controlling process only): compile every kernel
     the tests' flights call, once, into the on-disk cache, so that the workers and the processes
     they start load them instead of compiling the same kernels side by side (on a cold cache,
-    two compiles at once on two cores ran past the tests' time limits).  The simulator's kernels
-    (about 30 s of compiling) share none with the companion's (about 140 s): a second process
-    compiles them meanwhile."""
+    two compiles at once on two cores ran past the tests' time limits)."""
     if hasattr(config, "workerinput") or config.getoption("numprocesses", None) in (None, 0):
         return
-    import subprocess
-    import sys
-
     from companion.app import warmup
+    from sim.autopilot.personality import PERSONALITIES
+    from sim.mavlink import SimConfig
+    from sim.runner import warm_up
 
-    simulator = subprocess.Popen([sys.executable, "-c", _WARM_UP_SIMULATOR], cwd=Path(__file__).resolve().parent.parent)
+    for autopilot in ("ardupilot", "px4"):
+        warm_up(SimConfig(personality=PERSONALITIES[autopilot]))
     for name in ("paper_circle", "paper_obstacles", "paper_experiment"):
         warmup.flight_path(shipped_mission(name))
-    if simulator.wait() != 0:
-        raise pytest.UsageError(f"compiling the simulator's kernels failed (exit status {simulator.returncode})")
     simulate(shipped_mission("paper_obstacles"), SimulationSetup(fidelity="autopilot", duration_s=1.0, record_rows=False))
     simulate(shipped_mission("paper_obstacles"), SimulationSetup(fidelity="paper", duration_s=1.0, record_rows=False))
 
