@@ -136,10 +136,7 @@ class TakeoffMixin:
         OFFBOARD and keep streaming until ``done()`` or ``deadline``; the climb ends in a zero-velocity
         setpoint, which the caller's OFFBOARD hand-over goes on streaming."""
         st = self.backend.status
-        for _ in range(20):
-            self.backend.send_hold(st.last_sample.time_boot_ms, climb_m_s=TAKEOFF_CLIMB_M_S)
-            await asyncio.sleep(SETPOINT_PERIOD_S)
-        if not await self.backend.set_mode("OFFBOARD"):
+        if not await self._stream_then_offboard(TAKEOFF_CLIMB_M_S):
             log.error("OFFBOARD refused: the take-off cannot be flown")
             return False
         reached = False
@@ -148,9 +145,16 @@ class TakeoffMixin:
             if await self._wait_for(done, SETPOINT_PERIOD_S, "climbing in OFFBOARD"):
                 reached = True
                 break
-        if st.last_sample is not None:
-            self.backend.send_hold(st.last_sample.time_boot_ms)
+        self.backend.send_hold(st.last_sample.time_boot_ms)
         return reached
+
+    async def _stream_then_offboard(self, climb_m_s: float) -> bool:
+        """PX4 takes OFFBOARD only with a setpoint stream: a second of ``send_hold`` at
+        ``climb_m_s``, then the mode asked for; True when the autopilot accepted it."""
+        for _ in range(20):
+            self.backend.send_hold(self.backend.status.last_sample.time_boot_ms, climb_m_s=climb_m_s)
+            await asyncio.sleep(SETPOINT_PERIOD_S)
+        return await self.backend.set_mode("OFFBOARD")
 
     def _airborne(self) -> bool:
         """Armed and in the air above a third of the mission's altitude (a restart after the
@@ -180,10 +184,7 @@ class TakeoffMixin:
             return False
         if fw == "px4":
             log.info("streaming setpoints, then selecting OFFBOARD")
-            for _ in range(20):
-                self.backend.send_hold(st.last_sample.time_boot_ms)
-                await asyncio.sleep(0.05)
-            if not await self.backend.set_mode("OFFBOARD") or not await self._wait_for(
+            if not await self._stream_then_offboard(0.0) or not await self._wait_for(
                     lambda: st.mode == "OFFBOARD", 2.0, "selecting OFFBOARD"):
                 if self.phase is Phase.TAKEOFF:
                     self._move(Ev.TAKEOFF_FAILED, "OFFBOARD refused")
