@@ -428,9 +428,11 @@ def test_takeover_hand_back_and_ctrl_c_leave_no_setpoint_being_resent(tmp_path):
     t_loiter = tap.mode_time(LOITER)
     t_guided = tap.mode_time(GUIDED, after=t_loiter)
     assert t_loiter is not None and t_guided is not None
-    # stood down: at most the answer to a sample that crossed the heartbeat, none after one period
+    # stood down within two periods: MAVSDK delivers the samples (Telemetry) and the heartbeat
+    # (MavlinkDirect) on separate streams, so a sample read after the heartbeat on the wire may
+    # still reach the app before it (seen once in five runs beside another test); none later
     late = tap.setpoints_between(t_loiter, t_guided)
-    assert len(late) <= 1 and all(t - t_loiter <= PERIOD_WALL_S + 0.01 for t in late), late
+    assert len(late) <= 2 and all(t - t_loiter <= 2 * PERIOD_WALL_S + 0.01 for t in late), late
     assert tap.set_mode_commands(after=t_loiter)[0][0] > t_guided, "the companion changed the mode while stood down"
     # engaged again when handed back: the offboard plugin made afresh
     t_ctrl_c, hold = tap.set_mode_commands(after=t_guided)[0]

@@ -12,13 +12,17 @@ GUID_OPTIONS 8 (an extra parameter file), so that SET_ATTITUDE_TARGET's thrust i
 paper's altitude law is flown.  ``paper_experiment`` has a home (Mexico City, 2240 m): the SITL
 starts there (``--home``); the other two fly from ArduPilot's default site.
 
-Speed: ``--speedup 3``, a flight in 32-40 s, the fastest that stays faithful.  At 5 the SITL
+Speed: ``--speedup 2``.  At 5 the SITL
 delivers about a third of its telemetry frames in bursts (two LOCAL_POSITION_NED well under 1 ms
 apart, seen by a bare pymavlink listener), so the companion, which answers the newest sample and
 skips an older one still waiting, answered only 60-65 % of the samples (the loop at 32-34 Hz of
-vehicle time) even on an idle machine; at 3 no frame came in a burst, 94 % or more of the samples
-were answered with other work on the two cores, p99 5 ms of wall time, 15 ms of vehicle time.
-At 10 the vehicle tilted to 26 deg on the circle against 6 deg.  The assertions on the loop rate
+vehicle time) even on an idle machine.  At 10 the vehicle tilted to 26 deg on the circle against
+6 deg.  At 3 the flights are faithful on an idle machine (p99 2.2-2.4 ms of wall time from a
+sample to its setpoint, 7 ms of vehicle time), but run straight after the rest of the suite, on
+the same two cores, the companion's p99 rose to 8.2-8.8 ms of wall time (26 ms of vehicle time at
+3x, beyond the 20 ms period) with no other process left running: the machine itself was slower
+for minutes after the load.  At 2 the same wall time is 17-18 ms of vehicle time.
+The assertions on the loop rate
 and the sample age reject a run that does not keep up.  Skipped where ``../shared/sitl/`` is
 absent.
 """
@@ -32,7 +36,7 @@ from tests import sitl
 from tests.harness import ROOT
 
 MISSIONS = ROOT / "missions"
-SPEEDUP = 3.0
+SPEEDUP = 2.0
 FLY_TIMEOUT_S = 200.0  # the ready wait (120 s) plus the flight, with room for a busy machine
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]

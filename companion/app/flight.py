@@ -91,6 +91,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -211,6 +212,8 @@ class Flight(TakeoffMixin):
         self.tlog_path = base.with_suffix(".tlog")
         self.csv_path = base.with_suffix(".csv")
         self.progress_path = Path(options.log_dir) / "progress.json"
+        self._progress_lock = threading.Lock()
+        self._progress_final = False
         self.tlog: TlogWriter | None = None
         self.csv: FlightLogWriter | None = None
 
@@ -351,7 +354,7 @@ class Flight(TakeoffMixin):
                 self.tlog.flush()
             if self.csv is not None:
                 self.csv.flush()
-            self._save_progress()
+            await asyncio.to_thread(self._save_progress)
             if not self.options.status_line:
                 continue
             line = self.status_text()
@@ -864,19 +867,28 @@ class Flight(TakeoffMixin):
                      self.progress.follow_time_s)
 
     def _save_progress(self, done: bool = False) -> None:
+        """progress.json, written beside it, on disk, then renamed over it: a crash leaves the old
+        or the new file.  The periodic save runs in a worker thread (its fsync waits on the disk,
+        tens of milliseconds while the machine writes back other files, and must never fall
+        between a sample and its setpoint); the lock and the latch keep a late periodic save from
+        replacing the final one."""
         if self.csv is None:
             return
-        data = {"mission": self.mission.name, "source": self.mission.source, "laps": self.progress.laps,
-                "follow_time_s": self.progress.follow_time_s, "done": done, "log": str(self.csv_path)}
-        tmp = self.progress_path.with_suffix(".tmp")
-        try:  # written beside it, on disk, then renamed over it: a crash leaves the old or the new file
-            with open(tmp, "w", encoding="utf-8") as f:
-                f.write(json.dumps(data))
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.progress_path)
-        except OSError as e:
-            log.debug("progress not saved: %s", e)
+        with self._progress_lock:
+            if self._progress_final:
+                return
+            data = {"mission": self.mission.name, "source": self.mission.source, "laps": self.progress.laps,
+                    "follow_time_s": self.progress.follow_time_s, "done": done, "log": str(self.csv_path)}
+            tmp = self.progress_path.with_suffix(".tmp")
+            try:
+                with open(tmp, "w", encoding="utf-8") as f:
+                    f.write(json.dumps(data))
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.replace(tmp, self.progress_path)
+            except OSError as e:
+                log.debug("progress not saved: %s", e)
+            self._progress_final = done
 
     # --- engaged flight -------------------------------------------------------------------------
 
@@ -1184,3 +1196,4 @@ class Flight(TakeoffMixin):
         if not self.rows:
             return {"status": status.value, "completed": False, **extra}
         return flight_report(columns_from_rows(self.rows), status, extra)
+
