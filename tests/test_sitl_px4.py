@@ -21,8 +21,12 @@ them whole with FLOWPILOT_SITL_ALL=1, as on ArduCopter): 20 s of following inste
 after about 18 s, are all in it), 15 s instead of two laps (``paper_experiment``: the head-on
 dodge, which is over after about 8 s, and the landing).
 
-Speed: PX4_SIM_SPEED_FACTOR 2 (SIH runs in lockstep with PX4's modules, and PX4's own timeouts
-follow its clock), so a flight takes 45-65 s.  At 3 and 4 the MAVSDK backend fell behind on two
+Speed: real time (PX4_SIM_SPEED_FACTOR 1), so a flight takes 80-100 s.  At 2 (SIH runs in
+lockstep with PX4's modules, and PX4's own timeouts follow its clock) the flights are faithful on
+an idle machine, but in a clean-clone run of the suite the host took 14-43 % of the two cores
+(steal time in /proc/stat) while they flew, and the companion's p99 from a sample to its setpoint
+was 14.5-15 ms of wall time, 29-30 ms of vehicle time, beyond the 20 ms period (the ArduCopter
+flights just before, at 2x with less steal, 2.3-2.4 ms).  At 3 and 4 the MAVSDK backend fell behind on two
 cores (at 3: 17 % of the samples superseded before they were answered, p99 22 ms of wall time,
 65 ms of vehicle time; at 4: MAVSDK dropped telemetry callbacks and PX4's offboard-loss failsafe
 took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
@@ -40,7 +44,7 @@ from tests import sitl
 from tests.harness import ROOT, short_mission
 
 MISSIONS = ROOT / "missions"
-SPEED_FACTOR = 2.0
+SPEED_FACTOR = 1.0
 FLY_TIMEOUT_S = 240.0  # the ready wait (120 s) plus the flight, with room for a busy machine
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
