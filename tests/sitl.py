@@ -33,7 +33,7 @@ import pytest
 
 from companion.app.flightlog import read_flight_log
 from companion.mission import Mission
-from tests.harness import ROOT, fly, free_port
+from tests.harness import ROOT, fly, free_port, short_mission
 
 SITL_DIR = ROOT.parent / "shared" / "sitl"
 ARDUCOPTER_DIR = SITL_DIR / "ardupilot-4.5.6"
@@ -52,6 +52,25 @@ ARDUCOPTER_RC_PORT_BASE = 5501
 # FLOWPILOT_SITL_ALL=1, to keep CI within its time
 ALL_ONLY = pytest.mark.skipif(not os.environ.get("FLOWPILOT_SITL_ALL"),
                               reason="set FLOWPILOT_SITL_ALL=1 to fly it (kept out of CI's time)")
+
+# The paper missions as CI flies them on the SITLs: each end replaced, so that a flight keeps the
+# take-off, the hand-over and the scene (the approach past paper_obstacles' three obstacles ends
+# after about 18 s of following; paper_experiment's head-on dodge is over after about 8 s, then the
+# landing) and leaves the rest of its laps to FLOWPILOT_SITL_ALL=1
+SHORT_END = {
+    "paper_circle": "end:\n  time_s: 20\n  action: hold",
+    "paper_obstacles": "end:\n  time_s: 20\n  action: hold",
+    "paper_experiment": "end:\n  time_s: 15\n  action: land",
+}
+
+
+def paper_mission_file(name: str, tmp: Path, whole: bool = False) -> Path:
+    """The shipped paper mission `name`, shortened (SHORT_END) unless `whole` is asked for and
+    FLOWPILOT_SITL_ALL is set."""
+    source = ROOT / "missions" / f"{name}.yaml"
+    if whole and os.environ.get("FLOWPILOT_SITL_ALL"):
+        return source
+    return short_mission(tmp, source, end=SHORT_END[name])
 
 
 @dataclass(frozen=True)

@@ -2,8 +2,10 @@
 
 Each test boots the SITL and starts ``companion fly MISSION --arm --takeoff`` at the same moment,
 as a companion computer boots with its vehicle: the companion waits for the EKF (LOCAL_POSITION_NED
-only after about 40 s of vehicle time), selects GUIDED, arms, takes off, flies the whole mission and
-does its end action.  Asserted (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe,
+only after about 40 s of vehicle time), selects GUIDED, arms, takes off, flies the mission and
+does its end action.  CI flies each shortened (:func:`tests.sitl.paper_mission_file`: 20 s of
+following for ``paper_obstacles``, past its three obstacles, and 15 s then the landing for
+``paper_experiment``, its head-on dodge); FLOWPILOT_SITL_ALL=1 flies them whole.  Asserted (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe,
 no collision, no setpoint beyond the mission's lean limit and the vehicle within it (plus 10 % of
 attitude-loop overshoot), the loop at the telemetry rate, every setpoint within one control
 period of vehicle time of its sample.
@@ -33,9 +35,7 @@ import pytest
 
 from companion.mission import load_mission
 from tests import sitl
-from tests.harness import ROOT
 
-MISSIONS = ROOT / "missions"
 SPEEDUP = 2.0
 FLY_TIMEOUT_S = 200.0  # the ready wait (120 s) plus the flight, with room for a busy machine
 
@@ -47,7 +47,7 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(300)]
                                   "paper_experiment"])
 def test_paper_mission_on_arducopter_sitl(name, tmp_path):
     sitl.require(sitl.ARDUCOPTER_DIR / "arducopter")
-    mission_path = MISSIONS / f"{name}.yaml"
+    mission_path = sitl.paper_mission_file(name, tmp_path, whole=True)
     mission = load_mission(mission_path)
     with sitl.arducopter(speedup=SPEEDUP, home=sitl.mission_home(mission), params={"GUID_OPTIONS": 8},
                          keep_dir=tmp_path) as autopilot:

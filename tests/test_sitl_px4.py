@@ -15,11 +15,12 @@ setpoint within one control period of vehicle time of its sample.
 ``paper_experiment`` has a home (Mexico City, 2240 m): SIH starts there (SIH_LOC_LAT0, _LON0,
 _H0); the other two fly from SIH's default site (45.467 N, 73.758 W).
 
-Both backends fly the missions shortened, to keep CI within its time (the pymavlink backend flies
-them whole with FLOWPILOT_SITL_ALL=1, as on ArduCopter): 20 s of following instead of 60 (``paper_circle``,
-``paper_obstacles``: the take-off, OFFBOARD and the approach past the three obstacles, which ends
-after about 18 s, are all in it), 15 s instead of two laps (``paper_experiment``: the head-on
-dodge, which is over after about 8 s, and the landing).
+Both backends fly the missions shortened (:func:`tests.sitl.paper_mission_file`, as on
+ArduCopter), to keep CI within its time; the pymavlink backend flies them whole with
+FLOWPILOT_SITL_ALL=1: 20 s of following instead of 60 (``paper_circle``, ``paper_obstacles``: the
+take-off, OFFBOARD and the approach past the three obstacles, which ends after about 18 s, are all
+in it), 15 s instead of two laps (``paper_experiment``: the head-on dodge, which is over after
+about 8 s, and the landing).
 
 Speed: real time (PX4_SIM_SPEED_FACTOR 1), so a flight takes 80-100 s.  At 2 (SIH runs in
 lockstep with PX4's modules, and PX4's own timeouts follow its clock) the flights are faithful on
@@ -35,35 +36,16 @@ took over).  PX4's UDP ports are fixed, so these tests hold a machine-wide lock
 
 from __future__ import annotations
 
-import os
 
 import pytest
 
 from companion.mission import load_mission
 from tests import sitl
-from tests.harness import ROOT, short_mission
 
-MISSIONS = ROOT / "missions"
 SPEED_FACTOR = 1.0
 FLY_TIMEOUT_S = 240.0  # the ready wait (120 s) plus the flight, with room for a busy machine
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
-
-# the MAVSDK backend's flights: each mission's end replaced (see above)
-SHORT_END = {
-    "paper_circle": "end:\n  time_s: 20\n  action: hold",
-    "paper_obstacles": "end:\n  time_s: 20\n  action: hold",
-    "paper_experiment": "end:\n  time_s: 15\n  action: land",
-}
-
-
-def mission_file(name: str, backend: str, tmp):
-    """The mission shortened (SHORT_END) for the MAVSDK backend, and for the pymavlink backend's
-    flights of CI (flown whole with FLOWPILOT_SITL_ALL=1)."""
-    source = MISSIONS / f"{name}.yaml"
-    whole = backend == "pymavlink" and os.environ.get("FLOWPILOT_SITL_ALL")
-    return source if whole else short_mission(tmp, source, end=SHORT_END[name])
-
 
 # Every run: paper_obstacles with the pymavlink backend (the circle and the obstacles) and
 # paper_circle with the MAVSDK backend.  With FLOWPILOT_SITL_ALL=1 (sitl.ALL_ONLY) the other four:
@@ -78,7 +60,7 @@ def mission_file(name: str, backend: str, tmp):
 ])
 def test_paper_mission_on_px4_sitl(name, backend, tmp_path):
     sitl.require(sitl.PX4_DIR / "bin" / "px4")
-    mission_path = mission_file(name, backend, tmp_path)
+    mission_path = sitl.paper_mission_file(name, tmp_path, whole=backend == "pymavlink")
     mission = load_mission(mission_path)
     with sitl.px4(speed_factor=SPEED_FACTOR, home=sitl.mission_home(mission), keep_dir=tmp_path) as autopilot:
         rc, report, output = sitl.fly_mission(autopilot, mission_path, tmp_path, backend=backend,
