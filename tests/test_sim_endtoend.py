@@ -187,7 +187,9 @@ async def _mavsdk_flight(url: str, px4: bool) -> dict:
         out["moved_east_m"] = after.position.east_m - before.position.east_m
         out["alt_change_m"] = -(after.position.down_m - before.position.down_m)
         await offboard.stop()
-        out["after_stop_mode"] = await tel.flight_mode()
+        # the mode Offboard.stop() selected, once a heartbeat has shown it (flight_mode() right
+        # after the acknowledgement can still be the last heartbeat's OFFBOARD on a loaded machine)
+        out["after_stop_mode"] = await until(tel.subscribe_flight_mode(), lambda m: m != FlightMode.OFFBOARD, 10.0)
         await action.land()
         await until(tel.subscribe_armed(), lambda a: not a, 60)
         final = await tel.position()
