@@ -27,7 +27,7 @@ Time:
   HEARTBEAT of type MAV_TYPE_ONBOARD_CONTROLLER.  Until a peer is known the simulator runs in
   real time; with ``--lockstep-link`` simulated time stays at 0 until that link's first message
   (heartbeats still go out every second).  If the peer sends nothing for the grace time
-  (``--lockstep-grace``, default 0.5 s of wall time), the simulator stops waiting and runs in
+  (``--lockstep-grace``, default 0.2 s of wall time, under a companion's 0.5 s telemetry timeout), the simulator stops waiting and runs in
   real time (``--speed N`` with ``--lockstep``: N times real time) until the peer sends again, so
   arming and take-off driven by commands never deadlock.  With a peer that answers every frame with one datagram (one write on TCP), a
   run is deterministic: same seed, same messages from the peer, same flight.
@@ -136,8 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "answers (connecting, a take-off driven by commands)")
     p.add_argument("--lockstep", action="store_true", help=LOCKSTEP_HELP)
     p.add_argument("--lockstep-link", type=int, metavar="N", help="index (from 0, in --listen order) of the lockstep peer")
-    p.add_argument("--lockstep-grace", type=float, default=0.5, metavar="S",
-                   help="wall seconds to wait for the lockstep peer before running in real time (default 0.5)")
+    p.add_argument("--lockstep-grace", type=float, default=0.2, metavar="S",
+                   help="wall seconds to wait for the lockstep peer before running in real time (default 0.2, under a "
+                        "companion's 0.5 s telemetry timeout)")
     p.add_argument("--home", type=_home, default=GeodeticPoint(19.5105, -99.1290, 2240.0), metavar="LAT,LON,ALT",
                    help="start point, degrees and metres AMSL (default 19.5105,-99.1290,2240)")
     p.add_argument("--wind", type=lambda t: _floats(t, 3, 4, "--wind N,E,D[,GUST_STD]"), metavar="N,E,D[,GUST_STD]",

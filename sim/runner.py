@@ -60,11 +60,13 @@ log = logging.getLogger(__name__)
 class Pacing:
     """speed: simulated seconds per wall second (math.inf: as fast as possible); lockstep: pace
     by the lockstep peer instead (speed then paces only the frames without a peer: before one is
-    known, or while it is silent); grace_s: wall seconds to wait for the peer."""
+    known, or while it is silent); grace_s: wall seconds to wait for the peer (0.2: a frame the
+    peer leaves unanswered stalls the vehicle's telemetry for well under a companion's 0.5 s
+    telemetry timeout; at 0.5 the two ran out together and the companion's failsafe tripped)."""
 
     speed: float = 1.0
     lockstep: bool = False
-    grace_s: float = 0.5
+    grace_s: float = 0.2
 
     def __post_init__(self) -> None:
         if not self.speed > 0.0:
