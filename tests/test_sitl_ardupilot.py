@@ -4,8 +4,8 @@ Each test boots the SITL and starts ``companion fly MISSION --arm --takeoff`` at
 as a companion computer boots with its vehicle: the companion waits for the EKF (LOCAL_POSITION_NED
 only after about 40 s of vehicle time), selects GUIDED, arms, takes off, flies the mission and
 does its end action.  CI flies ``paper_experiment`` shortened (:func:`tests.sitl.paper_mission_file`:
-15 s then the landing, its head-on dodge); FLOWPILOT_SITL_ALL=1 flies all three whole.  Asserted (:func:`tests.sitl.assert_mission_flown`): completed, no failsafe,
-no collision, no setpoint beyond the mission's lean limit and the vehicle within it (plus 10 % of
+15 s then the landing, its head-on dodge); FLOWPILOT_SITL_ALL=1 flies all three whole.  Asserted
+(:func:`tests.sitl.assert_mission_flown`): completed, no failsafe, no collision, no setpoint beyond the mission's lean limit and the vehicle within it (plus 10 % of
 attitude-loop overshoot), the loop at the telemetry rate, every setpoint within one control
 period of vehicle time of its sample.
 
@@ -23,10 +23,8 @@ a sample to its setpoint at 3x), but in clean-clone runs of the suite the host t
 two cores (steal time in /proc/stat) while they flew, and the companion's p99 rose to 8.2-8.8 ms
 of wall time at 3x (26 ms of vehicle time, beyond the 20 ms period) and to 10.4 ms at 2x (20.7 ms).
 A stalled core delays the companion by the stall times the speed-up, so only real time leaves the
-whole period to it.
-The assertions on the loop rate
-and the sample age reject a run that does not keep up.  Skipped where ``../shared/sitl/`` is
-absent.
+whole period to it.  The assertions on the loop rate and the sample age reject a run that does not
+keep up.  Skipped where ``../shared/sitl/`` is absent.
 """
 
 from __future__ import annotations

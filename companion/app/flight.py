@@ -1196,4 +1196,3 @@ class Flight(TakeoffMixin):
         if not self.rows:
             return {"status": status.value, "completed": False, **extra}
         return flight_report(columns_from_rows(self.rows), status, extra)
-
