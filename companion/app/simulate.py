@@ -43,18 +43,22 @@ from typing import Callable
 
 import numpy as np
 
+import numba
+
 from companion.core import frames
-from companion.core.control import LawState, VehicleModel, VehicleState, control_step
+from companion.core.control import L_SIZE, LawState, VehicleModel, VehicleState, _tick_kernel, control_step, pack_config
 from companion.core.field import FieldOptions
+from companion.core.frames import rotation_from_quat_kernel, swap_attitude_frames_kernel
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
 from companion.mission import Mission
-from companion.mission.progress import Progress, advance, end_reached
+from companion.mission.progress import Progress, end_reached, track
 from companion.mission.report import PATH_NEAR_M, end_status, flight_report
 from sim.autopilot.attitude import M_QUAT_RATES, AttitudeControllerParams, AttitudeControllerState
 from sim.autopilot.attitude import _fly_kernel
 from sim.physics.environment import SensorNoise, Wind
 from sim.physics.params import QuadParams
-from sim.physics.plant import PlantState, WrenchCommand, _quat_from_rotvec, _quat_mul, step_many
+from sim.physics.plant import MODE_WRENCH, S_POS, S_Q, S_VEL, S_W, PlantState, _quat_from_rotvec, _quat_mul
+from sim.physics.plant import _steps_kernel
 
 FIDELITIES = ("paper", "autopilot")
 AUTOPILOTS = ("ardupilot", "px4", "legacy")
@@ -222,15 +226,87 @@ def _gusts(wind: Wind, t_s: np.ndarray) -> np.ndarray:
     return out
 
 
-def _measured(plant: PlantState, noise: SensorNoise, z: np.ndarray) -> VehicleState:
-    """What the law measures: :func:`sim.physics.environment.measure`'s noise from its 12 normals
-    ``z`` (drawn for the whole flight at once: the same stream, in the same order, as 12 a tick, so
-    the same seed gives flowpilot-sim's noise), without building a validated PlantState."""
-    q = plant.quat_ned_frd
-    if noise.att_std_rad > 0.0:
-        q = _quat_mul(np.ascontiguousarray(q), _quat_from_rotvec(noise.att_std_rad * z[6:9]))
-    return VehicleState.from_ned(plant.pos_ned_m + noise.pos_std_m * z[0:3], plant.vel_ned_m_s + noise.vel_std_m_s * z[3:6],
-                                 q, plant.rate_frd_rad_s + noise.rate_std_rad_s * z[9:12])
+# The loop's per-tick work in one compiled kernel, for a chunk of ticks at a time (the progress
+# along the path and the end condition are checked by the caller between chunks, in
+# companion.mission.progress).  What each tick stores for the report (``_TICK``) and, with
+# ``keep_inputs``, what the law saw (``_INPUT_*``: its state, the measured state) and the true
+# state, from which the log rows are rebuilt by control_step afterwards (a pure function: the
+# same outputs as the kernel's).
+_INPUT_LAW = 0
+_INPUT_MEASURED = L_SIZE  # pos ENU (3), vel ENU (3), R ENU<-FLU (9, row-major), rate FLU (3)
+_INPUT_TRUE = L_SIZE + 18  # the plant's packed pos, vel, quat, rate (13, NED / FRD)
+_INPUT_SIZE = L_SIZE + 31
+_ENDED_NO, _ENDED_CAP, _ENDED_DIVERGED = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt, ctrl_dt, k0, k1, cap_s,
+                   gusts, wind_steady, normals, noise, fence, ticks, keep_inputs, inputs):
+    """Ticks ``k0`` .. ``k1 - 1``: measure (``normals[k]`` times ``noise``: pos, vel, att, rate
+    standard deviations; no noise when ``normals`` has no rows), :func:`_tick_kernel`, record,
+    stop at the time cap or on divergence, then ``n_sub`` plant steps under the command (the law's
+    wrench in paper fidelity, else the emulated autopilot's fast loop) in that tick's wind
+    (``gusts[k]``, or ``wind_steady`` when ``gusts`` has no rows).  Returns the last tick flown,
+    why it stopped (``_ENDED_*``) and the law's, the plant's and the autopilot's states after it."""
+    noisy = normals.shape[0] > 0
+    k = k0
+    for k in range(k0, k1):
+        t = k * ctrl_dt
+        pos_ned = y[S_POS:S_POS + 3].copy()
+        vel_ned = y[S_VEL:S_VEL + 3].copy()
+        q = y[S_Q:S_Q + 4].copy()
+        rate_frd = y[S_W:S_W + 3].copy()
+        if noisy:
+            z = normals[k]
+            if noise[2] > 0.0:
+                q = _quat_mul(q, _quat_from_rotvec(noise[2] * z[6:9]))
+            pos_ned = pos_ned + noise[0] * z[0:3]
+            vel_ned = vel_ned + noise[1] * z[3:6]
+            rate_frd = rate_frd + noise[3] * z[9:12]
+        pos = np.array([pos_ned[1], pos_ned[0], -pos_ned[2]])
+        vel = np.array([vel_ned[1], vel_ned[0], -vel_ned[2]])
+        r = swap_attitude_frames_kernel(rotation_from_quat_kernel(q))
+        rate_flu = np.array([rate_frd[0], -rate_frd[1], -rate_frd[2]])
+        if keep_inputs:
+            inputs[k, _INPUT_LAW:_INPUT_LAW + L_SIZE] = law
+            inputs[k, _INPUT_MEASURED:_INPUT_MEASURED + 3] = pos
+            inputs[k, _INPUT_MEASURED + 3:_INPUT_MEASURED + 6] = vel
+            for i in range(3):
+                for j in range(3):
+                    inputs[k, _INPUT_MEASURED + 6 + 3 * i + j] = r[i, j]
+            inputs[k, _INPUT_MEASURED + 15:_INPUT_MEASURED + 18] = rate_flu
+            inputs[k, _INPUT_TRUE:_INPUT_TRUE + 13] = y[0:13]
+        fa_t = (fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[7], fa[8], fa[9], fa[10], t)
+        new, scalars, torque, quat, w_frd, _, _, e_v, _, _, _, _, _, _ = _tick_kernel(
+            cfg, fa_t, law, pos, vel, r, rate_flu, ctrl_dt)
+        # the true state: a noisy measurement does not hide a collision
+        p0, p1, p2 = y[S_POS + 1], y[S_POS], -y[S_POS + 2]
+        row = ticks[k]
+        row[0], row[1], row[2], row[3], row[4] = t, p0, p1, y[S_VEL + 1], y[S_VEL]
+        row[5], row[6] = e_v[0], e_v[1]
+        row[7], row[8], row[9], row[10] = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3]
+        if t >= cap_s - 1e-9:
+            return k, _ENDED_CAP, law, y, att_y
+        law = new
+        # a NaN or an infinity anywhere makes the sum non-finite
+        total = torque[0] + torque[1] + torque[2] + quat[0] + quat[1] + quat[2] + quat[3] + p0 + p1 + p2
+        if not math.isfinite(total) or math.hypot(p0, p1) > fence[0] or p2 > fence[1] or p2 < 0.0:
+            return k, _ENDED_DIVERGED, law, y, att_y  # left the fence, hit the ground, or a non-finite command
+        wind = gusts[k] if gusts.shape[0] > 0 else wind_steady
+        if paper:
+            cmd = np.array([scalars[0], torque[0], -torque[1], -torque[2]])  # thrust, torque FRD
+            y = _steps_kernel(quad_p, y, cmd, MODE_WRENCH, plant_dt, n_sub, wind)
+        else:
+            # sim.autopilot.attitude.fly's kernel: one setpoint message (quaternion normalised as
+            # AttitudeTarget does) and n_sub fast-loop cycles
+            norm = math.sqrt(quat[0] * quat[0] + quat[1] * quat[1] + quat[2] * quat[2] + quat[3] * quat[3])
+            thrust = min(1.0, max(0.0, scalars[1]))
+            y, att_y = _fly_kernel(att_p, quad_p, att_y, y, True, M_QUAT_RATES, quat / norm, w_frd, thrust,
+                                   plant_dt, n_sub, wind)
+    return k, _ENDED_NO, law, y, att_y
+
+
+_CHUNK_TICKS = 50  # ticks per kernel call: the progress callback's granularity
 
 
 def simulate(
@@ -281,67 +357,47 @@ def simulate(
     noise = SensorNoise(*setup.sensor_noise)
     noisy = any(x > 0.0 for x in setup.sensor_noise)
     normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
-    att_packed, quad_packed = att_params.packed, quad.packed
-    att_state = AttitudeControllerState().packed
-
     plant = initial_state(mission, quad, setup.start_enu_m)
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
-    law = LawState.engage(state)
-    prog = Progress()
-    rows: list = []
+    cfg = config._packed if hasattr(config, "_packed") else pack_config(config)
+    fa = field.kernel_args(0.0)  # (moving obstacles: t0 = 0, the start)
+    law = LawState.engage(state).packed()
+    y = plant.packed.copy()
+    att_y = AttitudeControllerState().packed
+    no_rows = np.empty((0, 3))
+    gusts = no_rows if gusts is None else gusts
+    normals = np.empty((0, 12)) if normals is None else normals
+    noise_std = np.array([noise.pos_std_m, noise.vel_std_m_s, noise.att_std_rad, noise.rate_std_rad_s])
+    fence_m = np.array([fence.radius_m, fence.alt_max_m])
     ticks = np.full((n_ticks, len(_TICK)), np.nan)
+    inputs = np.empty((n_ticks if setup.record_rows else 0, _INPUT_SIZE))
+    prog = Progress()
     met = diverged = False
     k = 0
-    next_progress = 0.0
     while True:
-        t = k * ctrl_dt
-        pn, vn, q = plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd
-        p, v = (float(pn[1]), float(pn[0]), -float(pn[2])), (float(vn[1]), float(vn[0]), -float(vn[2]))  # ENU
-        truth = None
-        if noisy:
-            state = _measured(plant, noise, normals[k])
+        if progress is not None:
+            progress(k * ctrl_dt, total)
+        last, ended, law, y, att_y = _flight_kernel(
+            cfg, fa, law, y, att_params.packed, quad.packed, att_y, setup.fidelity == "paper", n_sub, plant_dt,
+            ctrl_dt, k, min(k + _CHUNK_TICKS, n_ticks), cap, gusts, wind_now, normals, noise_std, fence_m, ticks,
+            setup.record_rows, inputs)
+        # the end condition at each tick of the chunk, on the progress up to that tick's position
+        # (tick 0's is the progress before any)
+        if k == 0 and end_reached(mission.end, prog, setup.duration_s):
+            met, last = True, 0
         else:
-            state = truth = VehicleState.from_ned(pn, vn, q, plant.rate_frd_rad_s)
-        out, law = control_step(config, law, state, ctrl_dt, t)  # (moving obstacles: t0 = 0, the start)
-        e = out.vel_error_enu_m_s
-        ticks[k] = (t, p[0], p[1], v[0], v[1], e[0], e[1], q[0], q[1], q[2], q[3])
-        if setup.record_rows:
-            if truth is None:
-                truth = VehicleState.from_ned(pn, vn, q, plant.rate_frd_rad_s)
-            rows.append(record_row(t, "follow", truth, out, field))
-        if progress is not None and t >= next_progress:
-            progress(t, total)
-            next_progress += 1.0
-        if end_reached(mission.end, prog, setup.duration_s):
-            met = True
+            first = max(k, 1)
+            prog, at = track(prog, mission.path, ticks[first : last + 1, 1:3], ctrl_dt, mission.end, setup.duration_s)
+            if at >= 0:
+                met, last = True, first + at
+        if not met and ended == _ENDED_NO and last + 1 >= n_ticks:
+            ended = _ENDED_CAP  # (the cap stops the kernel first: n_ticks leaves room past it)
+        if met or ended != _ENDED_NO:
+            diverged = not met and ended == _ENDED_DIVERGED
+            k = last
             break
-        if t >= cap - 1e-9:
-            break  # the time cap: the end condition was not met
-        tq, tr = out.torque_flu_n_m, out.quat_ned_frd
-        # a NaN or an infinity anywhere makes the sum non-finite
-        finite = math.isfinite(tq[0] + tq[1] + tq[2] + tr[0] + tr[1] + tr[2] + tr[3] + p[0] + p[1] + p[2])
-        if not finite or math.hypot(p[0], p[1]) > fence.radius_m or p[2] > fence.alt_max_m or p[2] < 0.0:
-            diverged = True  # left the fence, hit the ground, or the command stopped being finite
-            break
-        if gusts is not None:
-            wind_now = gusts[k]
-        if setup.fidelity == "paper":
-            cmd = WrenchCommand(out.thrust_n, frames.frd_from_flu(out.torque_flu_n_m))
-            plant = step_many(quad, plant, cmd, plant_dt, n_sub, wind_now)
-        else:
-            # sim.autopilot.attitude.fly's kernel, called on the packed states: one setpoint message
-            # (quaternion normalised as AttitudeTarget does) and n_sub fast-loop cycles
-            quat = np.asarray(out.quat_ned_frd, dtype=np.float64)
-            quat = quat / math.sqrt(float(quat @ quat))
-            ps, att_state = _fly_kernel(
-                att_packed, quad_packed, att_state, plant.packed, True, M_QUAT_RATES, quat,
-                np.asarray(out.rate_frd_rad_s, dtype=np.float64), min(1.0, max(0.0, float(out.thrust_norm))),
-                plant_dt, n_sub, wind_now,
-            )
-            plant = PlantState.from_packed(ps)
-        pn = plant.pos_ned_m
-        prog = advance(prog, mission.path, (pn[1], pn[0]), ctrl_dt)
-        k += 1
+        k = last + 1
+    rows = [] if not setup.record_rows else _log_rows(config, field, inputs[: k + 1], ctrl_dt)
     columns = _flown_columns(ticks[: k + 1], mission.path, field.obstacles)
     reached = bool(np.any(columns["path_error_m"] < PATH_NEAR_M))
     status = end_status(met, reached, diverged)
@@ -371,6 +427,23 @@ def simulate(
     }
     report = flight_report(columns, status, extra)
     return SimulationResult(meta, rows, report, columns)
+
+
+def _log_rows(config, field, inputs: np.ndarray, ctrl_dt: float) -> list:
+    """The log rows of the ticks whose inputs :func:`_flight_kernel` kept: each tick's law state and
+    measured state through :func:`control_step` again (pure, so the same outputs the flight had),
+    with the true state beside them."""
+    rows = []
+    m = _INPUT_MEASURED
+    for k, x in enumerate(inputs):
+        t = k * ctrl_dt
+        measured = VehicleState(x[m : m + 3].copy(), x[m + 3 : m + 6].copy(), x[m + 6 : m + 15].reshape(3, 3).copy(),
+                                x[m + 15 : m + 18].copy())
+        out, _ = control_step(config, LawState.unpack(x[_INPUT_LAW : _INPUT_LAW + L_SIZE].copy()), measured, ctrl_dt, t)
+        y = x[_INPUT_TRUE : _INPUT_TRUE + 13]
+        truth = VehicleState.from_ned(y[S_POS : S_POS + 3], y[S_VEL : S_VEL + 3], y[S_Q : S_Q + 4], y[S_W : S_W + 3])
+        rows.append(record_row(t, "follow", truth, out, field))
+    return rows
 
 
 def plant_pos_enu(plant: PlantState) -> np.ndarray:

@@ -375,6 +375,10 @@ class _PathQueries:
         pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
         return _path_distances(self.kind, self.kernel_params(), np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]))
 
+    def ccw_arc_lengths_m(self, points_enu_m) -> np.ndarray:
+        """``ccw_arc_length_m`` of many points (N, 2)."""
+        return np.array([self.ccw_arc_length_m(p) for p in np.asarray(points_enu_m, dtype=float).reshape(-1, 2)])
+
     def normal(self, pos_enu_m) -> np.ndarray:
         _, n = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
         return n[:, 0].copy()
@@ -436,8 +440,12 @@ class CirclePath(_PathQueries):
                                 self.centre_enu_m[1] + self.radius_m * np.sin(angle)))
 
     def ccw_arc_length_m(self, pos_enu_m) -> float:
-        angle = math.atan2(pos_enu_m[1] - self.centre_enu_m[1], pos_enu_m[0] - self.centre_enu_m[0])
-        return (angle % (2.0 * math.pi)) * self.radius_m
+        return float(self.ccw_arc_lengths_m(pos_enu_m)[0])
+
+    def ccw_arc_lengths_m(self, points_enu_m) -> np.ndarray:
+        pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
+        angle = np.arctan2(pts[:, 1] - self.centre_enu_m[1], pts[:, 0] - self.centre_enu_m[0])
+        return np.mod(angle, 2.0 * math.pi) * self.radius_m
 
 
 @dataclass(frozen=True)

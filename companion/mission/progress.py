@@ -5,7 +5,9 @@ Pure functions of the mission and the measured positions, shared by ``simulate``
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+
+import numpy as np
 
 from companion.mission import EndCondition
 
@@ -29,26 +31,47 @@ class Progress:
 def advance(progress: Progress, path, pos_enu_m, dt_s: float) -> Progress:
     """Progress after one tick at `pos_enu_m` (ENU metres).  Laps are counted on closed paths
     (circle, rounded polygon, ellipse) by their ``ccw_arc_length_m``; a line has none."""
-    new_time = progress.follow_time_s + dt_s
-    if not path.closed:
-        return replace(progress, follow_time_s=new_time)
-    p = (float(pos_enu_m[0]), float(pos_enu_m[1]))
-    arc = path.ccw_arc_length_m(p)
-    if progress.last_arc_m is None:
-        reached = abs(path.signed_distance_m(p)) < _ON_PATH_M
-        return Progress(laps=progress.laps, follow_time_s=new_time, last_arc_m=arc if reached else None)
-    length = path.length_m()
-    swept = (arc - progress.last_arc_m + 0.5 * length) % length - 0.5 * length
-    laps = progress.laps + path.direction * swept / length
-    return Progress(laps=laps, follow_time_s=new_time, last_arc_m=arc)
+    return track(progress, path, [pos_enu_m[:2]], dt_s)[0]
+
+
+def track(progress: Progress, path, points_enu_m, dt_s: float, end: EndCondition | None = None,
+          duration_s: float | None = None) -> tuple[Progress, int]:
+    """Progress after each of ``points_enu_m`` (N, 2; one a tick of ``dt_s``) in turn, by
+    :func:`advance`'s rule, stopping at the first after which ``end`` (with ``duration_s``, as in
+    :func:`end_reached`) is met: (the progress there, its index), or (the progress after them
+    all, -1).  The arc lengths and distances to the path are computed for all the points at once."""
+    points = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
+    laps, time_s, last = progress.laps, progress.follow_time_s, progress.last_arc_m
+    closed = path.closed and len(points) > 0
+    if closed:
+        arcs = path.ccw_arc_lengths_m(points)
+        near = np.abs(path.signed_distances_m(points)) < _ON_PATH_M if last is None else None
+        length, direction = path.length_m(), path.direction
+    for i in range(len(points)):
+        time_s += dt_s
+        if closed:
+            arc = float(arcs[i])
+            if last is None:
+                if near[i]:
+                    last = arc
+            else:
+                swept = (arc - last + 0.5 * length) % length - 0.5 * length
+                laps = laps + direction * swept / length
+                last = arc
+        if end is not None and _ended(end, laps, time_s, duration_s):
+            return Progress(laps, time_s, last), i
+    return Progress(laps, time_s, last), -1
 
 
 def end_reached(end: EndCondition, progress: Progress, duration_s: float | None = None) -> bool:
     """Whether the follow phase is over: laps or time reached (whichever comes first), or the
     `duration_s` override (which replaces the mission's time and laps)."""
-    if duration_s is not None:
-        return progress.follow_time_s >= duration_s - 1e-9
-    if end.time_s is not None and progress.follow_time_s >= end.time_s - 1e-9:
-        return True
-    return end.laps is not None and progress.laps >= end.laps
+    return _ended(end, progress.laps, progress.follow_time_s, duration_s)
 
+
+def _ended(end: EndCondition, laps: float, follow_time_s: float, duration_s: float | None) -> bool:
+    if duration_s is not None:
+        return follow_time_s >= duration_s - 1e-9
+    if end.time_s is not None and follow_time_s >= end.time_s - 1e-9:
+        return True
+    return end.laps is not None and laps >= end.laps
