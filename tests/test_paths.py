@@ -33,8 +33,8 @@ from companion.core.field import (
     VelocityField,
     path_from_meta,
 )
-from companion.mission import MissionError, load_mission
-from companion.mission.progress import Progress, advance
+from companion.mission import EndCondition, MissionError, load_mission
+from companion.mission.progress import Progress, advance, end_reached, track
 from tests.numerics import fd_weights
 
 STENCIL = np.arange(-4, 5)
@@ -260,6 +260,33 @@ def test_laps_count_on_every_closed_path_in_its_direction_of_travel(path):
     for p in track[::-1][:900]:
         back = advance(back, path, p, 0.02)
     assert back.laps == pytest.approx(-1.0, abs=0.01)
+
+
+@pytest.mark.parametrize("path", [CirclePath((3.0, 4.0), 6.0, True), NOTCHED, ELLIPSE])
+def test_progress_tracked_in_chunks_is_the_tick_by_tick_progress_and_stops_at_the_end(path):
+    """simulate checks the end condition between chunks of ticks (progress.track); the laps and
+    the tick at which 1.5 laps are reached are those of one advance a tick."""
+    forward = path.points_enu_m(600)
+    if path.direction < 0:
+        forward = forward[::-1]
+    approach = forward[0] + np.linspace(3.0, 0.0, 40)[:, None] * path.normal(forward[0])  # counting starts within 0.5 m
+    track_pts = np.vstack([approach, forward, forward])
+    end = EndCondition(laps=1.5)
+    one, first_end = Progress(), None
+    for i, p in enumerate(track_pts):
+        one = advance(one, path, p, 0.02)
+        if first_end is None and end_reached(end, one):
+            first_end, at_end = i, one
+    assert first_end is not None and at_end.laps == pytest.approx(1.5, abs=0.01)
+    chunked, found = Progress(), -1
+    for start in range(0, len(track_pts), 50):
+        chunked, at = track(chunked, path, track_pts[start : start + 50], 0.02, end)
+        if at >= 0:
+            found = start + at
+            break
+    assert found == first_end
+    assert chunked == at_end
+    assert track(Progress(), path, track_pts, 0.02)[0] == one  # no end: through all the points
 
 
 def test_a_path_survives_the_flight_log_metadata():

@@ -368,6 +368,13 @@ def test_log_rows_or_not_the_report_is_the_same():
     without = simulate(m, SimulationSetup(**setup, record_rows=False))
     assert len(with_rows.rows) == with_rows.report["ticks"] and without.rows == []
     assert with_rows.report == without.report
+    # the rows are rebuilt after the flight from what each tick kept: the same true positions and
+    # the same speed errors as the flight's own record
+    cols = with_rows.columns
+    np.testing.assert_array_equal(cols["east_m"], with_rows.flown["east_m"])
+    np.testing.assert_array_equal(cols["north_m"], with_rows.flown["north_m"])
+    np.testing.assert_allclose(cols["speed_error_m_s"], with_rows.flown["speed_error_m_s"], rtol=1e-12, atol=1e-12)
+    assert np.ptp(cols["speed_error_m_s"]) > 0.01  # (a flight that changes)
 
 
 # --- gusts and sensor noise --------------------------------------------------------------------
