@@ -12,11 +12,14 @@ cap.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from companion.app.simulate import SimulationSetup, simulate
 from companion.core.control import VehicleModel
 from companion.core.field import CirclePath, Obstacle
+from companion.mission import load_mission
 from companion.mission.model import EndCondition, Fence, Limits, Mission
 
 CIRCLE = CirclePath((30.0, 0.0), 5.0)
@@ -54,3 +57,21 @@ def test_hard_layout_is_flown_round_and_the_lap_completed(case, autopilot):
     assert report["status"] == "completed", report
     assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
     assert report["max_tilt_deg"] <= 33.0  # the lean limit (30 deg) and the attitude loop's overshoot
+
+
+HELD = sorted((Path(__file__).parent / "data" / "held_layouts").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", HELD, ids=[p.stem for p in HELD])
+def test_random_layouts_that_once_held_a_vehicle_are_flown(path):
+    """Three of the eight campaign flights held at the stagnation point that the upstream
+    circulation lifts off a body's wall where the vortex opposed the attractive field (paper
+    fidelity, emulated ArduCopter and PX4, each with its wind, gusts and noise): with the sense
+    taken from the attractive field's own turning round the body, each completes its lap, clear
+    of the walls."""
+    m = load_mission(path)
+    body = min(m.velocity_field().bodies, key=lambda b: b.clearance_m(m.path.closest_point_enu_m(b.centre_enu_m)))
+    assert body.merged and body.sense == -m.path.direction  # the body beside which it was held
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
