@@ -606,3 +606,30 @@ def test_attitude_setpoints_are_continuous_and_within_the_rate_and_lean_limits_f
             previous = out.quat_ned_frd
             state = random_flight_state(rng, f, math.degrees(angle_max))
     assert worst_rate > 0.9 and worst_step > 0.9  # the limits were reached: the draw is hard enough
+
+
+def test_engaged_holding_station_in_wind_the_law_takes_the_tilt_for_a_disturbance():
+    """A vehicle held against a wind (the trim of sim.physics.plant.trimmed_hover: 4 m/s on SIH's
+    airframe, about 22 deg) is engaged: with the observer on, the disturbance estimate is what
+    holds that tilt unaccelerated, the law's corrected tilt starts at 0 and the first command at
+    the measured tilt; without a config (or with the observer off: the law as published) the
+    estimate is 0 and the corrected tilt is the measured one."""
+    from sim.physics.plant import trimmed_hover
+    quad = QuadParams.px4_sih()
+    plant = trimmed_hover(quad, frames.ned_from_enu([0.0, 0.0, 10.0]), 0.0, (0.0, -4.0, 0.0))
+    state = vehicle_state(plant)
+    t, _ = tilt_and_rate(state)
+    assert math.degrees(math.atan(math.hypot(*t))) > 15.0
+    cfg = config("attitude", observer_bandwidth_rad_s=2.0,
+                 vehicle=dataclasses.replace(config().vehicle, drag_per_s=1.0))
+    held = LawState.engage(state, cfg)
+    np.testing.assert_allclose(held.disturbance_enu_m_s2[:2], -G_M_S2 * t, atol=1e-12)
+    np.testing.assert_allclose(held.tilt_ref, 0.0, atol=1e-15)
+    np.testing.assert_allclose(held.tilt_cmd, t, atol=1e-15)
+    _, after = control_step(cfg, held, state, DT)
+    assert np.hypot(*(after.tilt_cmd - t)) < 0.02  # the command carries on from the hold
+    calm = LawState.engage(state)
+    np.testing.assert_array_equal(calm.disturbance_enu_m_s2, 0.0)
+    np.testing.assert_array_equal(calm.tilt_ref, t)
+    published = LawState.engage(state, dataclasses.replace(cfg, observer_bandwidth_rad_s=0.0))
+    np.testing.assert_array_equal(published.disturbance_enu_m_s2, 0.0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from companion.app.simulate import SimulationSetup, simulate
@@ -75,3 +76,19 @@ def test_random_layouts_that_once_held_a_vehicle_are_flown(path):
     report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
     assert report["status"] == "completed", report
     assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
+
+
+WIND_STARTS = sorted((Path(__file__).parent / "data" / "wind_starts").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", WIND_STARTS, ids=[p.stem for p in WIND_STARTS])
+def test_a_start_beside_a_wall_in_strong_wind_holds_off_it(path):
+    """Random layouts whose start is 1 m from a wall, in 3.7-5 m/s of wind on the emulated PX4:
+    the flight starts held against the wind, as the autopilot holds it before it hands over, and
+    the law engages taking that hold for unaccelerated (its disturbance estimate what holds the
+    tilt); the vehicle keeps off the wall and completes its lap."""
+    m = load_mission(path)
+    result = simulate(m, SimulationSetup.from_mission(m, record_rows=False))
+    first = result.flown["t_s"] <= 3.0
+    assert np.nanmin(result.flown["clearance_m"][first]) > 0.5
+    assert result.report["status"] == "completed" and result.report["min_clearance_m"] > 0.0, result.report

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -310,3 +312,26 @@ def test_state_validation_and_immutability():
     with pytest.raises(TypeError):
         step(IRIS, s, object(), DT)  # type: ignore[arg-type]
     assert s == PlantState() and s != PlantState(pos_ned_m=(1, 0, 0))
+
+
+def test_trimmed_hover_holds_station_in_a_steady_wind():
+    """The trim in a wind: no linear acceleration under its own rotor speeds, tilted into the wind
+    (more for more wind), level in calm air and for the drag-free paper airframe; a wind the
+    airframe cannot hold against is refused."""
+    from sim.physics.plant import RotorCommand, acceleration, trimmed_hover
+    sih = QuadParams.px4_sih()
+    tilts = []
+    for wind in ((0.0, 0.0, 0.0), (0.0, 2.0, 0.0), (3.0, -3.0, 0.0)):
+        s = trimmed_hover(sih, (0.0, 0.0, -10.0), 0.4, wind)
+        acc, _ = acceleration(sih, s, RotorCommand(s.rotor_rad_s), np.array(wind))
+        np.testing.assert_allclose(acc, 0.0, atol=1e-8)
+        np.testing.assert_array_equal(s.vel_ned_m_s, 0.0)
+        body_z = rotation_from_quat(s.quat_ned_frd)[:, 2]  # FRD z in NED: down when level
+        tilts.append(math.degrees(math.acos(body_z[2])))
+        if wind[0] or wind[1]:  # the thrust (along -z) leans into the wind (NED: toward where it comes from)
+            assert float(-body_z[:2] @ np.array(wind[:2])) < 0.0
+    assert tilts[0] < 1e-9 and 0.0 < tilts[1] < tilts[2] < 45.0
+    level = trimmed_hover(QuadParams.paper(), (0.0, 0.0, -10.0), 0.0, (5.0, 0.0, 0.0))
+    np.testing.assert_allclose(level.quat_ned_frd, (1.0, 0.0, 0.0, 0.0), atol=1e-12)
+    with pytest.raises(ValueError, match="no hover trim"):
+        trimmed_hover(sih, (0.0, 0.0, -10.0), 0.0, (30.0, 0.0, 0.0))

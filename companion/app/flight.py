@@ -979,7 +979,7 @@ class Flight(TakeoffMixin):
         sample is answered (a lockstep simulator waits for it)."""
         st = self.backend.status
         s = st.last_sample
-        self.law = LawState.engage(self._state(s))
+        self.law = LawState.engage(self._state(s), self.config)
         self._last_time_ms = None
         mission = self._newest_mission()
         if not self._epoch_set and any(o.moving and o.follow is None for o in mission.obstacles):
@@ -1010,7 +1010,7 @@ class Flight(TakeoffMixin):
             if dt <= 0:
                 return  # not a new instant
             if dt > MAX_GAP_S:  # a gap (the vehicle was elsewhere): start the law afresh
-                self.law = LawState.engage(self._state(s))
+                self.law = LawState.engage(self._state(s), self.config)
                 dt = period
             # a shorter gap (samples lost, or the companion starved of CPU at a speedup) keeps the
             # law's state: its observer and reference integrate over at most MAX_STEP_S at once

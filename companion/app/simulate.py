@@ -17,8 +17,10 @@ integrates at ``plant_rate_hz`` in the wind of that tick (steady plus seeded gus
                through the mixer and the motor lag; the IRIS airframe with drag (PX4: SIH's
                airframe; ``quad=QuadParams.arducopter_sitl()`` gives ArduCopter SITL's drag).
 
-The vehicle starts hovering at the mission's start point and altitude, level, at the mission's
-heading; the follow phase is engaged from the first tick.  End actions (hold, land, return) need
+The vehicle starts holding station at the mission's start point and altitude, at the mission's
+heading, as an autopilot holds it before it hands over: motionless over the ground, level in calm
+air, tilted into the wind of the first tick (:func:`sim.physics.plant.trimmed_hover`); the follow
+phase is engaged from the first tick.  End actions (hold, land, return) need
 an autopilot's flight modes and are flown by ``companion fly`` against the MAVLink simulator.
 
 Every flight ends: at the end condition (laps or time, or ``duration_s``), when it diverges (left
@@ -57,7 +59,7 @@ from sim.autopilot.attitude import M_QUAT_RATES, AttitudeControllerParams, Attit
 from sim.autopilot.attitude import _fly_kernel
 from sim.physics.environment import SensorNoise, Wind
 from sim.physics.params import QuadParams
-from sim.physics.plant import MODE_WRENCH, S_POS, S_Q, S_VEL, S_W, PlantState, _quat_from_rotvec, _quat_mul
+from sim.physics.plant import MODE_WRENCH, S_POS, S_Q, S_VEL, S_W, PlantState, _quat_from_rotvec, _quat_mul, trimmed_hover
 from sim.physics.plant import _steps_kernel
 
 FIDELITIES = ("paper", "autopilot")
@@ -183,12 +185,14 @@ def _airframe(setup: SimulationSetup) -> QuadParams:
     return QuadParams.px4_sih() if setup.autopilot == "px4" else QuadParams()
 
 
-def initial_state(mission: Mission, quad: QuadParams, start_enu_m: tuple[float, float] | None = None) -> PlantState:
-    """Hovering at the start point (the mission's unless given), mission altitude and heading, level."""
+def initial_state(mission: Mission, quad: QuadParams, start_enu_m: tuple[float, float] | None = None,
+                  wind_ned_m_s=(0.0, 0.0, 0.0)) -> PlantState:
+    """Holding station at the start point (the mission's unless given), mission altitude and
+    heading, as the autopilot holds it before the follow phase engages: motionless, level in calm
+    air, tilted into a wind (:func:`sim.physics.plant.trimmed_hover`)."""
     east, north = mission.start_enu_m if start_enu_m is None else start_enu_m
     pos_ned = frames.ned_from_enu([east, north, mission.altitude_m])
-    quat = frames.quat_from_euler(0.0, 0.0, math.radians(mission.yaw_deg))
-    return PlantState.hovering(quad, pos_ned, quat)
+    return trimmed_hover(quad, pos_ned, math.radians(mission.yaw_deg), wind_ned_m_s)
 
 
 # what the loop records a tick; the report's columns (FLOWN_COLUMNS) are computed from it at the end
@@ -357,11 +361,11 @@ def simulate(
     noise = SensorNoise(*setup.sensor_noise)
     noisy = any(x > 0.0 for x in setup.sensor_noise)
     normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
-    plant = initial_state(mission, quad, setup.start_enu_m)
+    plant = initial_state(mission, quad, setup.start_enu_m, wind_now if gusts is None else gusts[0])
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
     cfg = config._packed if hasattr(config, "_packed") else pack_config(config)
     fa = field.kernel_args(0.0)  # (moving obstacles: t0 = 0, the start)
-    law = LawState.engage(state).packed()
+    law = LawState.engage(state, config).packed()  # holding station: unaccelerated
     y = plant.packed.copy()
     att_y = AttitudeControllerState().packed
     no_rows = np.empty((0, 3))

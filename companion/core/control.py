@@ -92,7 +92,6 @@ from companion.core import frames
 from companion.core.field import FieldSample, VelocityField, _field_velocity
 
 G_M_S2 = 9.80665
-G_M_S2 = 9.80665
 _TILT_BRAKE_PER_S = 10.0
 # bandwidth of the feasible reference's tracking of the field's (1/s): five times the chain's poles
 _REFERENCE_TRACK_PER_S = 10.0
@@ -266,11 +265,31 @@ class LawState:
     tilt_rate_feasible_per_s: np.ndarray | None = None
 
     @classmethod
-    def engage(cls, state: VehicleState) -> "LawState":
-        """Initial state at engagement: no accumulated error or disturbance, reference model at
-        the measured tilt; the feasible reference starts on the field's at the first tick."""
+    def engage(cls, state: VehicleState, config: "ControllerConfig | None" = None) -> "LawState":
+        """Initial state at engagement: no accumulated error, the feasible reference starting on
+        the field's at the first tick, and the disturbance estimate either
+
+        * 0 (no ``config``, or one without the observer: the law as published): the vehicle's
+          tilt is taken to be accelerating it, as in calm air (the reference model, in the
+          corrected tilt, starts at the measured tilt); or
+        * with a ``config`` whose observer is on, what holds the vehicle unaccelerated at its
+          tilt and velocity, ``d = -(g t + drag(v))`` horizontally (the config's vehicle model's
+          drag): it is holding station or flying steadily, as an autopilot or a pilot hands it
+          over.  Then the corrected tilt starts at 0 and the command at the measured tilt.  Engaged tilted into a wind with a
+          zero estimate, the law took the tilt for an acceleration, and as the observer learnt
+          the wind it tilted further into it: in 3.7 m/s of wind on the emulated PX4 the vehicle
+          flew upwind at up to 1.35 m/s, into an obstacle 1 m from its start."""
         t, t_dot = tilt_and_rate(state)
-        return cls(np.zeros(2), t, t_dot, np.array(state.vel_enu_m_s, dtype=float), np.zeros(3), np.zeros(3), 0.0, t)
+        vel = np.array(state.vel_enu_m_s, dtype=float)
+        dist = np.zeros(3)
+        tilt_ref = t
+        if config is not None and config.observer_bandwidth_rad_s > 0.0:
+            model = config.vehicle
+            speed = math.hypot(vel[0], vel[1])
+            drag = -(model.drag_per_s + model.drag_quadratic_per_m * speed) * vel[:2]
+            dist[:2] = -(G_M_S2 * t + drag)
+            tilt_ref = np.zeros(2)
+        return cls(np.zeros(2), tilt_ref, t_dot, vel, dist, np.zeros(3), 0.0, t)
 
     def packed(self) -> np.ndarray:
         y = np.empty(L_SIZE)

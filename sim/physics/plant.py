@@ -657,6 +657,43 @@ def acceleration(
     return out[0:3], out[3:6]
 
 
+def trimmed_hover(
+    params: QuadParams, pos_ned_m: object, yaw_rad: float, wind_ned_m_s: object = (0.0, 0.0, 0.0)
+) -> PlantState:
+    """Holding station in a steady wind: motionless over the ground at ``pos_ned_m`` (z < 0), heading
+    ``yaw_rad``, with every rotor at the speed and the body at the roll and pitch for which the
+    thrust balances weight and drag (the attitude an autopilot holds in that wind before it
+    hands over; level in calm air or without drag).  Newton's method on (roll, pitch, rotor speed)
+    with a finite-difference Jacobian; ValueError if no trim within 60 deg of tilt is found (a
+    wind the airframe cannot hold against)."""
+    wind = np.asarray(wind_ned_m_s, dtype=np.float64)
+    x = np.array([0.0, 0.0, params.hover_rotor_rad_s])
+
+    def state(x: np.ndarray) -> PlantState:
+        cr, sr, cp, sp = math.cos(x[0] / 2), math.sin(x[0] / 2), math.cos(x[1] / 2), math.sin(x[1] / 2)
+        cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
+        quat = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                cr * cp * sy - sr * sp * cy)
+        return PlantState(pos_ned_m=pos_ned_m, quat_ned_frd=quat, rotor_rad_s=np.full(4, x[2]))
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return acceleration(params, state(x), RotorCommand(np.full(4, x[2])), wind)[0]
+
+    for _ in range(30):
+        r = residual(x)
+        if float(np.max(np.abs(r))) < 1e-10:
+            break
+        jac = np.empty((3, 3))
+        for j, h in enumerate((1e-6, 1e-6, 1e-3)):
+            dx = np.zeros(3)
+            dx[j] = h
+            jac[:, j] = (residual(x + dx) - residual(x - dx)) / (2.0 * h)
+        x = x - np.linalg.solve(jac, r)
+    if not (float(np.max(np.abs(residual(x)))) < 1e-6 and math.hypot(x[0], x[1]) < math.radians(60.0)):
+        raise ValueError(f"no hover trim in a wind of {wind.tolist()} m/s NED for this airframe")
+    return state(x)
+
+
 def rotor_speeds_for_wrench(params: QuadParams, thrust_n: float, torque_frd_n_m: np.ndarray) -> np.ndarray:
     """Rotor speeds (4,), rad/s, ArduCopter order, that produce a wrench (X-quad allocation inverse).
 
