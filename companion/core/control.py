@@ -275,8 +275,8 @@ class LawState:
         * with a ``config`` whose observer is on, what holds the vehicle unaccelerated at its
           tilt and velocity, ``d = -(g t + drag(v))`` horizontally (the config's vehicle model's
           drag): it is holding station or flying steadily, as an autopilot or a pilot hands it
-          over.  Then the corrected tilt starts at 0 and the command at the measured tilt.  Engaged tilted into a wind with a
-          zero estimate, the law took the tilt for an acceleration, and as the observer learnt
+          over.  Then the corrected tilt starts at 0 and the command at the measured tilt.
+          Engaged tilted into a wind with a zero estimate, the law took the tilt for an acceleration, and as the observer learnt
           the wind it tilted further into it: in 3.7 m/s of wind on the emulated PX4 the vehicle
           flew upwind at up to 1.35 m/s, into an obstacle 1 m from its start."""
         t, t_dot = tilt_and_rate(state)
@@ -284,9 +284,8 @@ class LawState:
         dist = np.zeros(3)
         tilt_ref = t
         if config is not None and config.observer_bandwidth_rad_s > 0.0:
-            model = config.vehicle
-            speed = math.hypot(vel[0], vel[1])
-            drag = -(model.drag_per_s + model.drag_quadratic_per_m * speed) * vel[:2]
+            packed = config._packed if hasattr(config, "_packed") else pack_config(config)
+            drag, _ = _drag(packed, vel[:2], np.zeros(2))  # the law's own drag model
             dist[:2] = -(G_M_S2 * t + drag)
             tilt_ref = np.zeros(2)
         return cls(np.zeros(2), tilt_ref, t_dot, vel, dist, np.zeros(3), 0.0, t)

@@ -440,7 +440,7 @@ class CirclePath(_PathQueries):
                                 self.centre_enu_m[1] + self.radius_m * np.sin(angle)))
 
     def ccw_arc_length_m(self, pos_enu_m) -> float:
-        return float(self.ccw_arc_lengths_m(pos_enu_m)[0])
+        return float(self.ccw_arc_lengths_m(np.asarray(pos_enu_m, dtype=float)[:2])[0])
 
     def ccw_arc_lengths_m(self, points_enu_m) -> np.ndarray:
         pts = np.asarray(points_enu_m, dtype=float).reshape(-1, 2)
