@@ -13,6 +13,7 @@ Stands in :mod:`flowpilot` because both the companion and the simulator compile 
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import logging
 import os
@@ -75,9 +76,22 @@ def configure() -> None:
     os.environ["NUMBA_CACHE_DIR"] = str(base / digest)
 
 
+def freeze_heap() -> None:
+    """Collect the garbage and move every object left into the collector's permanent generation
+    (``gc.freeze``), so that no later full collection walks them.  A cold compile leaves several
+    hundred thousand objects behind (numba's types, IR, the kernels' dispatchers); a full
+    collection over them took 0.3-0.4 s on an idle 2-core machine, 0.5-0.8 s beside the other
+    process, and once it fell 0.5 s after the law engaged: the companion read no telemetry for
+    longer than its timeout and stood down.  Called once the kernels are ready, before a link
+    opens."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_with_notice(work: Callable[[], object], message: str, logger: logging.Logger) -> float:
-    """Run ``work()`` and return its wall time, s.  ``message`` is logged at once when the compiled
-    cache is cold, or as soon as the work has run for a second (compiling after all)."""
+    """Run ``work()`` (loading or compiling kernels), then :func:`freeze_heap`; return the wall
+    time, s.  ``message`` is logged at once when the compiled cache is cold, or as soon as the
+    work has run for a second (compiling after all)."""
     said = threading.Event()
 
     def say() -> None:
@@ -97,6 +111,7 @@ def run_with_notice(work: Callable[[], object], message: str, logger: logging.Lo
         work()
     finally:
         timer.cancel()
+    freeze_heap()
     wall_s = time.monotonic() - started
     if said.is_set():
         logger.info("compiled in %.1f s", wall_s)

@@ -73,3 +73,26 @@ def test_a_cache_folder_the_user_names_holds_one_folder_per_version_of_the_sourc
     chosen = _cache_dir_in_a_child(env)
     assert chosen == str(tmp_path / "mine" / _sources_digest())
     assert _cache_dir_in_a_child(dict(env, NUMBA_CACHE_DIR=chosen)) == chosen
+
+
+def test_the_warm_up_leaves_its_objects_to_no_full_collection_in_flight():
+    """What the kernels' compile leaves (numba keeps its types, IR and dispatchers) is collected and
+    frozen once the warm-up is done, so that a full collection in flight does not walk it: over a
+    cold compile's objects one took 0.5-0.8 s beside the simulator, past the telemetry timeout.
+    Run in a child: freezing is for the whole process."""
+    code = (
+        "import gc, logging, flowpilot.compiled as c\n"
+        "kept = []\n"
+        "def work():\n"
+        "    kept.extend([i] for i in range(200000))  # long-lived, as the compiler's are\n"
+        "    [[i] for i in range(100000)]  # garbage\n"
+        "gc.disable()\n"
+        "before = gc.get_freeze_count()\n"
+        "c.run_with_notice(work, 'compiling', logging.getLogger('t'))\n"
+        "print(before, gc.get_freeze_count(), gc.get_count()[2])\n"
+    )
+    before, frozen, young_old = map(int, subprocess.run([sys.executable, "-c", code], cwd=ROOT,
+                                                         capture_output=True, text=True, check=True).stdout.split())
+    assert before == 0
+    assert frozen >= 200000  # the work's survivors are frozen
+    assert young_old == 0  # and nothing is left waiting in the generations a full collection walks
