@@ -593,3 +593,46 @@ def test_overlap_free_composition_order_is_furthest_first():
     for o in (a, b):
         pts, n = wall_points(o, 0.0, np.linspace(0, 2 * np.pi, 60, endpoint=False))
         assert np.abs(np.sum(unit_many(f, pts) * n, axis=1)).max() < 1e-9
+
+
+# --- a body's sense -------------------------------------------------------------------------------
+
+
+def test_the_attractive_fields_turning_round_a_body_is_its_vorticity_over_the_body():
+    """Stokes: the mean tangential component along the wall times the wall's length equals the
+    integral of the curl of the attractive field over the disc (a grid of central differences)."""
+    path = CirclePath((0.0, 0.0), 10.0)
+    attractive = VelocityField(path, (), 0.4, options=FieldOptions.published())
+    for centre, radius in (((16.0, 0.0), 2.0), ((0.0, 6.0), 1.5), ((7.0, 7.0), 1.0)):
+        rows = field_mod._hull_features([(np.array(centre), radius)])
+        turning = field_mod.incoming_turning(path, 0.4, rows)
+        h = 0.02
+        xs = np.arange(centre[0] - radius, centre[0] + radius + h, h)
+        ys = np.arange(centre[1] - radius, centre[1] + radius + h, h)
+        g = attractive.grid(xs, ys)
+        curl = np.gradient(g[:, :, 1], h, axis=1) - np.gradient(g[:, :, 0], h, axis=0)
+        gx, gy = np.meshgrid(xs, ys)
+        inside = np.hypot(gx - centre[0], gy - centre[1]) < radius
+        assert turning * 2.0 * math.pi * radius == pytest.approx(float((curl * inside).sum() * h * h), rel=0.03, abs=2e-3)
+
+
+def test_a_bodys_sense_is_the_way_the_attractive_field_turns_round_it():
+    """Counter-clockwise circle of 10 m: outside it the attractive field turns round a body
+    against the path's direction, inside with it; on the approach, 20 m out, it barely turns and
+    the path's direction is kept; an obstacle's own sense, and an obstacle that follows another
+    system, are kept as before."""
+    path = CirclePath((0.0, 0.0), 10.0)
+    opts = FieldOptions.default()
+
+    def sense(*obstacles):
+        return [b.sense for b in VelocityField(path, obstacles, options=opts).bodies]
+
+    assert sense(Obstacle((15.5, 0.0), 1.5)) == [-1.0]
+    assert sense(Obstacle((0.0, 5.0), 1.5)) == [1.0]
+    assert sense(Obstacle((0.0, -32.0), 1.5)) == [1.0]
+    assert sense(Obstacle((15.5, 0.0), 1.5, sense=1)) == [1.0]
+    assert sense(Obstacle((15.5, 0.0), 1.5, follow=field_mod.Follow(system_id=2))) == [1.0]
+    clockwise = CirclePath((0.0, 0.0), 10.0, True)
+    assert [b.sense for b in VelocityField(clockwise, (Obstacle((15.5, 0.0), 1.5),), options=opts).bodies] == [1.0]
+    assert field_mod.incoming_turning(path, 0.4, field_mod._hull_features([(np.array([0.0, -32.0]), 2.5)])) == \
+        pytest.approx(0.0, abs=field_mod._TURNING_SHARE)

@@ -60,6 +60,24 @@ def test_hard_layout_is_flown_round_and_the_lap_completed(case, autopilot):
     assert report["max_tilt_deg"] <= 33.0  # the lean limit (30 deg) and the attitude loop's overshoot
 
 
+HELD = sorted((Path(__file__).parent / "data" / "held_layouts").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", HELD, ids=[p.stem for p in HELD])
+def test_random_layouts_that_once_held_a_vehicle_are_flown(path):
+    """Three of the eight campaign flights held at the stagnation point that the upstream
+    circulation lifts off a body's wall where the vortex opposed the attractive field (paper
+    fidelity, emulated ArduCopter and PX4, each with its wind, gusts and noise): with the sense
+    taken from the attractive field's own turning round the body, each completes its lap, clear
+    of the walls."""
+    m = load_mission(path)
+    body = min(m.velocity_field().bodies, key=lambda b: b.clearance_m(m.path.closest_point_enu_m(b.centre_enu_m)))
+    assert body.merged and body.sense == -m.path.direction  # the body beside which it was held
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
+
+
 WIND_STARTS = sorted((Path(__file__).parent / "data" / "wind_starts").glob("*.yaml"))
 
 

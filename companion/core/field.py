@@ -48,8 +48,8 @@ bend the field again: their walls inside the hull would lead the vehicle into it
                incoming flow (to sin(theta) = -vortex/2 on the wall), so an exactly head-on
                approach is turned to one side instead of being led into the upstream stagnation
                point, and no closed streamline appears (at 2 and above one would: the vehicle could
-               circle the obstacle for ever).  ``sense`` is the obstacle's (default: the path's
-               direction of travel).
+               circle the obstacle for ever).  ``sense`` is the obstacle's (default: the way the
+               attractive field itself turns round its body, :func:`field_bodies`).
 ``upstream_vortex`` the circulation's strength where the incoming field meets or runs along the
                wall (n.V <= 0), falling to ``vortex`` where it leaves (n.V >= 0.5)
                (:func:`_circulation`); 0: ``vortex`` everywhere.  On the wall the flow along it is
@@ -732,7 +732,7 @@ class Follow:
 @dataclass(frozen=True)
 class Obstacle:
     """Virtual cylindrical obstacle: centre (east, north) metres, radius metres.  ``sense`` of the
-    vortex option: +1 counter-clockwise, -1 clockwise, 0 = follow the path's direction.  A moving
+    vortex option: +1 counter-clockwise, -1 clockwise, 0 = chosen by :func:`field_bodies`.  A moving
     one has a constant ``velocity_enu_m_s``: its centre is ``centre_enu_m`` at ``t0_s`` (the
     field's clock) and ``centre_enu_m + v (t - t0_s)`` at t (:meth:`centre_at`)."""
 
@@ -931,11 +931,69 @@ def _enclose(discs: list[tuple[np.ndarray, float]]) -> tuple[np.ndarray, float]:
     return circle
 
 
-def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path_direction: float) -> tuple[Body, ...]:
+def _wall_samples(rows: np.ndarray, spacing_m: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points along a hull's wall (rows of :meth:`Body.hull_features`), counter-clockwise, each with
+    its unit tangent and the length of wall it stands for (midpoints of equal pieces of every arc
+    and straight wall, at most ``spacing_m`` long)."""
+    points, tangents, lengths = [], [], []
+    count = rows.shape[0]
+    for k in range(count):
+        cx, cy, r = rows[k, 0], rows[k, 1], rows[k, 2]
+        if count == 1:
+            start, span = 0.0, 2.0 * math.pi
+        else:
+            start = math.atan2(rows[k - 1, 4], rows[k - 1, 3])
+            span = (math.atan2(rows[k, 4], rows[k, 3]) - start) % (2.0 * math.pi)
+        n = max(1, math.ceil(r * span / spacing_m))
+        theta = start + (np.arange(n) + 0.5) * (span / n)
+        points.append(np.column_stack((cx + r * np.cos(theta), cy + r * np.sin(theta))))
+        tangents.append(np.column_stack((-np.sin(theta), np.cos(theta))))
+        lengths.append(np.full(n, r * span / n))
+        if count > 1:
+            a, b = rows[k, 5:7], rows[k, 7:9]
+            length = float(np.hypot(*(b - a)))
+            m = max(1, math.ceil(length / spacing_m))
+            points.append(a + ((np.arange(m) + 0.5) / m)[:, None] * (b - a))
+            tangents.append(np.tile((b - a) / max(length, 1e-12), (m, 1)))
+            lengths.append(np.full(m, length / m))
+    return np.vstack(points), np.vstack(tangents), np.concatenate(lengths)
+
+
+_TURNING_SHARE = 0.05  # of the field's speed: the least mean turning round a body that sets its sense
+
+
+def incoming_turning(path: "Path", gamma_per_m: float, rows: np.ndarray) -> float:
+    """How the attractive field (eq. 35's unit field, no obstacles) turns round a body: its mean
+    component along the body's wall (rows of :meth:`Body.hull_features`), counter-clockwise,
+    the circulation along the wall over the wall's length (the circulation being the integral
+    of the field's vorticity over the body).  With the path's direction inside a circle, against
+    it outside (the tangential flow fades with the distance from the path); about 0 far from the
+    path, where the field crosses a body nearly straight."""
+    points, tangents, lengths = _wall_samples(rows)
+    attractive = VelocityField(path, (), gamma_per_m, options=FieldOptions.published())
+    v = _field_grid(attractive.kernel_args(), np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1]), False)
+    return float(np.sum((v * tangents).sum(axis=1) * lengths) / lengths.sum())
+
+
+def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "Path",
+                 gamma_per_m: float) -> tuple[Body, ...]:
     """The bodies the field flies round (see :class:`Body`): each obstacle's field disc (radius +
     margin); with ``merge_gap_m`` set, discs whose walls are closer than it (0: discs that touch or
     overlap) join one group, and groups whose hulls come that close join too, until none do, so
-    that obstacles drawn overlapping, or a gap the margins close, are flown round as one."""
+    that obstacles drawn overlapping, or a gap the margins close, are flown round as one.
+
+    A body's sense (its vortex's) is its members' when they all give the same one; otherwise the
+    way the attractive field itself turns round the body (:func:`incoming_turning`), so that the
+    vortex turns the flow the same way.  Against it, the vortex and the incoming field meet head
+    on along the wall where the latter runs tangent to it, and the upstream circulation (above 2)
+    lifts that stagnation point off the wall into a weakly stable spiral: in 1,000 random layouts
+    with the path's direction as every body's sense, 8 vehicles were held there for good, each
+    beside a merged body 4-7 m outside its circle, round which the attractive field turns against
+    the path's direction (a mean of 0.06-0.18 of its speed); with the sense reversed all 8
+    completed their laps.  Where the field turns round the body by less than ``_TURNING_SHARE``
+    of its speed (it crosses the body nearly straight, as on the approach to the path: the paper's
+    scenes), and for an obstacle that follows another system (each report places it anew, and
+    its sense must not change from one to the next), the sense is the path's direction."""
     centres = [np.array(o.centre_enu_m, dtype=float) for o in obstacles]
     radii = [o.radius_m + options.margin_m for o in obstacles]
     groups = [[i] for i in range(len(obstacles))]
@@ -978,7 +1036,13 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path_di
         order = _hull_order(discs)
         centre, radius = discs[order[0]] if len(order) == 1 else _enclose(discs)
         senses = {obstacles[i].sense for i in members}
-        sense = float(senses.pop()) if len(senses) == 1 and 0 not in senses else path_direction
+        if len(senses) == 1 and 0 not in senses:
+            sense = float(senses.pop())
+        elif obstacles[members[0]].follow is not None:
+            sense = float(path.direction)  # each report places it anew: its sense must not change
+        else:
+            turning = incoming_turning(path, gamma_per_m, _hull_features([discs[k] for k in order]))
+            sense = float(np.sign(turning)) if abs(turning) >= _TURNING_SHARE else float(path.direction)
         bodies.append(
             Body(
                 (float(centre[0]), float(centre[1])),
@@ -1367,7 +1431,7 @@ class VelocityField:
     options: FieldOptions = field(default_factory=FieldOptions.default)
 
     def __post_init__(self) -> None:
-        bodies = field_bodies(self.obstacles, self.options, self.path.direction)
+        bodies = field_bodies(self.obstacles, self.options, self.path, self.gamma_per_m)
         for i, o in enumerate(self.obstacles):
             speed = math.hypot(*o.velocity_enu_m_s)
             if speed >= MOVING_SHARE * self.speed_m_s:

@@ -171,7 +171,7 @@ _OBSTACLE = MappingProxyType({
     "name": _Text("", description="unique when given"),
     "centre": _POSITION,
     "radius_m": _Number(unit="m", lo=_OBSTACLE_RADIUS_MIN_M),
-    "sense": _Choice(tuple(_SENSES), None, "default: the path's"),
+    "sense": _Choice(tuple(_SENSES), None, "default: the way the path's attraction turns round it, or the path's where it barely does"),
     "velocity": _Section(_VELOCITY, required=tuple(_VELOCITY), nullable=False,
                          description="constant, from the moment the follow phase first starts (centre is "
                                      "where it is then); its speed below half field.speed_m_s"),
