@@ -129,6 +129,13 @@ def test_the_campaign_writes_its_table_plots_jsonl_and_failures(campaign):
         assert label in stdout
     assert f"never reached the path       {statuses.count('never_reached')}" in stdout
     assert (out / "summary.txt").read_text() in stdout
+    # failures by the share of the lean limit the start's hold took, the bands adding up to the flights
+    flown = [r for r in records if r["status"] != "refused"]
+    assert all(0.0 <= r["hold_lean_share"] < 1.0 for r in flown) and any(r["hold_lean_share"] > 0.0 for r in flown)
+    row = next(line for line in stdout.splitlines() if line.strip().startswith("failed by hold share"))
+    bands = [tuple(int(x) for x in part.split("(")[0].split("/")) for part in row.split("share")[1].split("|")]
+    assert len(bands) == 3 and sum(n for _, n in bands) == len(flown)
+    assert sum(f for f, _ in bands) == sum(1 for r in flown if r["status"] != "completed")
     for png in ("clearance.png", "failures.png"):
         assert (out / png).stat().st_size > 5_000
 

@@ -239,6 +239,10 @@ def test_observer_keeps_the_autopilot_flight_on_the_circle_in_a_steady_wind(flig
     assert with_obs.report["final_speed_m_s"] == pytest.approx(2.0, abs=0.01)
     without = flights("paper_circle", fidelity="autopilot", wind_ned_m_s=wind, observer_bandwidth_rad_s=0.0).report
     assert without["t_path_within_0_5m_s"] is None
+    # the report says what holding station in that wind took of the 30 deg lean limit: the start's tilt
+    share = with_obs.report["hold_lean_share"]
+    assert 0.05 < share < 0.5 and share == pytest.approx(with_obs.columns["tilt_deg"][0] / 30.0, abs=2e-3)
+    assert flights("paper_circle", fidelity="autopilot").report["hold_lean_share"] == 0.0
 
 
 # --- the command ------------------------------------------------------------------------------

@@ -60,8 +60,9 @@ _LAYOUT, _START, _WIND, _NOISE, _CHOICES, _SEEDS = range(6)
 FIGURES = (
     "status", "collided", "min_clearance_m", "laps", "laps_asked", "t_path_reached_s", "t_path_within_0_5m_s",
     "duration_s", "time_cap_s", "speed_error_p50_after_10s_m_s", "speed_error_p95_after_10s_m_s",
-    "speed_error_max_after_10s_m_s", "max_tilt_deg", "max_speed_m_s", "final_path_error_m",
+    "speed_error_max_after_10s_m_s", "max_tilt_deg", "max_speed_m_s", "final_path_error_m", "hold_lean_share",
 )
+HOLD_SHARE_BANDS = (0.5, 0.75)  # the summary's bands of the share of the lean limit the start's hold took
 
 
 class CampaignSpecError(ValueError):
@@ -495,6 +496,14 @@ def summarize(records: Sequence[dict]) -> list[tuple[str, str]]:
             fmt(_percentile((r.get("speed_error_max_after_10s_m_s") for r in flown), 100), "m/s")))),
         ("max tilt", fmt(max(tilt) if tilt else None, "deg", 1)),
     ]
+    # failed / flown by the share of the lean limit the start's hold took (the airframe's margin in the wind)
+    lo, hi = HOLD_SHARE_BANDS
+    bands = ((f"< {lo:.0%}", lambda s: s < lo), (f"{lo:.0%}-{hi:.0%}", lambda s: lo <= s < hi),
+             (f">= {hi:.0%}", lambda s: s >= hi))
+    shared = [r for r in flown if r.get("hold_lean_share") is not None]
+    rows.append(("failed by hold share", " | ".join(
+        f"{sum(1 for r in shared if ok(r['hold_lean_share']) and r['status'] != 'completed')} / "
+        f"{sum(1 for r in shared if ok(r['hold_lean_share']))} ({band})" for band, ok in bands)))
     return rows
 
 

@@ -362,6 +362,8 @@ def simulate(
     noisy = any(x > 0.0 for x in setup.sensor_noise)
     normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
     plant = initial_state(mission, quad, setup.start_enu_m, wind_now if gusts is None else gusts[0])
+    qw, qx, qy, qz = plant.quat_ned_frd
+    hold_tilt_deg = math.degrees(math.acos(min(1.0, abs(1.0 - 2.0 * (qx * qx + qy * qy)))))  # body z from vertical
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
     cfg = config._packed if hasattr(config, "_packed") else pack_config(config)
     fa = field.kernel_args(0.0)  # (moving obstacles: t0 = 0, the start)
@@ -425,6 +427,9 @@ def simulate(
         "laps_asked": mission.end.laps if setup.duration_s is None else None,
         "time_cap_s": round(cap, 3),
         "wind_ned_m_s": [float(x) for x in setup.wind_ned_m_s],
+        # what holding station in the first tick's wind takes of the lean limit: near 1, the
+        # airframe has little tilt left to brake or turn with downwind
+        "hold_lean_share": round(hold_tilt_deg / mission.limits.angle_max_deg, 3),
         "gust_std_m_s": setup.gust_std_m_s,
         "sensor_noise": list(setup.sensor_noise),
         "seed": setup.seed,
