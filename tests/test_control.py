@@ -103,8 +103,8 @@ def test_recovery_scales_every_bound_by_one_factor_outside_the_published_region(
     np.testing.assert_array_equal(c[rows], given)
     zero = np.zeros(2)
 
-    def bounds(e_v=zero, e_t=zero, e_r=zero):
-        return recovery_bounds(c, np.asarray(e_v, float), np.asarray(e_t, float), np.asarray(e_r, float))[rows]
+    def bounds(e_v=zero, e_t=zero, e_r=zero, asked=kv):
+        return recovery_bounds(c, np.asarray(e_v, float), np.asarray(e_t, float), np.asarray(e_r, float), asked)[rows]
 
     np.testing.assert_array_equal(bounds(e_v=[0.0, kv], e_t=[0.1, 0.0], e_r=[0.0, 0.3]), given)  # the hover start
     want = max(1.0, share * math.tan(ANGLE_MAX) * gains.k3_per_s * gains.k4_per_s / gains.b2_rad_s2)
@@ -114,6 +114,16 @@ def test_recovery_scales_every_bound_by_one_factor_outside_the_published_region(
         assert want * gains.b2_rad_s2 / (gains.k3_per_s * gains.k4_per_s) == pytest.approx(share * math.tan(ANGLE_MAX))
     scales = [bounds(e_v=[x * kv, 0.0])[1] / given[1] for x in np.linspace(0.0, 3.0, 61)]
     assert np.all(np.diff(scales) >= 0.0) and max(np.diff(scales)) <= (want - 1.0) / 20.0 + 1e-12  # continuous
+    # the region's speed error is the speed asked for: slowed beside a wall to 0.45 of the field's
+    # speed, 0.8 of it too fast is outside (it is inside where the field asks its full speed)
+    np.testing.assert_array_equal(bounds(e_v=[0.8 * kv, 0.0], asked=kv), given)
+    np.testing.assert_array_equal(bounds(e_v=[0.45 * kv, 0.0], asked=0.45 * kv), given)
+    if want > 1.0:
+        assert np.all(bounds(e_v=[0.8 * kv, 0.0], asked=0.45 * kv) > given)
+        np.testing.assert_allclose(bounds(e_v=[0.9 * kv, 0.0], asked=0.45 * kv), want * given, rtol=1e-12)
+    # where it asks for almost nothing (a hold), the region keeps a quarter of the field's speed
+    np.testing.assert_array_equal(bounds(e_v=[0.25 * kv, 0.0], asked=0.0), given)
+    np.testing.assert_allclose(bounds(e_v=[0.5 * kv, 0.0], asked=0.0), want * given, rtol=1e-12)
     with pytest.raises(ValueError, match="recovery_tilt_share"):
         config(recovery_tilt_share=1.5)
 

@@ -54,7 +54,7 @@ tilt beyond the lean limit, it never does.  Teel's nested saturation stabilises 
 integrators globally for any bounds with ``b_i <= b_(i+1) / 2``; multiplying all of them by one
 factor F keeps those ratios and the linear law inside them (its linear region grows by F).  So
 the bounds are scheduled on how far the errors lie outside the *published region*
-``|e_v| <= Kv, |e_t| <= 0.1, |e_t'| <= 0.3 1/s`` (a start from hover, the paper's flights), in units
+``|e_v| <= |v_d|, |e_t| <= 0.1, |e_t'| <= 0.3 1/s`` (a start from hover, the paper's flights), in units
 of its size: Table 1's inside it, F times them from twice its size on, continuous between
 (:func:`recovery_bounds`).  F makes ``F b2 / (k3 k4)`` = ``recovery_tilt_share`` (0.5) of
 ``tan(angle_max)``: 0.29 rad, 2.8 m/s^2, F = 5.8 for Table 1 and 30 deg.  Far out, the law is
@@ -427,21 +427,25 @@ def nested_saturation(c: np.ndarray, e_x, e_v, e_t, e_r, t_ddot_des):
 
 
 # The published law's region (see "The basin" in the module docstring): speed error up to the
-# field's speed (a start from hover), tilt-rate error up to 0.3 rad/s (the paper's flights ask
+# speed the field asks for (a start from hover; no less than _REC_SPEED_SHARE of the field's
+# speed, where it asks for almost none), tilt-rate error up to 0.3 rad/s (the paper's flights ask
 # less), tilt error up to 0.1 rad (b3 / (k3 k4) of Table 1); the bounds grow to F over as much again.
 _REC_RATE_RAD_S = 0.3
 _REC_TILT = 0.1
+_REC_SPEED_SHARE = 0.25
 
 
 @_jit
-def recovery_bounds(c: np.ndarray, e_v: np.ndarray, e_t: np.ndarray, e_r: np.ndarray) -> np.ndarray:
+def recovery_bounds(c: np.ndarray, e_v: np.ndarray, e_t: np.ndarray, e_r: np.ndarray, speed_des_m_s: float) -> np.ndarray:
     """The packed configuration with b1..b4 scaled by ``1 + (F - 1) clip(rho, 0, 1)``, F =
     ``c[C_REC]``, rho the furthest that (e_v, e_t, e_r) lie outside the published law's region,
     each in units of that region's size: the bounds as given inside it, F times them from twice
-    its size on, continuous in between."""
+    its size on, continuous in between.  The region's speed error is the speed asked for now,
+    ``speed_des_m_s`` (the field slows beside walls): a vehicle 1.6 m/s too fast where the field
+    asks 0.9 m/s is as far out as one 3.6 m/s too fast where it asks 2, and is braked as hard."""
     if c[C_REC] <= 1.0:
         return c
-    speed = max(c[C_REC_V], 1e-6)
+    speed = max(speed_des_m_s, _REC_SPEED_SHARE * c[C_REC_V], 1e-6)
     rho = max(
         (math.hypot(e_v[0], e_v[1]) - speed) / speed,
         (math.hypot(e_r[0], e_r[1]) - _REC_RATE_RAD_S) / _REC_RATE_RAD_S,
@@ -690,7 +694,8 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     t_ddot_des = (clip_norm(tilt_rate_des + t_ddot_des * dt, rate_f) - tilt_rate_des) / dt
     e_t = t_src - tilt_des
     e_r = t_dot_src - tilt_rate_des
-    u, z, flags = nested_saturation(recovery_bounds(c, e_v, e_t, e_r), law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
+    bounds = recovery_bounds(c, e_v, e_t, e_r, math.hypot(vel_des[0], vel_des[1]))
+    u, z, flags = nested_saturation(bounds, law[L_INT : L_INT + 2], e_v, e_t, e_r, t_ddot_des)
     u_law = u
     u = limit_tilt_accel(t_src - offset, t_dot_src - offset_rate, u, t_max)
 
