@@ -649,17 +649,14 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     # lag, and V''' = J p''' + ... then feeds the model's own tilt rate back into its tilt
     # acceleration with the gain Kv J, which beside an obstacle's wall exceeds what the chain's
     # feedback holds (k3 k4 / (k3 + k4) = 1 1/s): the model ran away exponentially.
-    p_jet = np.empty((2, 4))
-    p_jet[:, 0] = pos[:2]
-    p_jet[:, 1] = vel[:2]
-    p_jet[:, 2] = 0.5 * g * t_moving
-    p_jet[:, 3] = g * t_dot_moving / 6.0
+    p_jet = ((pos[0], vel[0], 0.5 * g * t_moving[0], g * t_dot_moving[0] / 6.0),
+             (pos[1], vel[1], 0.5 * g * t_moving[1], g * t_dot_moving[1] / 6.0))
     v_jet = _field_velocity(field_args, p_jet)
     derivs = np.empty((4, 2))
     for k in range(4):
         fact = 1.0 if k < 2 else (2.0 if k == 2 else 6.0)
-        derivs[k, 0] = v_jet[0, k] * fact
-        derivs[k, 1] = v_jet[1, k] * fact
+        derivs[k, 0] = v_jet[0][k] * fact
+        derivs[k, 1] = v_jet[1][k] * fact
 
     t_max = c[C_TMAX]
     vel_des = kv * derivs[0]

@@ -145,31 +145,30 @@ _jit = numba.njit(cache=True)
 
 
 @_jit
-def _circle_kernel(params: np.ndarray, p: np.ndarray):
-    """Circle with params (cx, cy, r): s = |p - c| - r, n = (p - c)/|p - c| (outward)."""
-    n = p.shape[1]
-    xi = np.empty_like(p)
-    xi[0] = p[0] - jets.constant(params[0], n)
-    xi[1] = p[1] - jets.constant(params[1], n)
-    dist0 = np.sqrt(xi[0, 0] ** 2 + xi[1, 0] ** 2)
-    if dist0 < _EPS_M:
-        normal = np.zeros_like(p)
-        normal[0, 0] = 1.0
-        return jets.constant(-params[2], n), normal
-    dist = jets.norm2(xi)
-    return dist - jets.constant(params[2], n), jets.scale2(jets.recip(dist), xi)
+def _at(x: float, y: float):
+    """The position jet of a point standing still: (x, y), zero derivatives (order
+    ``jets.ORDER``, as the controller's jets: one compiled field serves both)."""
+    return jets.constant2(x, y, jets.ZERO)
 
 
 @_jit
-def _line_kernel(params: np.ndarray, p: np.ndarray):
+def _circle_kernel(params: np.ndarray, p):
+    """Circle with params (cx, cy, r): s = |p - c| - r, n = (p - c)/|p - c| (outward)."""
+    xi = jets.sub2(p, jets.constant2(params[0], params[1], p[0]))
+    dist0 = math.sqrt(xi[0][0] ** 2 + xi[1][0] ** 2)
+    if dist0 < _EPS_M:
+        return jets.constant(-params[2], p[0]), jets.constant2(1.0, 0.0, p[0])
+    dist = jets.norm2(xi)
+    return jets.sub(dist, jets.constant(params[2], p[0])), jets.scale2(jets.recip(dist), xi)
+
+
+@_jit
+def _line_kernel(params: np.ndarray, p):
     """Line through (ax, ay) with unit direction (dx, dy): n = (dy, -dx) is the right-hand normal,
     s = (p - a).n; travel is along +d (direction +1)."""
-    n = p.shape[1]
-    normal = np.zeros_like(p)
-    normal[0, 0] = params[3]
-    normal[1, 0] = -params[2]
-    s = (p[0] - jets.constant(params[0], n)) * params[3] - (p[1] - jets.constant(params[1], n)) * params[2]
-    return s, normal
+    s = jets.sub(jets.scale(jets.sub(p[0], jets.constant(params[0], p[0])), params[3]),
+                 jets.scale(jets.sub(p[1], jets.constant(params[1], p[0])), params[2]))
+    return s, jets.constant2(params[3], -params[2], p[0])
 
 
 @_jit
@@ -216,24 +215,19 @@ def _polygon_piece(params: np.ndarray, x: float, y: float) -> int:
 
 
 @_jit
-def _polygon_kernel(params: np.ndarray, p: np.ndarray):
+def _polygon_kernel(params: np.ndarray, p):
     """Rounded polygon (:class:`RoundedPolygonPath`): the nearest piece's signed distance and
     outward normal, ``(p - a).n`` with n constant on a segment, ``+-(|p - c| - R)`` and
     ``+-(p - c)/|p - c|`` on an arc (+ round a convex corner, - round a concave one)."""
-    n = p.shape[1]
-    r = params[1 + 8 * _polygon_piece(params, p[0, 0], p[1, 0]):]
+    r = params[1 + 8 * _polygon_piece(params, p[0][0], p[1][0]):]
     if r[0] == 0.0:
-        normal = np.zeros_like(p)
-        normal[0, 0] = r[5]
-        normal[1, 0] = r[6]
-        s = (p[0] - jets.constant(r[1], n)) * r[5] + (p[1] - jets.constant(r[2], n)) * r[6]
-        return s, normal
+        s = jets.add(jets.scale(jets.sub(p[0], jets.constant(r[1], p[0])), r[5]),
+                     jets.scale(jets.sub(p[1], jets.constant(r[2], p[0])), r[6]))
+        return s, jets.constant2(r[5], r[6], p[0])
     orient = 1.0 if r[5] > 0.0 else -1.0
-    xi = np.empty_like(p)
-    xi[0] = p[0] - jets.constant(r[1], n)
-    xi[1] = p[1] - jets.constant(r[2], n)
+    xi = jets.sub2(p, jets.constant2(r[1], r[2], p[0]))
     dist = jets.norm2(xi)
-    return (dist - jets.constant(r[3], n)) * orient, jets.scale2(jets.recip(dist) * orient, xi)
+    return jets.scale(jets.sub(dist, jets.constant(r[3], p[0])), orient), jets.scale2(jets.scale(jets.recip(dist), orient), xi)
 
 
 @_jit
@@ -277,19 +271,18 @@ _ELLIPSE_NEWTON_STEPS = 3  # each doubles the Taylor coefficients that are exact
 
 
 @_jit
-def _ellipse_parameter_jet(params: np.ndarray, p: np.ndarray):
+def _ellipse_parameter_jet(params: np.ndarray, p):
     """(t, u, v) as jets: u, v the position in the ellipse's frame (along the major and the minor
     axis) and t the closest point's parameter, refined from :func:`_ellipse_closest` by Newton
     steps on f(t) = (a^2 - b^2) sin t cos t - u a sin t + v b cos t = 0 in jet arithmetic.  Where
     f'(t) vanishes (the centres of curvature at the ends of the axes: the evolute's cusps, and
     a circle's centre) t is held with zero derivatives."""
-    n = p.shape[1]
     a, b, ch, sh = params[2], params[3], params[4], params[5]
-    dx = p[0] - jets.constant(params[0], n)
-    dy = p[1] - jets.constant(params[1], n)
-    u = dx * ch + dy * sh
-    v = dy * ch - dx * sh
-    t = jets.constant(_ellipse_closest(a, b, u[0], v[0]), n)
+    dx = jets.sub(p[0], jets.constant(params[0], p[0]))
+    dy = jets.sub(p[1], jets.constant(params[1], p[0]))
+    u = jets.add(jets.scale(dx, ch), jets.scale(dy, sh))
+    v = jets.sub(jets.scale(dy, ch), jets.scale(dx, sh))
+    t = jets.constant(_ellipse_closest(a, b, u[0], v[0]), p[0])
     k = a * a - b * b
     st, ct = jets.sincos(t)
     slope = k * (ct[0] ** 2 - st[0] ** 2) - u[0] * a * ct[0] - v[0] * b * st[0]
@@ -297,29 +290,25 @@ def _ellipse_parameter_jet(params: np.ndarray, p: np.ndarray):
         return t, u, v
     for _ in range(_ELLIPSE_NEWTON_STEPS):
         st, ct = jets.sincos(t)
-        f = jets.mul(st, ct) * k - jets.mul(u, st) * a + jets.mul(v, ct) * b
-        df = (jets.mul(ct, ct) - jets.mul(st, st)) * k - jets.mul(u, ct) * a - jets.mul(v, st) * b
-        t = t - jets.div(f, df)
+        f = jets.add(jets.sub(jets.scale(jets.mul(st, ct), k), jets.scale(jets.mul(u, st), a)), jets.scale(jets.mul(v, ct), b))
+        df = jets.sub(jets.sub(jets.scale(jets.sub(jets.mul(ct, ct), jets.mul(st, st)), k), jets.scale(jets.mul(u, ct), a)),
+                      jets.scale(jets.mul(v, st), b))
+        t = jets.sub(t, jets.div(f, df))
     return t, u, v
 
 
 @_jit
-def _ellipse_kernel(params: np.ndarray, p: np.ndarray):
+def _ellipse_kernel(params: np.ndarray, p):
     """Ellipse (:class:`EllipsePath`, params cx, cy, a, b, cos h, sin h): with q(t) the closest
     point and m its outward unit normal (b cos t, a sin t)/|.|, s = (p - q).m (the Euclidean signed
     distance: p - q is along m) and n = m, turned into ENU."""
-    n = p.shape[1]
     a, b, ch, sh = params[2], params[3], params[4], params[5]
     t, u, v = _ellipse_parameter_jet(params, p)
     st, ct = jets.sincos(t)
-    m = np.empty_like(p)
-    m[0] = ct * b
-    m[1] = st * a
-    m = jets.normalize2(m)
-    s = jets.mul(u - ct * a, m[0]) + jets.mul(v - st * b, m[1])
-    normal = np.empty_like(p)
-    normal[0] = m[0] * ch - m[1] * sh
-    normal[1] = m[0] * sh + m[1] * ch
+    m = jets.normalize2(jets.vector(jets.scale(ct, b), jets.scale(st, a)))
+    s = jets.add(jets.mul(jets.sub(u, jets.scale(ct, a)), m[0]), jets.mul(jets.sub(v, jets.scale(st, b)), m[1]))
+    normal = jets.vector(jets.sub(jets.scale(m[0], ch), jets.scale(m[1], sh)),
+                         jets.add(jets.scale(m[0], sh), jets.scale(m[1], ch)))
     return s, normal
 
 
@@ -327,7 +316,7 @@ _CIRCLE, _LINE, _POLYGON, _ELLIPSE = 0, 1, 2, 3
 
 
 @_jit
-def _path_kernel(kind: int, params: np.ndarray, p: np.ndarray):
+def _path_kernel(kind: int, params: np.ndarray, p):
     """The path kernels by kind; a new shape adds its kernel here and a class below."""
     if kind == _CIRCLE:
         return _circle_kernel(params, p)
@@ -341,11 +330,8 @@ def _path_kernel(kind: int, params: np.ndarray, p: np.ndarray):
 @_jit
 def _path_distances(kind: int, params: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
     out = np.empty(xs.shape[0])
-    p = np.empty((2, 1))
     for i in range(xs.shape[0]):
-        p[0, 0] = xs[i]
-        p[1, 0] = ys[i]
-        out[i] = _path_kernel(kind, params, p)[0][0]
+        out[i] = _path_kernel(kind, params, _at(xs[i], ys[i]))[0][0]
     return out
 
 
@@ -367,7 +353,7 @@ class _PathQueries:
     closed = True
 
     def signed_distance_m(self, pos_enu_m) -> float:
-        s, _ = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
+        s, _ = _path_kernel(self.kind, self.kernel_params(), _at(float(pos_enu_m[0]), float(pos_enu_m[1])))
         return float(s[0])
 
     def signed_distances_m(self, points_enu_m) -> np.ndarray:
@@ -380,8 +366,8 @@ class _PathQueries:
         return np.array([self.ccw_arc_length_m(p) for p in np.asarray(points_enu_m, dtype=float).reshape(-1, 2)])
 
     def normal(self, pos_enu_m) -> np.ndarray:
-        _, n = _path_kernel(self.kind, self.kernel_params(), np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy())
-        return n[:, 0].copy()
+        _, n = _path_kernel(self.kind, self.kernel_params(), _at(float(pos_enu_m[0]), float(pos_enu_m[1])))
+        return np.array((n[0][0], n[1][0]))
 
     def closest_point_enu_m(self, pos_enu_m) -> np.ndarray:
         p = np.asarray(pos_enu_m, dtype=float)[:2]
@@ -690,8 +676,7 @@ class EllipsePath(_PathQueries):
         return self._at(np.interp(np.linspace(0.0, arc[-1], count, endpoint=False), arc, t))
 
     def ccw_arc_length_m(self, pos_enu_m) -> float:
-        p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        t = _ellipse_parameter_jet(self.kernel_params(), p)[0][0] % (2.0 * math.pi)
+        t = _ellipse_parameter_jet(self.kernel_params(), _at(float(pos_enu_m[0]), float(pos_enu_m[1])))[0][0] % (2.0 * math.pi)
         table_t, arc = self._arc_table
         return float(np.interp(t, table_t, arc))
 
@@ -1079,12 +1064,12 @@ class FieldSample:
 def _attractive(path_kind, path_params, direction, gamma, smooth, p):
     s, nrm = _path_kernel(path_kind, path_params, p)
     half = 0.5 * gamma
-    f1 = jets.tanh(s * half)
+    f1 = jets.tanh(jets.scale(s, half))
     if smooth:
-        f2 = jets.constant(1.0, s.shape[0]) - jets.mul(f1, f1)
+        f2 = jets.sub(jets.constant(1.0, s), jets.mul(f1, f1))
     else:
-        f2 = jets.constant(1.0, s.shape[0]) - jets.tanh(jets.absolute(s) * half)
-    w = jets.scale2(-f1, nrm) + jets.scale2(f2 * direction, jets.perp2(nrm))
+        f2 = jets.sub(jets.constant(1.0, s), jets.tanh(jets.scale(jets.absolute(s), half)))
+    w = jets.add2(jets.scale2(jets.neg(f1), nrm), jets.scale2(jets.scale(f2, direction), jets.perp2(nrm)))
     return jets.normalize2(w)
 
 
@@ -1098,54 +1083,48 @@ def _circulation(vortex, upstream, nv):
     between (so that the field's three derivatives stay exact); ``upstream`` 0: ``vortex``
     everywhere.  On the wall the flow along it is ``2 t.V + strength * sense``: with the upstream
     strength above 2 it never stops where the flow comes in."""
-    n = nv.shape[0]
     if upstream <= 0.0:
-        return jets.constant(vortex, n)
+        return jets.constant(vortex, nv)
     x0 = 1.0 - nv[0] / _UPSTREAM_BAND
     if x0 <= 0.0:
-        return jets.constant(vortex, n)
+        return jets.constant(vortex, nv)
     if x0 >= 1.0:
-        return jets.constant(upstream, n)
-    x = jets.constant(1.0, n) - nv * (1.0 / _UPSTREAM_BAND)
+        return jets.constant(upstream, nv)
+    x = jets.sub(jets.constant(1.0, nv), jets.scale(nv, 1.0 / _UPSTREAM_BAND))
     x2 = jets.mul(x, x)
-    poly = jets.constant(35.0, n) + jets.mul(x, jets.constant(-84.0, n) + jets.mul(x, jets.constant(70.0, n) - x * 20.0))
-    return jets.constant(vortex, n) + jets.mul(jets.mul(x2, x2), poly) * (upstream - vortex)
+    inner = jets.add(jets.constant(-84.0, nv), jets.mul(x, jets.sub(jets.constant(70.0, nv), jets.scale(x, 20.0))))
+    poly = jets.add(jets.constant(35.0, nv), jets.mul(x, inner))
+    return jets.add(jets.constant(vortex, nv), jets.scale(jets.mul(jets.mul(x2, x2), poly), upstream - vortex))
 
 
 @_jit
 def _evade(v, cx, cy, radius, sense, vortex, upstream, p):
-    n = p.shape[1]
-    xi = np.empty_like(p)
-    xi[0] = p[0] - jets.constant(cx, n)
-    xi[1] = p[1] - jets.constant(cy, n)
-    rho0 = np.sqrt(xi[0, 0] ** 2 + xi[1, 0] ** 2)
+    xi = jets.sub2(p, jets.constant2(cx, cy, p[0]))
+    rho0 = math.sqrt(xi[0][0] ** 2 + xi[1][0] ** 2)
     if rho0 < _EPS_M:
-        return v, jets.constant(1.0, n), jets.constant(0.0, n)
+        return v, jets.constant(1.0, p[0]), jets.constant(0.0, p[0])
     rho2 = jets.dot2(xi, xi)
     rho = jets.sqrt(rho2)
     xi_hat = jets.scale2(jets.recip(rho), xi)
     if rho0 >= radius:
-        a = jets.recip(rho2) * (radius * radius)  # (r/rho)^2
+        a = jets.scale(jets.recip(rho2), radius * radius)  # (r/rho)^2
         xv = jets.dot2(xi, v)
-        vev = jets.scale2(a + jets.constant(1.0, n), v) - jets.scale2(jets.div(jets.mul(a, xv), rho2) * 2.0, xi)
+        vev = jets.sub2(jets.scale2(jets.add(a, jets.constant(1.0, a)), v),
+                        jets.scale2(jets.scale(jets.div(jets.mul(a, xv), rho2), 2.0), xi))
         if vortex != 0.0 or upstream > 0.0:
             # (r/rho)^4: as strong as the doublet at the wall, gone within a few radii (a slower
             # (r/rho)^2 decay bent the field near obstacles beside the path twice as much)
-            c = _circulation(vortex, upstream, jets.dot2(xi_hat, v)) * sense
-            vev = vev + jets.scale2(jets.mul(jets.mul(a, a), c), jets.perp2(xi_hat))
+            c = jets.scale(_circulation(vortex, upstream, jets.dot2(xi_hat, v)), sense)
+            vev = jets.add2(vev, jets.scale2(jets.mul(jets.mul(a, a), c), jets.perp2(xi_hat)))
     else:
-        a = jets.constant(1.0, n)
+        a = jets.constant(1.0, p[0])
         nv = jets.dot2(xi_hat, v)
-        vev = (v - jets.scale2(nv, xi_hat)) * 2.0 + jets.scale2(
-            jets.constant(1.0, n) * 4.0 - rho * (4.0 / radius), xi_hat
-        )
+        vev = jets.add2(jets.times2(jets.sub2(v, jets.scale2(nv, xi_hat)), 2.0),
+                        jets.scale2(jets.sub(jets.scale(jets.constant(1.0, p[0]), 4.0), jets.scale(rho, 4.0 / radius)), xi_hat))
         if vortex != 0.0 or upstream > 0.0:
-            vev = vev + jets.scale2(_circulation(vortex, upstream, nv) * sense, jets.perp2(xi_hat))
-    if np.sqrt(vev[0, 0] ** 2 + vev[1, 0] ** 2) < _EPS_M:
-        out = np.zeros_like(v)
-        out[0, 0] = -sense * xi_hat[1, 0]
-        out[1, 0] = sense * xi_hat[0, 0]
-        return out, jets.constant(0.0, n), a
+            vev = jets.add2(vev, jets.scale2(jets.scale(_circulation(vortex, upstream, nv), sense), jets.perp2(xi_hat)))
+    if math.sqrt(vev[0][0] ** 2 + vev[1][0] ** 2) < _EPS_M:
+        return jets.constant2(-sense * xi_hat[1][0], sense * xi_hat[0][0], p[0]), jets.constant(0.0, p[0]), a
     return jets.normalize2(vev), jets.norm2(vev), a
 
 
@@ -1206,37 +1185,33 @@ def _evade_wall(v, row, r_next, sense, vortex, upstream, p):
     end), the doublet's weight (r/rho)^2 becomes (R / (R + d))^2 and the field
     ``(1 - a)(n.V) n + (1 + a)(t.V) t`` (+ the vortex a^2 t), the circle's own formula in the
     wall's frame; inside, the circle's inside formula with rho/r = 1 + d/R."""
-    n = p.shape[1]
     nx, ny = row[3], row[4]
     ex, ey = row[7] - row[5], row[8] - row[6]
     length2 = ex * ex + ey * ey
-    rel0 = p[0] - jets.constant(row[5], n)
-    rel1 = p[1] - jets.constant(row[6], n)
-    d = rel0 * nx + rel1 * ny
-    foot = (rel0 * ex + rel1 * ey) * (1.0 / length2)
-    radius = jets.constant(row[2], n) + foot * (r_next - row[2])
-    normal = np.zeros_like(p)
-    normal[0, 0] = nx
-    normal[1, 0] = ny
+    rel0 = jets.sub(p[0], jets.constant(row[5], p[0]))
+    rel1 = jets.sub(p[1], jets.constant(row[6], p[0]))
+    d = jets.add(jets.scale(rel0, nx), jets.scale(rel1, ny))
+    foot = jets.scale(jets.add(jets.scale(rel0, ex), jets.scale(rel1, ey)), 1.0 / length2)
+    radius = jets.add(jets.constant(row[2], p[0]), jets.scale(foot, r_next - row[2]))
+    normal = jets.constant2(nx, ny, p[0])
     tangent = jets.perp2(normal)
     nv = jets.dot2(normal, v)
     tv = jets.dot2(tangent, v)
+    one = jets.constant(1.0, p[0])
     if d[0] >= 0.0:
-        q = jets.div(radius, radius + d)
+        q = jets.div(radius, jets.add(radius, d))
         a = jets.mul(q, q)
-        vev = jets.scale2(jets.mul(jets.constant(1.0, n) - a, nv), normal) + jets.scale2(jets.mul(jets.constant(1.0, n) + a, tv), tangent)
+        vev = jets.add2(jets.scale2(jets.mul(jets.sub(one, a), nv), normal), jets.scale2(jets.mul(jets.add(one, a), tv), tangent))
         if vortex != 0.0 or upstream > 0.0:
-            vev = vev + jets.scale2(jets.mul(jets.mul(a, a), _circulation(vortex, upstream, nv) * sense), tangent)
+            c = jets.scale(_circulation(vortex, upstream, nv), sense)
+            vev = jets.add2(vev, jets.scale2(jets.mul(jets.mul(a, a), c), tangent))
     else:
-        a = jets.constant(1.0, n)
-        vev = jets.scale2(tv * 2.0, tangent) - jets.scale2(jets.div(d, radius) * 4.0, normal)
+        a = one
+        vev = jets.sub2(jets.scale2(jets.scale(tv, 2.0), tangent), jets.scale2(jets.scale(jets.div(d, radius), 4.0), normal))
         if vortex != 0.0 or upstream > 0.0:
-            vev = vev + jets.scale2(_circulation(vortex, upstream, nv) * sense, tangent)
-    if np.sqrt(vev[0, 0] ** 2 + vev[1, 0] ** 2) < _EPS_M:
-        out = np.zeros_like(v)
-        out[0, 0] = sense * tangent[0, 0]
-        out[1, 0] = sense * tangent[1, 0]
-        return out, jets.constant(0.0, n), a
+            vev = jets.add2(vev, jets.scale2(jets.scale(_circulation(vortex, upstream, nv), sense), tangent))
+    if math.sqrt(vev[0][0] ** 2 + vev[1][0] ** 2) < _EPS_M:
+        return jets.constant2(sense * tangent[0][0], sense * tangent[1][0], p[0]), jets.constant(0.0, p[0]), a
     return jets.normalize2(vev), jets.norm2(vev), a
 
 
@@ -1245,7 +1220,7 @@ def _evade_body(v, body, hull, sense, vortex, upstream, p):
     """One body's bending of the field: the circle's formula on an arc (or a lone disc), the
     straight wall's between arcs."""
     first, count = int(body[1]), int(body[2])
-    kind, k, _ = _hull_clearance(hull, first, count, p[0, 0], p[1, 0])
+    kind, k, _ = _hull_clearance(hull, first, count, p[0][0], p[1][0])
     row = hull[k]
     if kind == 0:
         return _evade(v, row[0], row[1], row[2], sense, vortex, upstream, p)
@@ -1265,14 +1240,27 @@ def _relative(p, body, time_s):
     jet in time (``v (t - t0)``, ``v``, 0, 0), so the hull rows (placed at t0) serve at any time."""
     if body[3] == 0.0 and body[4] == 0.0:
         return p
-    q = p.copy()
     dt = time_s - body[5]
-    q[0, 0] -= body[3] * dt
-    q[1, 0] -= body[4] * dt
-    if q.shape[1] > 1:
-        q[0, 1] -= body[3]
-        q[1, 1] -= body[4]
-    return q
+    return jets.sub2(p, jets.vector(jets.line(body[3] * dt, body[3], p[0]), jets.line(body[4] * dt, body[4], p[0])))
+
+
+@_jit
+def _next_furthest(clearance, previous):
+    """The body after ``previous`` (-1: the first) in the order the field applies them, furthest
+    first: the larger clearance first, equal ones (and NaN, after every number) in index order."""
+    best = -1
+    for j in range(clearance.shape[0]):
+        if (previous < 0 or _applied_before(clearance, previous, j)) and (best < 0 or _applied_before(clearance, j, best)):
+            best = j
+    return best
+
+
+@_jit
+def _applied_before(clearance, i, j):
+    ci, cj = clearance[i], clearance[j]
+    if ci == cj or (math.isnan(ci) and math.isnan(cj)):
+        return i < j
+    return math.isnan(cj) or ci > cj
 
 
 @_jit
@@ -1284,7 +1272,7 @@ def _unit_and_slowing(fa, p):
 
 @_jit
 def _unit_slowing_drift(fa, p):
-    """The unit field at a position jet p (2, n): the attractive field bent by each body, furthest
+    """The unit field at a position jet p (a vector jet, :mod:`.jets`): the attractive field bent by each body, furthest
     first (inside a body, its own push out of it: a merged body's members do not bend the field
     again, since their walls inside the hull would lead the vehicle into the hull's pockets); and,
     as a second jet, the slowing at stagnation points: the product over the bodies of
@@ -1298,39 +1286,37 @@ def _unit_slowing_drift(fa, p):
     kind, params, direction, gamma, smooth, bodies, vortex, kv, hull, upstream, time_s = (
         fa[0], fa[1], fa[2], fa[3], fa[4], fa[5], fa[6], fa[7], fa[9], fa[10], fa[11])
     v = _attractive(kind, params, direction, gamma, smooth, p)
-    n = p.shape[1]
-    slowing = jets.constant(1.0, n)
-    drift = np.zeros(2)  # the closest body's velocity over Kv (0 for a fixed one)
+    slowing = jets.constant(1.0, p[0])
+    drift = (0.0, 0.0)  # the closest body's velocity over Kv (0 for a fixed one)
     count = bodies.shape[0]
     if count == 0:
         return v, slowing, drift
     clearance = np.empty(count)
     for i in range(count):
         q = _relative(p, bodies[i], time_s)
-        clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), q[0, 0], q[1, 0])[2]
-    for i in np.argsort(-clearance, kind="mergesort"):
+        clearance[i] = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), q[0][0], q[1][0])[2]
+    i = -1
+    for _ in range(count):
+        i = _next_furthest(clearance, i)
         q = _relative(p, bodies[i], time_s)
-        drift[0] = bodies[i, 3] / kv
-        drift[1] = bodies[i, 4] / kv
+        drift = (bodies[i, 3] / kv, bodies[i, 4] / kv)
         if drift[0] == 0.0 and drift[1] == 0.0:
             v, magnitude, a = _evade_body(v, bodies[i], hull, bodies[i, 0], vortex, upstream, q)
         else:
             # a moving body: the cylinder flow of the relative stream V - sigma (sigma = u / Kv,
             # |sigma| < 1/2), then the body's own velocity added back, V = sigma + lam e with lam > 0
             # the one that makes |V| = 1 (eq. 45 in the body's frame: e is tangent on the wall)
-            sig = np.zeros_like(v)
-            sig[0, 0] = drift[0]
-            sig[1, 0] = drift[1]
-            e, magnitude, a = _evade_body(jets.normalize2(v - sig), bodies[i], hull, bodies[i, 0], vortex, upstream, q)
+            sig = jets.constant2(drift[0], drift[1], p[0])
+            e, magnitude, a = _evade_body(jets.normalize2(jets.sub2(v, sig)), bodies[i], hull, bodies[i, 0], vortex, upstream, q)
             se = jets.dot2(sig, e)
-            lam = jets.sqrt(jets.mul(se, se) + jets.constant(1.0 - drift[0] ** 2 - drift[1] ** 2, n)) - se
-            v = sig + jets.scale2(lam, e)
+            lam = jets.sub(jets.sqrt(jets.add(jets.mul(se, se), jets.constant(1.0 - drift[0] ** 2 - drift[1] ** 2, se))), se)
+            v = jets.add2(sig, jets.scale2(lam, e))
         m2 = jets.mul(magnitude, magnitude)
         if m2[0] <= 0.0:
-            slowing = jets.constant(0.0, n)
+            slowing = jets.constant(0.0, m2)
         else:
-            ca = a * _STAGNATION_FLOW
-            slowing = jets.mul(slowing, jets.sqrt(jets.div(m2, m2 + jets.mul(ca, ca))))
+            ca = jets.scale(a, _STAGNATION_FLOW)
+            slowing = jets.mul(slowing, jets.sqrt(jets.div(m2, jets.add(m2, jets.mul(ca, ca)))))
     return v, slowing, drift
 
 
@@ -1339,15 +1325,13 @@ def _slowed(v, factor, drift):
     """``sigma + factor (V - sigma)``: a speed factor acting on the velocity relative to the closest
     body (sigma its velocity over Kv, 0 for a fixed one), so what is tangent to its wall in its
     frame stays tangent whatever the factor."""
-    sig = np.zeros_like(v)
-    sig[0, 0] = drift[0]
-    sig[1, 0] = drift[1]
-    return sig + jets.scale2(factor, v - sig)
+    sig = jets.constant2(drift[0], drift[1], v[0])
+    return jets.add2(sig, jets.scale2(factor, jets.sub2(v, sig)))
 
 
 @_jit
 def _unit(fa, p):
-    """The unit field at a position jet p (2, n) (:func:`_unit_and_slowing`)."""
+    """The unit field at a position jet p (:func:`_unit_and_slowing`)."""
     return _unit_and_slowing(fa, p)[0]
 
 
@@ -1365,23 +1349,22 @@ def _speed_factor(fa, p, flow):
     own gradient adds about as much).  A smooth function of the position wherever ``flow`` is
     (through stagnation points too): its time derivatives are exact like the field's."""
     kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[7], fa[8]
-    n = p.shape[1]
     h = _PROBE_M
     a0 = _attractive(kind, params, direction, gamma, smooth, p)
-    demand = jets.constant(0.0, n)
-    for axis in range(2):
-        q = p.copy()
-        q[axis, 0] += h
+    demand = jets.constant(0.0, p[0])
+    for q in (jets.vector(jets.shift(p[0], h), p[1]), jets.vector(p[0], jets.shift(p[1], h))):  # east, north
         v, slowing, drift = _unit_slowing_drift(fa, q)
-        dv = (_slowed(v, slowing, drift) - flow) - (_attractive(kind, params, direction, gamma, smooth, q) - a0)
-        demand = demand + jets.dot2(dv, dv)
-    x2 = demand * (kv / (gain * h)) ** 2
-    return jets.constant(_BRAKE_FLOOR, n) + jets.recip(jets.sqrt(x2 + jets.constant(1.0, n))) * (1.0 - _BRAKE_FLOOR)
+        dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
+                       jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
+        demand = jets.add(demand, jets.dot2(dv, dv))
+    x2 = jets.scale(demand, (kv / (gain * h)) ** 2)
+    one = jets.constant(1.0, p[0])
+    return jets.add(jets.constant(_BRAKE_FLOOR, p[0]), jets.scale(jets.recip(jets.sqrt(jets.add(x2, one))), 1.0 - _BRAKE_FLOOR))
 
 
 @_jit
 def _compose(fa, p, scaled):
-    """The composed field at a position jet p (2, n): the unit field, or with ``scaled`` the
+    """The composed field at a position jet p (a vector jet): the unit field, or with ``scaled`` the
     velocity as a fraction of Kv (the unit field times the braking factor and the slowing at
     stagnation points).  ``fa`` is
     :meth:`VelocityField.kernel_args`: path kind and parameters, direction, gamma, smooth blend,
@@ -1396,27 +1379,31 @@ def _compose(fa, p, scaled):
 
 @_jit
 def _field_unit(fa, p):
-    """Unit field jet (2, n) at position jet p (2, n)."""
+    """Unit field jet at a position jet p (vector jets, :mod:`.jets`)."""
     return _compose(fa, p, False)
 
 
 @_jit
 def _field_velocity(fa, p):
-    """Desired velocity over Kv, a jet (2, n): the unit field slowed by the braking near walls."""
+    """Desired velocity over Kv, a vector jet, at a position jet p: the unit field slowed by the
+    braking near walls."""
     return _compose(fa, p, True)
 
 
 @_jit
 def _field_grid(fa, xs, ys, scaled):
     out = np.empty((xs.shape[0], 2))
-    p = np.empty((2, 1))
     for i in range(xs.shape[0]):
-        p[0, 0] = xs[i]
-        p[1, 0] = ys[i]
-        v = _compose(fa, p, scaled)
-        out[i, 0] = v[0, 0]
-        out[i, 1] = v[1, 0]
+        v = _compose(fa, _at(xs[i], ys[i]), scaled)
+        out[i, 0] = v[0][0]
+        out[i, 1] = v[1][0]
     return out
+
+
+def _vector_jet(pos_jet: np.ndarray) -> tuple:
+    """A vector jet (2, n) as the compiled kernels take it: a pair of n-tuples (:mod:`.jets`)."""
+    p = np.asarray(pos_jet, dtype=float)
+    return tuple(p[0].tolist()), tuple(p[1].tolist())
 
 
 @dataclass(frozen=True)
@@ -1469,12 +1456,13 @@ class VelocityField:
         )
 
     def unit_jet(self, pos_jet: np.ndarray, time_s: float | None = None) -> np.ndarray:
-        """Unit field as a jet (2, n) for a position jet (2, n) of Taylor coefficients."""
-        return _field_unit(self.kernel_args(time_s), np.ascontiguousarray(pos_jet, dtype=float))
+        """Unit field as a jet (2, n) for a position jet (2, n) of Taylor coefficients (the kernels
+        are compiled once for each n)."""
+        return np.array(_field_unit(self.kernel_args(time_s), _vector_jet(pos_jet)))
 
     def velocity_jet(self, pos_jet: np.ndarray, time_s: float | None = None) -> np.ndarray:
         """W (the desired velocity over Kv) as a jet (2, n) for a position jet (2, n)."""
-        return _field_velocity(self.kernel_args(time_s), np.ascontiguousarray(pos_jet, dtype=float))
+        return np.array(_field_velocity(self.kernel_args(time_s), _vector_jet(pos_jet)))
 
     def evaluate(self, pos_enu_m, vel_enu_m_s, acc_enu_m_s2, jerk_enu_m_s3, time_s: float | None = None) -> FieldSample:
         """W and its first three time derivatives (ENU, shape (4, 2)), W the desired velocity over
@@ -1485,17 +1473,17 @@ class VelocityField:
         p[:, 1] = np.asarray(vel_enu_m_s, dtype=float)[:2]
         p[:, 2] = 0.5 * np.asarray(acc_enu_m_s2, dtype=float)[:2]
         p[:, 3] = np.asarray(jerk_enu_m_s3, dtype=float)[:2] / 6.0
-        return FieldSample(jets.derivatives(_field_velocity(self.kernel_args(time_s), p)).T.copy())
+        return FieldSample(jets.derivatives(self.velocity_jet(p, time_s)).T.copy())
 
     def unit_at(self, pos_enu_m, time_s: float | None = None) -> np.ndarray:
         """V at one position (2,)."""
-        p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_unit(self.kernel_args(time_s), p)[:, 0].copy()
+        v = _field_unit(self.kernel_args(time_s), _at(float(pos_enu_m[0]), float(pos_enu_m[1])))
+        return np.array((v[0][0], v[1][0]))
 
     def velocity_at(self, pos_enu_m, time_s: float | None = None) -> np.ndarray:
         """W = the desired velocity over Kv at one position (2,): V slowed by the braking."""
-        p = np.asarray(pos_enu_m, dtype=float)[:2].reshape(2, 1).copy()
-        return _field_velocity(self.kernel_args(time_s), p)[:, 0].copy()
+        v = _field_velocity(self.kernel_args(time_s), _at(float(pos_enu_m[0]), float(pos_enu_m[1])))
+        return np.array((v[0][0], v[1][0]))
 
     def grid(self, xs_m: np.ndarray, ys_m: np.ndarray, time_s: float | None = None) -> np.ndarray:
         """V over the grid xs x ys: array (len(ys), len(xs), 2), for plots (Fig. 2 and 4)."""
