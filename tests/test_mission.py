@@ -113,6 +113,20 @@ def test_paper_obstacles_reads_the_fig4_obstacle_file():
     ]
 
 
+def test_the_mission_s_field_is_built_once_and_a_changed_mission_builds_its_own():
+    """Its bodies, hulls and senses are built once and shared by every use of the mission (the
+    loader's checks, the time cap, the law's configuration); another mission, or other options,
+    get their own."""
+    m = load_mission(MISSIONS / "paper_obstacles.yaml")
+    field = m.velocity_field()
+    assert m.velocity_field() is field and m.velocity_field(m.field_options) is field
+    assert m.controller_config("attitude").field is field
+    published = m.velocity_field(FieldOptions.published())
+    assert published is not field and published.options == FieldOptions.published()
+    moved = dataclasses.replace(m, obstacles=m.obstacles[:1])
+    assert [o.name for o in moved.velocity_field().obstacles] == ["A"] and len(field.obstacles) == 3
+
+
 def test_paper_experiment_is_section_6_3():
     m = load_mission(MISSIONS / "paper_experiment.yaml")
     assert "6.3" in m.description

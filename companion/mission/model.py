@@ -10,8 +10,9 @@ Nothing here reads files or checks values: a Mission made in code is taken as gi
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import functools
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -157,14 +158,20 @@ class Mission:
         return turn_accel_m_s2(self.limits.angle_max_deg)
 
     def velocity_field(self, options: FieldOptions | None = None) -> VelocityField:
-        """The mission's field, or one with other options."""
-        return VelocityField(
-            path=self.path,
-            obstacles=self.obstacles,
-            gamma_per_m=self.gamma_per_m,
-            speed_m_s=self.speed_m_s,
-            options=self.field_options if options is None else options,
-        )
+        """The mission's field, or one with other options.  The mission's own is built once (its
+        bodies, hulls and senses) and shared: both are immutable, and a changed mission is a new
+        one (``dataclasses.replace``)."""
+        if options is None or options == self.field_options:
+            return self._own_field
+        return self._field_with(options)
+
+    @functools.cached_property
+    def _own_field(self) -> VelocityField:
+        return self._field_with(self.field_options)
+
+    def _field_with(self, options: FieldOptions) -> VelocityField:
+        return VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
+                             speed_m_s=self.speed_m_s, options=options)
 
     def controller_config(
         self,
