@@ -362,8 +362,7 @@ def simulate(
     noisy = any(x > 0.0 for x in setup.sensor_noise)
     normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
     plant = initial_state(mission, quad, setup.start_enu_m, wind_now if gusts is None else gusts[0])
-    qw, qx, qy, qz = plant.quat_ned_frd
-    hold_tilt_deg = math.degrees(math.acos(min(1.0, abs(1.0 - 2.0 * (qx * qx + qy * qy)))))  # body z from vertical
+    hold_tilt_deg = math.degrees(frames.tilt_rad(frames.rotation_from_quat(plant.quat_ned_frd)))
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
     cfg = config._packed if hasattr(config, "_packed") else pack_config(config)
     fa = field.kernel_args(0.0)  # (moving obstacles: t0 = 0, the start)
