@@ -16,10 +16,60 @@ ROOT = Path(__file__).resolve().parent.parent
 PYTHON = sys.executable
 
 
+_PORTS_PER_WORKER = 800
+
+
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        low, high = Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        return int(low), int(high)
+    except (OSError, ValueError):
+        return 32768, 60999  # Linux's default
+
+
+def _worker_index() -> int:
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    return int(worker[2:]) if worker[2:].isdigit() else 0
+
+
+def _port_block() -> range:
+    """This test process's own ports: outside the kernel's ephemeral range, one block per xdist worker.
+
+    A port the kernel hands out for ``bind(("", 0))`` and that is then released can be handed to another
+    process (a client socket of a test running beside this one) before the test's simulator or MAVProxy
+    binds it. Ports below the ephemeral range are never handed out that way, and each worker keeps to its
+    own block, so two tests never pick the same port.
+    """
+    low, _ = _ephemeral_range()
+    base = 10000 if low > 10000 + 8 * _PORTS_PER_WORKER else 1024
+    start = base + (_worker_index() % 8) * _PORTS_PER_WORKER
+    return range(start, start + _PORTS_PER_WORKER)
+
+
+_next_port = iter(())
+
+
+def _bindable(port: int) -> bool:
+    for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return False
+    return True
+
+
 def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback port free for both UDP and TCP, from this worker's block (``kind`` is kept for callers)."""
+    global _next_port
+    for _ in range(2 * _PORTS_PER_WORKER):
+        port = next(_next_port, None)
+        if port is None:
+            _next_port = iter(_port_block())
+            continue
+        if _bindable(port):
+            return port
+    raise RuntimeError(f"no free loopback port in {_port_block()}")
 
 
 def _env() -> dict:
