@@ -94,13 +94,17 @@ def _regime_at(f: VelocityField, pts: np.ndarray) -> np.ndarray:
 def regime(f: VelocityField, pts: np.ndarray) -> np.ndarray:
     """Per point, what selects the formula: side of the path, for each body the part of its wall
     nearest and whether inside (and inside a merged body its members), the furthest-to-closest
-    order; with braking, the same at the braking's probe points.  The field is smooth where this
+    order; with braking, the same at the braking's probe points (east, north, and ahead and behind
+    along the flow).  The field is smooth where this
     stays the same."""
     own = _regime_at(f, pts)
     if f.options.brake_gain_per_s <= 0.0 or not f.bodies:
         return own
-    h = field_mod._PROBE_M
-    return np.concatenate([own, _regime_at(f, pts + [h, 0.0]), _regime_at(f, pts + [0.0, h])], axis=1)
+    h, look = field_mod._PROBE_M, field_mod._LOOK_M
+    fa = f.kernel_args()
+    flow = np.array([[c[0] for c in field_mod._slowed(*field_mod._unit_slowing_drift(fa, field_mod._at(*p)))] for p in pts])
+    probes = [pts + [h, 0.0], pts + [0.0, h], pts + look * flow, pts - look * flow]
+    return np.concatenate([own] + [_regime_at(f, q) for q in probes], axis=1)
 
 
 def time_scale_s(f: VelocityField, p: np.ndarray, v: np.ndarray) -> float:
@@ -226,8 +230,10 @@ def test_derivatives_match_finite_differences_along_a_flight(flights, count, var
             if f.obstacles and min(o.clearance_m(state[0]) for o in f.obstacles) < 3 * max(o.radius_m for o in f.obstacles):
                 near += 1
     # the check is not vacuous: most states decide at 1e-6, many of them near obstacles
-    # (the braking's probe points add places where the formula changes, so fewer stencils fit)
-    assert checked >= (0.75 if f.options.brake_gain_per_s > 0.0 else 0.85) * len(states), (checked, len(states))
+    # (the braking's four probe points add places where the formula changes, so fewer stencils
+    # fit: with ten obstacles 66 % of the states decide, the rest lie within a few 1e-4 m of a
+    # probe crossing a wall's join or the bodies' order)
+    assert checked >= (0.6 if f.options.brake_gain_per_s > 0.0 else 0.85) * len(states), (checked, len(states))
     if count:
         assert near >= 20 * count
     assert worst < REL_TOL

@@ -92,3 +92,38 @@ def test_a_start_beside_a_wall_in_strong_wind_holds_off_it(path):
     first = result.flown["t_s"] <= 3.0
     assert np.nanmin(result.flown["clearance_m"][first]) > 0.5
     assert result.report["status"] == "completed" and result.report["min_clearance_m"] > 0.0, result.report
+
+
+BUMPS = sorted((Path(__file__).parent / "data" / "speed_bumps").glob("*.yaml"))
+# (where the vehicle was before the bump, east/north m): the route it flew into the wall
+BUMP_STARTS = {"flight_00877": (-3.04, -14.43), "flight_00978": (0.51, 7.42)}
+
+
+def _speed_along_the_field(m, start_enu_m, duration_s: float = 4.0, dt_s: float = 0.02) -> np.ndarray:
+    """The speed asked for along the route of a vehicle that tracks the field exactly from a start."""
+    f = m.velocity_field()
+    p = np.array(start_enu_m, dtype=float)
+    out = []
+    for _ in range(int(duration_s / dt_s)):
+        v = f.speed_m_s * f.velocity_at(p)
+        out.append(float(np.hypot(*v)))
+        p = p + dt_s * v
+    return np.array(out)
+
+
+@pytest.mark.parametrize("path", BUMPS, ids=[p.stem for p in BUMPS])
+def test_the_braking_asks_for_no_speed_bump_before_a_bend(path):
+    """Two campaign layouts whose vehicles collided: beside merged bodies (at an S-bend's inflection
+    in one, on a hull's short straight wall between two arcs in the other) the braking's probes,
+    0.5 m east and north, saw little bending, and the speed asked for rose by half and fell again
+    within half a metre; the vehicle, tilted 24-26 deg to speed up, reached 3 m/s where the field
+    then asked 0.4-0.9 m/s.  Looking a metre ahead along the flow and behind it, the speed asked
+    for along the route rises and falls again by no more than 0.1 m/s, and the flight completes,
+    clear of the walls."""
+    m = load_mission(path)
+    speed = _speed_along_the_field(m, BUMP_STARTS[path.stem])
+    bump = max(min(s - speed[: i + 1].min(), s - speed[i:].min()) for i, s in enumerate(speed))
+    assert bump < 0.1, (bump, speed[::10])
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0

@@ -855,7 +855,8 @@ def test_start_inside_a_merged_body_is_flown_out_of(tmp_path):
     mission = near_mission(tmp_path, ("A", 0, 1.4, 1), ("B", 0, -1.4, 1), start=(-2.0, 0))
     (body,) = mission.velocity_field().bodies
     assert body.members == (0, 1) and math.dist(body.centre_enu_m, mission.start_enu_m) < body.radius_m
-    fly_clear(mission)
+    # the braking stays low for a metre after the hull's bend: within 0.5 m of the path from 20.0 s
+    fly_clear(mission, seconds=25.0)
 
 
 def test_speed_above_the_speed_limit(tmp_path):

@@ -1232,6 +1232,7 @@ MOVING_SHARE = 0.5  # of the field's speed: the fastest obstacle the field evade
 _BRAKE_FLOOR = 0.1  # of Kv: the slowest the braking asks for, away from stagnation points
 _PROBE_M = 0.5  # how far from the position the field's spatial rate of change is measured
 _STAGNATION_FLOW = 0.3  # with the braking: the flow's magnitude below which the speed falls with it
+_LOOK_M = 1.0  # how far ahead of the position along the field, and behind it, the braking looks for bends
 
 
 @_jit
@@ -1336,6 +1337,32 @@ def _unit(fa, p):
 
 
 @_jit
+def _largest(a, b, c):
+    """A smooth maximum of three non-negative jets: their 4-norm ``(a^4 + b^4 + c^4)^(1/4)``.
+    Within 19 % of the largest where two are equal and within 2 % where the next is half the
+    largest; smooth wherever one is positive, so the field's time derivatives stay exact."""
+    a2, b2, c2 = jets.mul(a, a), jets.mul(b, b), jets.mul(c, c)
+    total = jets.add(jets.add(jets.mul(a2, a2), jets.mul(b2, b2)), jets.mul(c2, c2))
+    return jets.sqrt(jets.sqrt(jets.shift(total, 1e-300)))
+
+
+@_jit
+def _demand_along(fa, p, flow, a0, distance_m):
+    """The change of the obstacles' part of ``flow`` between p and ``p + distance_m * flow`` (ahead
+    along the flow, or behind it for a negative distance), squared and in units of a change over
+    ``_PROBE_M``: the demand :func:`_speed_factor` takes at the probes east and north, for where
+    the vehicle is about to fly, or has just flown.  The probe goes along ``flow``, not the unit
+    field: at a stagnation point the unit field turns through 180 deg within a vanishing distance,
+    while the flow falls to zero smoothly and the probe comes back to p with it."""
+    kind, params, direction, gamma, smooth = fa[0], fa[1], fa[2], fa[3], fa[4]
+    q = jets.add2(p, jets.times2(flow, distance_m))
+    v, slowing, drift = _unit_slowing_drift(fa, q)
+    dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
+                   jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
+    return jets.scale(jets.dot2(dv, dv), (_PROBE_M / distance_m) ** 2)
+
+
+@_jit
 def _speed_factor(fa, p, flow):
     """The braking (a jet in (_BRAKE_FLOOR, 1]): the speed at which the obstacles' bending of the
     field is one the tracking law can follow.  A vehicle tracking ``Kv W(p)`` has the velocity error
@@ -1344,10 +1371,22 @@ def _speed_factor(fa, p, flow):
     saddle).  The part of J due to the obstacles is measured by differences over ``_PROBE_M``
     east and north (their squares summed: J's Frobenius norm, whatever the axes) of ``flow``, the
     unit field times the slowing at stagnation points, ``D`` (the attractive field's own change,
-    harmless on the path, left out); with ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f =
-    floor + (1 - floor) / sqrt(1 + x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's
-    own gradient adds about as much).  A smooth function of the position wherever ``flow`` is
-    (through stagnation points too): its time derivatives are exact like the field's."""
+    harmless on the path, left out).
+
+    A difference over a probe's distance misses a bend that lies between the probes or just
+    beyond them: at the inflection of an S-bend, or on the short straight wall of a hull between
+    two arcs, ``D`` dips and the speed asked for rose by half and fell again within half a metre,
+    faster than the vehicle can speed up and brake (random layouts: 3 m/s where the field asked
+    0.4-0.9, then a wall).  So ``D`` is also taken, as the average rate over ``_LOOK_M`` (times the
+    flow's strength), along the flow ahead of the position and behind it, and the largest of the three counts
+    (:func:`_largest`, smooth): the speed falls before a bend and rises again only once the bend is
+    ``_LOOK_M`` behind, where the tracking error it left has had time to decay.  Where the field
+    bends evenly the axes' ``D`` is the largest (``|J u| <= |J|_F``) and little changes.
+
+    With ``x = Kv D / (gain h)`` the speed is ``Kv f``, ``f = floor + (1 - floor) / sqrt(1 +
+    x^2)``, so that ``Kv f |J|`` stays near ``gain`` (the braking's own gradient adds about as
+    much).  A smooth function of the position wherever ``flow`` is (through stagnation points
+    too): its time derivatives are exact like the field's."""
     kind, params, direction, gamma, smooth, kv, gain = fa[0], fa[1], fa[2], fa[3], fa[4], fa[7], fa[8]
     h = _PROBE_M
     a0 = _attractive(kind, params, direction, gamma, smooth, p)
@@ -1357,6 +1396,7 @@ def _speed_factor(fa, p, flow):
         dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
                        jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
         demand = jets.add(demand, jets.dot2(dv, dv))
+    demand = _largest(demand, _demand_along(fa, p, flow, a0, _LOOK_M), _demand_along(fa, p, flow, a0, -_LOOK_M))
     x2 = jets.scale(demand, (kv / (gain * h)) ** 2)
     one = jets.constant(1.0, p[0])
     return jets.add(jets.constant(_BRAKE_FLOOR, p[0]), jets.scale(jets.recip(jets.sqrt(jets.add(x2, one))), 1.0 - _BRAKE_FLOOR))
