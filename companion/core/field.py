@@ -1347,6 +1347,18 @@ def _largest(a, b, c):
 
 
 @_jit
+def _change_at(fa, q, flow, a0):
+    """``|dW|^2``: how much the obstacles' part of the flow at the probe position q differs from
+    ``flow`` at the position itself, whose attractive field is ``a0`` (the attractive field's own
+    change, harmless on the path, left out)."""
+    kind, params, direction, gamma, smooth = fa[0], fa[1], fa[2], fa[3], fa[4]
+    v, slowing, drift = _unit_slowing_drift(fa, q)
+    dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
+                   jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
+    return jets.dot2(dv, dv)
+
+
+@_jit
 def _demand_along(fa, p, flow, a0, distance_m):
     """The change of the obstacles' part of ``flow`` between p and ``p + distance_m * flow`` (ahead
     along the flow, or behind it for a negative distance), squared and in units of a change over
@@ -1354,12 +1366,8 @@ def _demand_along(fa, p, flow, a0, distance_m):
     the vehicle is about to fly, or has just flown.  The probe goes along ``flow``, not the unit
     field: at a stagnation point the unit field turns through 180 deg within a vanishing distance,
     while the flow falls to zero smoothly and the probe comes back to p with it."""
-    kind, params, direction, gamma, smooth = fa[0], fa[1], fa[2], fa[3], fa[4]
     q = jets.add2(p, jets.times2(flow, distance_m))
-    v, slowing, drift = _unit_slowing_drift(fa, q)
-    dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
-                   jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
-    return jets.scale(jets.dot2(dv, dv), (_PROBE_M / distance_m) ** 2)
+    return jets.scale(_change_at(fa, q, flow, a0), (_PROBE_M / distance_m) ** 2)
 
 
 @_jit
@@ -1392,10 +1400,7 @@ def _speed_factor(fa, p, flow):
     a0 = _attractive(kind, params, direction, gamma, smooth, p)
     demand = jets.constant(0.0, p[0])
     for q in (jets.vector(jets.shift(p[0], h), p[1]), jets.vector(p[0], jets.shift(p[1], h))):  # east, north
-        v, slowing, drift = _unit_slowing_drift(fa, q)
-        dv = jets.sub2(jets.sub2(_slowed(v, slowing, drift), flow),
-                       jets.sub2(_attractive(kind, params, direction, gamma, smooth, q), a0))
-        demand = jets.add(demand, jets.dot2(dv, dv))
+        demand = jets.add(demand, _change_at(fa, q, flow, a0))
     demand = _largest(demand, _demand_along(fa, p, flow, a0, _LOOK_M), _demand_along(fa, p, flow, a0, -_LOOK_M))
     x2 = jets.scale(demand, (kv / (gain * h)) ** 2)
     one = jets.constant(1.0, p[0])
