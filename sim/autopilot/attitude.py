@@ -82,7 +82,6 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from companion.core.frames import rotation_from_quat_kernel
 from sim.physics.params import QuadParams
 from sim.physics.plant import (
     P_J,
@@ -94,14 +93,16 @@ from sim.physics.plant import (
     MODE_ROTOR,
     PlantState,
     RotorCommand,
-    _quat_conj,
-    _quat_from_rotvec,
     _quat_mul,
-    _quat_normalised,
     _quat_split_tilt_heading,
-    _quat_to_rotvec,
-    _step_kernel,
-    mix_kernel,
+    _mix_s,
+    _qfrom_rotvec_s,
+    _qmul_s,
+    _qnormalised_s,
+    _qto_rotvec_s,
+    _rot9,
+    _step_inplace,
+    _step_scratch,
 )
 
 _DEG = math.pi / 180.0
@@ -481,35 +482,169 @@ def _limit_tilt(q: np.ndarray, angle_max: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _thrust_heading_error(q_target: np.ndarray, q_body: np.ndarray) -> tuple[np.ndarray, float]:
-    """Body-frame rotation (x, y: thrust-vector tilt; z: remaining heading) from q_body to
-    q_target, and the angle between the two thrust vectors (rad)."""
-    rt = rotation_from_quat_kernel(q_target)
-    rb = rotation_from_quat_kernel(q_body)
-    # thrust directions (body -z) in NED
-    t0, t1, t2 = -rt[0, 2], -rt[1, 2], -rt[2, 2]
-    b0, b1, b2 = -rb[0, 2], -rb[1, 2], -rb[2, 2]
+def _thrust_heading_error_s(qt0, qt1, qt2, qt3, qb0, qb1, qb2, qb3, rt, rb) -> tuple:
+    """Body-frame rotation (x, y: thrust-vector tilt; z: remaining heading) from the body attitude
+    qb to the target qt, and the angle between the two thrust vectors (rad): (x, y, z, angle).
+    ``rt``, ``rb``: the two rotations (:func:`sim.physics.plant._rot9` of qt and of qb)."""
+    t0, t1, t2 = -rt[2], -rt[5], -rt[8]
+    b0, b1, b2 = -rb[2], -rb[5], -rb[8]
     c0 = b1 * t2 - b2 * t1
     c1 = b2 * t0 - b0 * t2
     c2 = b0 * t1 - b1 * t0
     angle = math.acos(min(1.0, max(-1.0, b0 * t0 + b1 * t1 + b2 * t2)))
     n = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    axis_b = np.zeros(3)
+    ax0 = ax1 = ax2 = 0.0
     if n > 1e-12 and angle > 0.0:
         c0 /= n
         c1 /= n
         c2 /= n
-        axis_b[0] = rb[0, 0] * c0 + rb[1, 0] * c1 + rb[2, 0] * c2
-        axis_b[1] = rb[0, 1] * c0 + rb[1, 1] * c1 + rb[2, 1] * c2
-        axis_b[2] = rb[0, 2] * c0 + rb[1, 2] * c1 + rb[2, 2] * c2
-    rv = axis_b * angle
-    q_corr = _quat_from_rotvec(rv)
-    q_head = _quat_mul(_quat_conj(q_corr), _quat_mul(_quat_conj(q_body), q_target))
-    err = np.empty(3)
-    err[0] = rv[0]
-    err[1] = rv[1]
-    err[2] = _quat_to_rotvec(q_head)[2]
-    return err, angle
+        ax0 = rb[0] * c0 + rb[3] * c1 + rb[6] * c2
+        ax1 = rb[1] * c0 + rb[4] * c1 + rb[7] * c2
+        ax2 = rb[2] * c0 + rb[5] * c1 + rb[8] * c2
+    rv0, rv1, rv2 = ax0 * angle, ax1 * angle, ax2 * angle
+    qc0, qc1, qc2, qc3 = _qfrom_rotvec_s(rv0, rv1, rv2)
+    m0, m1, m2, m3 = _qmul_s(qb0, -qb1, -qb2, -qb3, qt0, qt1, qt2, qt3)
+    h0, h1, h2, h3 = _qmul_s(qc0, -qc1, -qc2, -qc3, m0, m1, m2, m3)
+    return rv0, rv1, _qto_rotvec_s(h0, h1, h2, h3)[2], angle
+
+
+@numba.njit(cache=True)
+def _attitude_inplace(a, qp, c, ps, mode, qd0, qd1, qd2, qd3, wr0, wr1, wr2, thrust_norm, dt, replace_rates):
+    """:func:`attitude_kernel` updating the packed controller state ``c`` in place, the setpoint
+    as scalars (quaternion qd, rates wr); returns the four rotor speed commands.  Nothing is
+    allocated (except for a setpoint clipped with ``setpoint_tilt_limited``)."""
+    qb0, qb1, qb2, qb3 = ps[S_Q], ps[S_Q + 1], ps[S_Q + 2], ps[S_Q + 3]
+    gyro = ps[S_W : S_W + 3]
+    on_ground = ps[S_GROUND] > 0.5
+    reset = c[C_INIT] < 0.5
+    if reset:
+        c[C_QT], c[C_QT + 1], c[C_QT + 2], c[C_QT + 3] = qb0, qb1, qb2, qb3
+        for i in range(3):
+            c[C_WT + i] = gyro[i]
+            c[C_I + i] = 0.0
+            c[C_LIM + i] = 0.0
+        c[C_INIT] = 1.0
+    qt0, qt1, qt2, qt3 = c[C_QT], c[C_QT + 1], c[C_QT + 2], c[C_QT + 3]
+    wt0, wt1, wt2 = c[C_WT], c[C_WT + 1], c[C_WT + 2]
+    ff_on = a[A_FF] > 0.5
+    if mode != M_RATE:
+        wd0, wd1, wd2 = wr0 * a[A_FFW], wr1 * a[A_FFW + 1], wr2 * a[A_FFW + 2]
+    else:
+        wd0, wd1, wd2 = wr0, wr1, wr2
+    rm0, rm1, rm2 = a[A_RMAX], a[A_RMAX + 1], a[A_RMAX + 2]
+
+    # 1-2: input and shaping
+    if mode == M_QUAT or mode == M_QUAT_RATES:
+        if a[A_LIMIT] > 0.5:
+            q_lim = _limit_tilt(np.array([qd0, qd1, qd2, qd3]), a[A_ANGLE_MAX])
+            qd0, qd1, qd2, qd3 = q_lim[0], q_lim[1], q_lim[2], q_lim[3]
+        if ff_on:
+            e0, e1, e2 = _qto_rotvec_s(*_qmul_s(qt0, -qt1, -qt2, -qt3, qd0, qd1, qd2, qd3))
+            tc = a[A_TC]
+            wt0 = _shape_angle(e0, tc, a[A_ACC], wt0, min(max(wd0, -rm0), rm0), rm0, dt)
+            wt1 = _shape_angle(e1, tc, a[A_ACC + 1], wt1, min(max(wd1, -rm1), rm1), rm1, dt)
+            wt2 = _shape_angle(e2, tc, a[A_ACC + 2], wt2, min(max(wd2, -rm2), rm2), rm2, dt)
+        else:
+            qt0, qt1, qt2, qt3 = qd0, qd1, qd2, qd3
+            wt0 = min(max(wd0, -rm0), rm0)
+            wt1 = min(max(wd1, -rm1), rm1)
+            wt2 = min(max(wd2, -rm2), rm2)
+    else:
+        if ff_on:
+            wt0 = _slew(wt0, min(max(wd0, -rm0), rm0), a[A_ACC], dt)
+            wt1 = _slew(wt1, min(max(wd1, -rm1), rm1), a[A_ACC + 1], dt)
+            wt2 = _slew(wt2, min(max(wd2, -rm2), rm2), a[A_ACC + 2], dt)
+        else:
+            qt0, qt1, qt2, qt3 = _qnormalised_s(*_qmul_s(qt0, qt1, qt2, qt3,
+                                                         *_qfrom_rotvec_s(wd0 * dt, wd1 * dt, wd2 * dt)))
+            wt0 = wt1 = wt2 = 0.0
+
+    # 3: attitude loop
+    rt = _rot9(qt0, qt1, qt2, qt3)
+    rb = _rot9(qb0, qb1, qb2, qb3)
+    e0, e1, e2, thrust_err = _thrust_heading_error_s(qt0, qt1, qt2, qt3, qb0, qb1, qb2, qb3, rt, rb)
+    for i in range(3):
+        e = e0 if i == 0 else (e1 if i == 1 else e2)
+        acc = a[A_ACC + i]
+        if acc > 0.0:
+            lim = min(max(0.5 * acc, a[A_SMIN + i]), a[A_SMAX + i])
+            v = _sqrt_controller(e, a[A_ANGP + i], lim, dt)
+        else:
+            v = a[A_ANGP + i] * e
+        c[C_WB + i] = min(max(v, -a[A_RMAX + i]), a[A_RMAX + i])
+    wb0, wb1, wb2 = c[C_WB], c[C_WB + 1], c[C_WB + 2]
+    # the target-frame rate seen in the body frame: rb^T rt wt
+    wn0 = rt[0] * wt0 + rt[1] * wt1 + rt[2] * wt2  # NED
+    wn1 = rt[3] * wt0 + rt[4] * wt1 + rt[5] * wt2
+    wn2 = rt[6] * wt0 + rt[7] * wt1 + rt[8] * wt2
+    fb0 = 0.0 + rb[0] * wn0 + rb[3] * wn1 + rb[6] * wn2
+    fb1 = 0.0 + rb[1] * wn0 + rb[4] * wn1 + rb[7] * wn2
+    fb2 = 0.0 + rb[2] * wn0 + rb[5] * wn1 + rb[8] * wn2
+    thr = a[A_THR_ERR]
+    if thrust_err > 2.0 * thr:  # fix the tilt first: no heading correction, no feed-forward
+        wb2 = gyro[2]
+    elif thrust_err > thr:
+        k = 1.0 - (thrust_err - thr) / thr
+        wb0 += fb0 * k
+        wb1 += fb1 * k
+        wb2 = gyro[2] * (1.0 - k) + (wb2 + fb2) * k
+    else:
+        wb0 += fb0
+        wb1 += fb1
+        wb2 += fb2
+    if replace_rates:
+        wb0 = min(max(wr0, -rm0), rm0)
+        wb1 = min(max(wr1, -rm1), rm1)
+        wb2 = min(max(wr2, -rm2), rm2)
+    c[C_WB], c[C_WB + 1], c[C_WB + 2] = wb0, wb1, wb2
+    if ff_on:
+        qt0, qt1, qt2, qt3 = _qmul_s(qt0, qt1, qt2, qt3, *_qfrom_rotvec_s(wt0 * dt, wt1 * dt, wt2 * dt))
+    qt0, qt1, qt2, qt3 = _qnormalised_s(qt0, qt1, qt2, qt3)
+
+    # 4: rate PIDs
+    for i in range(3):
+        wb = c[C_WB + i]
+        if reset:
+            c[C_TF + i] = wb
+            c[C_EF + i] = wb - gyro[i]
+            c[C_DF + i] = 0.0
+        else:
+            c[C_TF + i] += _lowpass_alpha(dt, a[A_FT + i]) * (wb - c[C_TF + i])
+            e_last = c[C_EF + i]
+            c[C_EF + i] += _lowpass_alpha(dt, a[A_FE + i]) * ((c[C_TF + i] - gyro[i]) - c[C_EF + i])
+            if a[A_DMEAS] > 0.5:
+                d = -(gyro[i] - c[C_GYRO + i]) / dt
+            else:
+                d = (c[C_EF + i] - e_last) / dt
+            c[C_DF + i] += _lowpass_alpha(dt, a[A_FD + i]) * (d - c[C_DF + i])
+        c[C_GYRO + i] = gyro[i]
+        e = c[C_EF + i]
+        integ = c[C_I + i]
+        if on_ground:
+            integ = 0.0
+        elif c[C_LIM + i] < 0.5 or (integ > 0.0 and e < 0.0) or (integ < 0.0 and e > 0.0):
+            integ = min(max(integ + a[A_KI + i] * e * dt, -a[A_IMAX + i]), a[A_IMAX + i])
+        c[C_I + i] = integ
+        c[C_ACC + i] = a[A_KP + i] * e + integ + a[A_KD + i] * c[C_DF + i]
+
+    # 5: mixer
+    max_thrust = 4.0 * qp[P_KT] * qp[P_WMAX] * qp[P_WMAX]
+    thr = thrust_norm * a[A_TSCALE]
+    if a[A_BOOST] > 0.5:  # ArduCopter's get_throttle_boosted: / cos(tilt), fading out past 84 deg
+        cos_tilt = 1.0 - 2.0 * (qb1 * qb1 + qb2 * qb2)
+        thr = thr * min(max(10.0 * cos_tilt, 0.0), 1.0) / min(max(cos_tilt, 0.1), 1.0)
+    thrust = min(max(thr, 0.0), 1.0) * max_thrust
+    s_rp, k_yaw, _, w0, w1, w2, w3 = _mix_s(
+        qp, thrust, qp[P_J] * c[C_ACC], qp[P_J + 1] * c[C_ACC + 1], qp[P_J + 2] * c[C_ACC + 2])
+    lim_rp = 1.0 if s_rp < 1.0 - 1e-9 else 0.0
+    c[C_LIM] = lim_rp
+    c[C_LIM + 1] = lim_rp
+    c[C_LIM + 2] = 1.0 if k_yaw < 1.0 - 1e-9 else 0.0
+
+    c[C_QT], c[C_QT + 1], c[C_QT + 2], c[C_QT + 3] = qt0, qt1, qt2, qt3
+    c[C_WT], c[C_WT + 1], c[C_WT + 2] = wt0, wt1, wt2
+    c[C_AGE] += dt
+    return w0, w1, w2, w3
 
 
 @numba.njit(cache=True)
@@ -529,126 +664,10 @@ def attitude_kernel(
     ``replace_rates``: the sent body rates w_des are the rate setpoint this step (PX4's receiver
     publishing them as vehicle_rates_setpoint), in place of the attitude loop's output."""
     c = cs.copy()
-    q_body = ps[S_Q : S_Q + 4].copy()
-    gyro = ps[S_W : S_W + 3]
-    on_ground = ps[S_GROUND] > 0.5
-    reset = c[C_INIT] < 0.5
-    if reset:
-        c[C_QT : C_QT + 4] = q_body
-        c[C_WT : C_WT + 3] = gyro
-        c[C_I : C_I + 3] = 0.0
-        c[C_LIM : C_LIM + 3] = 0.0
-        c[C_INIT] = 1.0
-    qt = c[C_QT : C_QT + 4].copy()
-    wt = c[C_WT : C_WT + 3].copy()
-    ff_on = a[A_FF] > 0.5
-    w_raw = w_des
-    if mode != M_RATE:
-        w_des = w_des * a[A_FFW : A_FFW + 3]
-
-    # 1-2: input and shaping
-    if mode == M_QUAT or mode == M_QUAT_RATES:
-        qd = _limit_tilt(q_des, a[A_ANGLE_MAX]) if a[A_LIMIT] > 0.5 else q_des.copy()
-        if ff_on:
-            err = _quat_to_rotvec(_quat_mul(_quat_conj(qt), qd))
-            for i in range(3):
-                ff = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
-                wt[i] = _shape_angle(err[i], a[A_TC], a[A_ACC + i], wt[i], ff, a[A_RMAX + i], dt)
-        else:
-            qt = qd.copy()
-            for i in range(3):
-                wt[i] = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
-    else:
-        if ff_on:
-            for i in range(3):
-                desired = min(max(w_des[i], -a[A_RMAX + i]), a[A_RMAX + i])
-                wt[i] = _slew(wt[i], desired, a[A_ACC + i], dt)
-        else:
-            qt = _quat_normalised(_quat_mul(qt, _quat_from_rotvec(w_des * dt)))
-            wt[:] = 0.0
-
-    # 3: attitude loop
-    err, thrust_err = _thrust_heading_error(qt, q_body)
-    wb = np.empty(3)
-    for i in range(3):
-        acc = a[A_ACC + i]
-        if acc > 0.0:
-            lim = min(max(0.5 * acc, a[A_SMIN + i]), a[A_SMAX + i])
-            wb[i] = _sqrt_controller(err[i], a[A_ANGP + i], lim, dt)
-        else:
-            wb[i] = a[A_ANGP + i] * err[i]
-        wb[i] = min(max(wb[i], -a[A_RMAX + i]), a[A_RMAX + i])
-    rt = rotation_from_quat_kernel(qt)
-    rb = rotation_from_quat_kernel(q_body)
-    ff_b = np.zeros(3)  # the target-frame rate seen in the body frame: rb^T rt wt
-    for i in range(3):
-        wn = rt[i, 0] * wt[0] + rt[i, 1] * wt[1] + rt[i, 2] * wt[2]  # NED
-        for j in range(3):
-            ff_b[j] += rb[i, j] * wn
-    thr = a[A_THR_ERR]
-    if thrust_err > 2.0 * thr:  # fix the tilt first: no heading correction, no feed-forward
-        wb[2] = gyro[2]
-    elif thrust_err > thr:
-        k = 1.0 - (thrust_err - thr) / thr
-        wb[0] += ff_b[0] * k
-        wb[1] += ff_b[1] * k
-        wb[2] = gyro[2] * (1.0 - k) + (wb[2] + ff_b[2]) * k
-    else:
-        wb += ff_b
-    if replace_rates:
-        for i in range(3):
-            wb[i] = min(max(w_raw[i], -a[A_RMAX + i]), a[A_RMAX + i])
-    if ff_on:
-        qt = _quat_mul(qt, _quat_from_rotvec(wt * dt))
-    qt = _quat_normalised(qt)
-
-    # 4: rate PIDs
-    acc_dem = np.empty(3)
-    for i in range(3):
-        if reset:
-            c[C_TF + i] = wb[i]
-            c[C_EF + i] = wb[i] - gyro[i]
-            c[C_DF + i] = 0.0
-        else:
-            c[C_TF + i] += _lowpass_alpha(dt, a[A_FT + i]) * (wb[i] - c[C_TF + i])
-            e_last = c[C_EF + i]
-            c[C_EF + i] += _lowpass_alpha(dt, a[A_FE + i]) * ((c[C_TF + i] - gyro[i]) - c[C_EF + i])
-            if a[A_DMEAS] > 0.5:
-                d = -(gyro[i] - c[C_GYRO + i]) / dt
-            else:
-                d = (c[C_EF + i] - e_last) / dt
-            c[C_DF + i] += _lowpass_alpha(dt, a[A_FD + i]) * (d - c[C_DF + i])
-        c[C_GYRO + i] = gyro[i]
-        e = c[C_EF + i]
-        integ = c[C_I + i]
-        if on_ground:
-            integ = 0.0
-        elif c[C_LIM + i] < 0.5 or (integ > 0.0 and e < 0.0) or (integ < 0.0 and e > 0.0):
-            integ = min(max(integ + a[A_KI + i] * e * dt, -a[A_IMAX + i]), a[A_IMAX + i])
-        c[C_I + i] = integ
-        acc_dem[i] = a[A_KP + i] * e + integ + a[A_KD + i] * c[C_DF + i]
-
-    # 5: mixer
-    max_thrust = 4.0 * qp[P_KT] * qp[P_WMAX] * qp[P_WMAX]
-    thr = thrust_norm * a[A_TSCALE]
-    if a[A_BOOST] > 0.5:  # ArduCopter's get_throttle_boosted: / cos(tilt), fading out past 84 deg
-        cos_tilt = 1.0 - 2.0 * (q_body[1] * q_body[1] + q_body[2] * q_body[2])
-        thr = thr * min(max(10.0 * cos_tilt, 0.0), 1.0) / min(max(cos_tilt, 0.1), 1.0)
-    thrust = min(max(thr, 0.0), 1.0) * max_thrust
+    w0, w1, w2, w3 = _attitude_inplace(a, qp, c, ps, mode, q_des[0], q_des[1], q_des[2], q_des[3], w_des[0],
+                                       w_des[1], w_des[2], thrust_norm, dt, replace_rates)
     w_cmd = np.empty(4)
-    res = mix_kernel(
-        qp, thrust, qp[P_J] * acc_dem[0], qp[P_J + 1] * acc_dem[1], qp[P_J + 2] * acc_dem[2], w_cmd
-    )
-    lim_rp = 1.0 if res[0] < 1.0 - 1e-9 else 0.0
-    c[C_LIM] = lim_rp
-    c[C_LIM + 1] = lim_rp
-    c[C_LIM + 2] = 1.0 if res[1] < 1.0 - 1e-9 else 0.0
-
-    c[C_QT : C_QT + 4] = qt
-    c[C_WT : C_WT + 3] = wt
-    c[C_WB : C_WB + 3] = wb
-    c[C_ACC : C_ACC + 3] = acc_dem
-    c[C_AGE] += dt
+    w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3] = w0, w1, w2, w3
     return w_cmd, c
 
 
@@ -686,6 +705,18 @@ def controller_tick(a, qp, cs, ps, dt):
     """One step of the controller on the active message (see :func:`active_message`)."""
     mode, q_des, w_des, thr, replace = active_message(a, cs)
     return attitude_kernel(a, qp, cs, ps, mode, q_des, w_des, thr, dt, replace)
+
+
+@numba.njit(cache=True)
+def _controller_tick_inplace(a, qp, c, ps, dt):
+    """:func:`controller_tick` updating the packed controller state ``c`` in place; returns the
+    four rotor speed commands."""
+    age = c[C_AGE] - a[A_DELAY]
+    k = C_MSG if age >= -1e-9 else C_PMSG
+    mode = int(c[k])
+    replace = mode == M_QUAT_RATES and a[A_REPL] > 0.0 and -1e-9 <= age < a[A_REPL] - 1e-9
+    return _attitude_inplace(a, qp, c, ps, mode, c[k + 1], c[k + 2], c[k + 3], c[k + 4], c[k + 5], c[k + 6],
+                             c[k + 7], c[k + 8], dt, replace)
 
 
 def attitude_control_step(
@@ -732,11 +763,14 @@ def _message(target: AttitudeTarget) -> tuple[int, np.ndarray, np.ndarray, float
 
 @numba.njit(cache=True)
 def _fly_kernel(a, qp, cs, ps, new, mode, q_des, w_des, thrust_norm, dt, n, wind):
-    if new:
-        cs = deliver_kernel(cs, mode, q_des, w_des, thrust_norm)
+    # the cycles work in place on copies of the two states and preallocated buffers
+    cs = deliver_kernel(cs, mode, q_des, w_des, thrust_norm) if new else cs.copy()
+    ps = ps.copy()
+    sx, sr = _step_scratch()
+    w_cmd = np.empty(4)
     for _ in range(n):
-        w_cmd, cs = controller_tick(a, qp, cs, ps, dt)
-        ps = _step_kernel(qp, ps, w_cmd, MODE_ROTOR, dt, wind)
+        w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3] = _controller_tick_inplace(a, qp, cs, ps, dt)
+        _step_inplace(qp, ps, w_cmd, MODE_ROTOR, dt, wind, sx, sr)
     return ps, cs
 
 

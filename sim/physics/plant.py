@@ -181,6 +181,48 @@ def _quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     return out
 
 
+# The same products as scalars (tuples in, tuples out, nothing allocated), for the kernels of the
+# fast loop; the arithmetic is that of the array versions above, in the same order.
+
+
+@numba.njit(cache=True)
+def _qmul_s(a0: float, a1: float, a2: float, a3: float, b0: float, b1: float, b2: float, b3: float) -> tuple:
+    """:func:`_quat_mul` on scalars."""
+    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3,
+            a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1,
+            a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
+
+
+@numba.njit(cache=True)
+def _qnormalised_s(q0: float, q1: float, q2: float, q3: float) -> tuple:
+    """:func:`_quat_normalised` on scalars."""
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    return q0 / n, q1 / n, q2 / n, q3 / n
+
+
+@numba.njit(cache=True)
+def _qfrom_rotvec_s(v0: float, v1: float, v2: float) -> tuple:
+    """:func:`_quat_from_rotvec` on scalars."""
+    ang = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    if ang < 1e-12:
+        return _qnormalised_s(1.0, 0.5 * v0, 0.5 * v1, 0.5 * v2)
+    s = math.sin(0.5 * ang) / ang
+    return math.cos(0.5 * ang), v0 * s, v1 * s, v2 * s
+
+
+@numba.njit(cache=True)
+def _qto_rotvec_s(w: float, x: float, y: float, z: float) -> tuple:
+    """:func:`_quat_to_rotvec` on scalars."""
+    if w < 0.0:  # same rotation, shortest way
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        return 2.0 * x, 2.0 * y, 2.0 * z
+    k = 2.0 * math.atan2(s, w) / s
+    return x * k, y * k, z * k
+
+
 @numba.njit(cache=True)
 def _quat_split_tilt_heading(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q = q_tilt (x) q_heading: q_tilt is the shortest rotation taking the NED z axis onto the
@@ -209,24 +251,31 @@ def _quat_split_tilt_heading(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # --- compiled dynamics -----------------------------------------------------------------------
+# The step works in place on preallocated buffers (no array is allocated per step): the RK4
+# stages in a (6, 13) scratch (``_SX_*`` rows), the rotor speeds and rates of the three stage
+# times in a (6, 4) one (``_SR_*`` rows).  The arithmetic, and its order, is that of the
+# array expressions it replaces, so the results are bit for bit the same.
+_SX_X, _SX_T, _SX_K1, _SX_K2, _SX_K3, _SX_K4 = 0, 1, 2, 3, 4, 5
+_SR_WA, _SR_DA, _SR_WB, _SR_DB, _SR_WC, _SR_DC = 0, 1, 2, 3, 4, 5
 
 
 @numba.njit(cache=True)
-def _rotors_at(p: np.ndarray, w0: np.ndarray, wc: np.ndarray, h: float, w: np.ndarray, wdot: np.ndarray) -> None:
-    """Exact first-order lag: rotor speeds and their rates h seconds after w0, toward wc."""
-    for i in range(4):
-        tau = p[P_TAU_UP] if wc[i] >= w0[i] else p[P_TAU_DN]
-        w[i] = wc[i] + (w0[i] - wc[i]) * math.exp(-h / tau)
-        wdot[i] = (wc[i] - w[i]) / tau
+def _rot9(q0: float, q1: float, q2: float, q3: float) -> tuple:
+    """:func:`companion.core.frames.rotation_from_quat_kernel` as nine scalars (row-major)."""
+    n = math.sqrt(q0**2 + q1**2 + q2**2 + q3**2)
+    w, x, y, z = q0 / n, q1 / n, q2 / n, q3 / n
+    return (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
 
 
 @numba.njit(cache=True)
-def _deriv(
-    p: np.ndarray, x: np.ndarray, mode: int, cmd: np.ndarray, w: np.ndarray, wdot: np.ndarray, wind: np.ndarray
-) -> np.ndarray:
-    """Time derivative of the rigid-body part x = (pos, vel, quat, rate) (13,)."""
-    q = x[6:10]
-    r = rotation_from_quat_kernel(q)
+def _deriv_into(
+    p: np.ndarray, x: np.ndarray, mode: int, cmd: np.ndarray, w: np.ndarray, wdot: np.ndarray, wind: np.ndarray,
+    dx: np.ndarray,
+) -> None:
+    """Time derivative of the rigid-body part x = (pos, vel, quat, rate) (13,), written to dx."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rot9(x[6], x[7], x[8], x[9])
     om0, om1, om2 = x[10], x[11], x[12]
     kt = p[P_KT]
     crd = p[P_CRD]
@@ -270,9 +319,9 @@ def _deriv(
     va0 = x[3] - wind[0]
     va1 = x[4] - wind[1]
     va2 = x[5] - wind[2]
-    vb0 = r[0, 0] * va0 + r[1, 0] * va1 + r[2, 0] * va2
-    vb1 = r[0, 1] * va0 + r[1, 1] * va1 + r[2, 1] * va2
-    vb2 = r[0, 2] * va0 + r[1, 2] * va1 + r[2, 2] * va2
+    vb0 = r00 * va0 + r10 * va1 + r20 * va2
+    vb1 = r01 * va0 + r11 * va1 + r21 * va2
+    vb2 = r02 * va0 + r12 * va1 + r22 * va2
 
     # rotor drag on the in-rotor-plane air speed (each rotor: -|w_i| c v_perp at r_i)
     fd0 = -crd * sum_w * vb0
@@ -288,17 +337,16 @@ def _deriv(
     fb1 = fd1 - p[P_CQ + 1] * abs(vb1) * vb1
     fb2 = -thrust - p[P_CQ + 2] * abs(vb2) * vb2
 
-    dx = np.empty(13)
     dx[0] = x[3]
     dx[1] = x[4]
     dx[2] = x[5]
     inv_m = 1.0 / p[P_MASS]
-    dx[3] = (r[0, 0] * fb0 + r[0, 1] * fb1 + r[0, 2] * fb2) * inv_m
-    dx[4] = (r[1, 0] * fb0 + r[1, 1] * fb1 + r[1, 2] * fb2) * inv_m
-    dx[5] = (r[2, 0] * fb0 + r[2, 1] * fb1 + r[2, 2] * fb2) * inv_m + p[P_G]
+    dx[3] = (r00 * fb0 + r01 * fb1 + r02 * fb2) * inv_m
+    dx[4] = (r10 * fb0 + r11 * fb1 + r12 * fb2) * inv_m
+    dx[5] = (r20 * fb0 + r21 * fb1 + r22 * fb2) * inv_m + p[P_G]
 
     # quaternion kinematics: dq = q (x) (0, w) / 2
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     dx[6] = 0.5 * (-qx * om0 - qy * om1 - qz * om2)
     dx[7] = 0.5 * (qw * om0 + qy * om2 - qz * om1)
     dx[8] = 0.5 * (qw * om1 - qx * om2 + qz * om0)
@@ -312,62 +360,106 @@ def _deriv(
     dx[10] = (t0 - (om1 * h2 - om2 * h1)) / jx
     dx[11] = (t1 - (om2 * h0 - om0 * h2)) / jy
     dx[12] = (t2 - (om0 * h1 - om1 * h0) - hr_dot) / jz
+
+
+@numba.njit(cache=True)
+def _deriv(
+    p: np.ndarray, x: np.ndarray, mode: int, cmd: np.ndarray, w: np.ndarray, wdot: np.ndarray, wind: np.ndarray
+) -> np.ndarray:
+    """Time derivative of the rigid-body part x = (pos, vel, quat, rate) (13,)."""
+    dx = np.empty(13)
+    _deriv_into(p, x, mode, cmd, w, wdot, wind, dx)
     return dx
+
+
+@numba.njit(cache=True)
+def _step_scratch() -> tuple[np.ndarray, np.ndarray]:
+    """The buffers :func:`_step_inplace` works in."""
+    return np.empty((6, 13)), np.empty((6, 4))
+
+
+@numba.njit(cache=True)
+def _step_inplace(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, dt: float, wind: np.ndarray,
+                  sx: np.ndarray, sr: np.ndarray) -> None:
+    """One fixed step of length dt of the packed state y (``S_*``), in place; ``sx``, ``sr``:
+    :func:`_step_scratch`'s buffers."""
+    x = sx[_SX_X]
+    for i in range(13):
+        x[i] = y[i]
+    ground_before = y[S_GROUND]
+    pos0, pos1 = y[S_POS], y[S_POS + 1]
+    w_a, wd_a, w_b, wd_b, w_c, wd_c = sr[_SR_WA], sr[_SR_DA], sr[_SR_WB], sr[_SR_DB], sr[_SR_WC], sr[_SR_DC]
+    if mode == MODE_ROTOR:
+        # (the commanded speeds, clipped, in w_c until the lag toward them is computed)
+        w0 = sx[_SX_T]
+        for i in range(4):
+            w0[i] = y[S_ROT + i]
+            w_c[i] = min(max(cmd_in[i], p[P_WMIN]), p[P_WMAX])
+        for i in range(4):
+            wc = w_c[i]
+            tau = p[P_TAU_UP] if wc >= w0[i] else p[P_TAU_DN]
+            w_a[i] = wc + (w0[i] - wc) * math.exp(-0.0 / tau)
+            wd_a[i] = (wc - w_a[i]) / tau
+            w_b[i] = wc + (w0[i] - wc) * math.exp(-(0.5 * dt) / tau)
+            wd_b[i] = (wc - w_b[i]) / tau
+            w_c[i] = wc + (w0[i] - wc) * math.exp(-dt / tau)
+            wd_c[i] = (wc - w_c[i]) / tau
+
+    xt = sx[_SX_T]
+    k1, k2, k3, k4 = sx[_SX_K1], sx[_SX_K2], sx[_SX_K3], sx[_SX_K4]
+    h = 0.5 * dt
+    _deriv_into(p, x, mode, cmd_in, w_a, wd_a, wind, k1)
+    for i in range(13):
+        xt[i] = x[i] + h * k1[i]
+    _deriv_into(p, xt, mode, cmd_in, w_b, wd_b, wind, k2)
+    for i in range(13):
+        xt[i] = x[i] + h * k2[i]
+    _deriv_into(p, xt, mode, cmd_in, w_b, wd_b, wind, k3)
+    for i in range(13):
+        xt[i] = x[i] + dt * k3[i]
+    _deriv_into(p, xt, mode, cmd_in, w_c, wd_c, wind, k4)
+    h6 = dt / 6.0
+    for i in range(13):
+        y[i] = x[i] + h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+    q0, q1, q2, q3 = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3]
+    n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    q0, q1, q2, q3 = q0 / n, q1 / n, q2 / n, q3 / n
+    if q0 < 0.0:
+        q0, q1, q2, q3 = -q0, -q1, -q2, -q3
+    y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3] = q0, q1, q2, q3
+    if mode == MODE_ROTOR:
+        for i in range(4):
+            y[S_ROT + i] = w_c[i]
+    else:
+        weq = math.sqrt(max(cmd_in[0], 0.0) / (4.0 * p[P_KT]))
+        for i in range(4):
+            y[S_ROT + i] = weq
+
+    if y[S_POS + 2] >= 0.0:
+        # on (or pushed into) the ground: rest on it, no sliding, level with the same heading
+        y[S_POS + 2] = 0.0
+        if ground_before > 0.5:  # already resting: static friction holds it in place
+            y[S_POS] = pos0
+            y[S_POS + 1] = pos1
+        for i in range(3):
+            y[S_VEL + i] = 0.0
+            y[S_W + i] = 0.0
+        _, q_head = _quat_split_tilt_heading(y[S_Q : S_Q + 4].copy())
+        if q_head[0] < 0.0:
+            q_head = -q_head
+        y[S_Q : S_Q + 4] = q_head
+        y[S_GROUND] = 1.0
+    else:
+        y[S_GROUND] = 0.0
 
 
 @numba.njit(cache=True)
 def _step_kernel(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, dt: float, wind: np.ndarray) -> np.ndarray:
     """One fixed step of length dt; y is the packed state (``S_*``), returns the next one."""
-    w0 = y[S_ROT : S_ROT + 4].copy()
-    wc = np.empty(4)
-    if mode == MODE_ROTOR:
-        for i in range(4):
-            wc[i] = min(max(cmd_in[i], p[P_WMIN]), p[P_WMAX])
-    w_a = np.empty(4)
-    wd_a = np.empty(4)
-    w_b = np.empty(4)
-    wd_b = np.empty(4)
-    w_c = np.empty(4)
-    wd_c = np.empty(4)
-    if mode == MODE_ROTOR:
-        _rotors_at(p, w0, wc, 0.0, w_a, wd_a)
-        _rotors_at(p, w0, wc, 0.5 * dt, w_b, wd_b)
-        _rotors_at(p, w0, wc, dt, w_c, wd_c)
-
-    x = y[0:13].copy()
-    k1 = _deriv(p, x, mode, cmd_in, w_a, wd_a, wind)
-    k2 = _deriv(p, x + 0.5 * dt * k1, mode, cmd_in, w_b, wd_b, wind)
-    k3 = _deriv(p, x + 0.5 * dt * k2, mode, cmd_in, w_b, wd_b, wind)
-    k4 = _deriv(p, x + dt * k3, mode, cmd_in, w_c, wd_c, wind)
-    xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-
-    out = np.empty(S_SIZE)
-    out[0:13] = xn
-    q = _quat_normalised(xn[6:10])
-    if q[0] < 0.0:
-        q = -q
-    out[S_Q : S_Q + 4] = q
-    if mode == MODE_ROTOR:
-        out[S_ROT : S_ROT + 4] = w_c
-    else:
-        weq = math.sqrt(max(cmd_in[0], 0.0) / (4.0 * p[P_KT]))
-        out[S_ROT : S_ROT + 4] = weq
-
-    if out[S_POS + 2] >= 0.0:
-        # on (or pushed into) the ground: rest on it, no sliding, level with the same heading
-        out[S_POS + 2] = 0.0
-        if y[S_GROUND] > 0.5:  # already resting: static friction holds it in place
-            out[S_POS] = y[S_POS]
-            out[S_POS + 1] = y[S_POS + 1]
-        out[S_VEL : S_VEL + 3] = 0.0
-        out[S_W : S_W + 3] = 0.0
-        _, q_head = _quat_split_tilt_heading(q)
-        if q_head[0] < 0.0:
-            q_head = -q_head
-        out[S_Q : S_Q + 4] = q_head
-        out[S_GROUND] = 1.0
-    else:
-        out[S_GROUND] = 0.0
+    out = y.copy()
+    sx, sr = _step_scratch()
+    _step_inplace(p, out, cmd_in, mode, dt, wind, sx, sr)
     return out
 
 
@@ -391,6 +483,77 @@ def _accel_kernel(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, w
 
 
 @numba.njit(cache=True)
+def _min4(a: float, b: float, c: float, d: float) -> float:
+    """The least of four, a NaN (the first) if any: what ndarray.min gives in a kernel."""
+    m = a
+    if math.isnan(m):
+        return m
+    for v in (b, c, d):
+        if math.isnan(v):
+            return v
+        if v < m:
+            m = v
+    return m
+
+
+@numba.njit(cache=True)
+def _max4(a: float, b: float, c: float, d: float) -> float:
+    """The greatest of four, a NaN (the first) if any: what ndarray.max gives in a kernel."""
+    m = a
+    if math.isnan(m):
+        return m
+    for v in (b, c, d):
+        if math.isnan(v):
+            return v
+        if v > m:
+            m = v
+    return m
+
+
+@numba.njit(cache=True)
+def _mix_s(p: np.ndarray, thrust_n: float, t0: float, t1: float, t2: float) -> tuple:
+    """:func:`mix_kernel` on scalars: (roll/pitch scale, yaw scale, achieved thrust N, the four
+    rotor speeds)."""
+    kt = p[P_KT]
+    fmin = kt * p[P_WMIN] * p[P_WMIN]
+    fmax = kt * p[P_WMAX] * p[P_WMAX]
+    rp0 = p[P_AINV + 1] * t0 + p[P_AINV + 2] * t1
+    rp1 = p[P_AINV + 5] * t0 + p[P_AINV + 6] * t1
+    rp2 = p[P_AINV + 9] * t0 + p[P_AINV + 10] * t1
+    rp3 = p[P_AINV + 13] * t0 + p[P_AINV + 14] * t1
+    yw0 = p[P_AINV + 3] * t2
+    yw1 = p[P_AINV + 7] * t2
+    yw2 = p[P_AINV + 11] * t2
+    yw3 = p[P_AINV + 15] * t2
+    span = fmax - fmin
+    lo = _min4(rp0, rp1, rp2, rp3)
+    hi = _max4(rp0, rp1, rp2, rp3)
+    s_rp = 1.0
+    if hi - lo > span:
+        s_rp = span / (hi - lo)
+        rp0 *= s_rp
+        rp1 *= s_rp
+        rp2 *= s_rp
+        rp3 *= s_rp
+        lo *= s_rp
+        hi *= s_rp
+    c = min(max(0.25 * thrust_n, fmin - lo), fmax - hi)
+    k = 1.0
+    for rp, yw in ((rp0, yw0), (rp1, yw1), (rp2, yw2), (rp3, yw3)):
+        g = c + rp
+        if yw > 1e-15:
+            k = min(k, (fmax - g) / yw)
+        elif yw < -1e-15:
+            k = min(k, (fmin - g) / yw)
+    k = max(k, 0.0)
+    w0 = math.sqrt(min(max(c + rp0 + k * yw0, fmin), fmax) / kt)
+    w1 = math.sqrt(min(max(c + rp1 + k * yw1, fmin), fmax) / kt)
+    w2 = math.sqrt(min(max(c + rp2 + k * yw2, fmin), fmax) / kt)
+    w3 = math.sqrt(min(max(c + rp3 + k * yw3, fmin), fmax) / kt)
+    return s_rp, k, 4.0 * c, w0, w1, w2, w3
+
+
+@numba.njit(cache=True)
 def mix_kernel(p: np.ndarray, thrust_n: float, t0: float, t1: float, t2: float, w_out: np.ndarray) -> np.ndarray:
     """Rotor speeds (written to w_out) for a wrench, with ArduCopter-like priorities.
 
@@ -400,40 +563,12 @@ def mix_kernel(p: np.ndarray, thrust_n: float, t0: float, t1: float, t2: float, 
     scaled down to whatever room is left.  Returns (roll/pitch scale, yaw scale, achieved thrust N),
     each scale in [0, 1] (1 = fully achieved).
     """
-    kt = p[P_KT]
-    fmin = kt * p[P_WMIN] * p[P_WMIN]
-    fmax = kt * p[P_WMAX] * p[P_WMAX]
-    rp = np.empty(4)
-    yw = np.empty(4)
-    for i in range(4):
-        rp[i] = p[P_AINV + 4 * i + 1] * t0 + p[P_AINV + 4 * i + 2] * t1
-        yw[i] = p[P_AINV + 4 * i + 3] * t2
-    span = fmax - fmin
-    lo = rp.min()
-    hi = rp.max()
-    s_rp = 1.0
-    if hi - lo > span:
-        s_rp = span / (hi - lo)
-        for i in range(4):
-            rp[i] *= s_rp
-        lo *= s_rp
-        hi *= s_rp
-    c = min(max(0.25 * thrust_n, fmin - lo), fmax - hi)
-    k = 1.0
-    for i in range(4):
-        g = c + rp[i]
-        if yw[i] > 1e-15:
-            k = min(k, (fmax - g) / yw[i])
-        elif yw[i] < -1e-15:
-            k = min(k, (fmin - g) / yw[i])
-    k = max(k, 0.0)
-    for i in range(4):
-        f = min(max(c + rp[i] + k * yw[i], fmin), fmax)
-        w_out[i] = math.sqrt(f / kt)
+    s_rp, k, thrust, w0, w1, w2, w3 = _mix_s(p, thrust_n, t0, t1, t2)
+    w_out[0], w_out[1], w_out[2], w_out[3] = w0, w1, w2, w3
     res = np.empty(3)
     res[0] = s_rp
     res[1] = k
-    res[2] = 4.0 * c
+    res[2] = thrust
     return res
 
 
@@ -622,9 +757,11 @@ def step(
 
 @numba.njit(cache=True)
 def _steps_kernel(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, dt: float, n: int, wind: np.ndarray) -> np.ndarray:
+    out = y.copy()
+    sx, sr = _step_scratch()
     for _ in range(n):
-        y = _step_kernel(p, y, cmd_in, mode, dt, wind)
-    return y
+        _step_inplace(p, out, cmd_in, mode, dt, wind, sx, sr)
+    return out
 
 
 def step_many(
