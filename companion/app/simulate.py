@@ -224,10 +224,41 @@ def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
 def _gusts(wind: Wind, t_s: np.ndarray) -> np.ndarray:
     """``wind.at(t)`` for every t of ``t_s`` (n,), as an (n, 3) array: the same sum of sinusoids,
     evaluated once for the whole flight instead of once a tick."""
-    out = np.empty((len(t_s), 3))
-    for axis in range(3):
-        out[:, axis] = wind._steady[axis] + np.cos(np.outer(t_s, wind._omega[axis]) + wind._phase[axis]) @ wind._amp[axis]
-    return out
+    series = _GustSeries(wind, t_s)
+    series.fill(len(t_s))
+    return series.values
+
+
+class _GustSeries:
+    """:func:`_gusts` of a flight's tick times, filled as the flight gets there (:meth:`fill`): a
+    flight that ends before its time cap does not pay for the sinusoids of the ticks it never
+    flies.  Each row is the one :func:`_gusts` gives for the whole series, bit for bit: the
+    sinusoids of a row are computed alone (elementwise), and their weighted sum is always the
+    product of the whole (n, components) matrix (rows not reached yet: zeros) with the
+    amplitudes, as the BLAS product's summation order depends on where the row sits in it."""
+
+    _STEP = 1024  # rows computed at a time
+
+    def __init__(self, wind: Wind, t_s: np.ndarray):
+        self._wind = wind
+        self._t = t_s
+        self._cos = [np.zeros((len(t_s), wind._omega.shape[1])) for _ in range(3)]
+        self.values = np.empty((len(t_s), 3))
+        self.filled = 0
+
+    def fill(self, k: int) -> np.ndarray:
+        """Rows up to ``k`` (exclusive, at least) computed; returns :attr:`values`."""
+        n = len(self._t)
+        if k > self.filled:
+            hi = n if n - k < self._STEP // 2 else min(n, max(k, self.filled + self._STEP))
+            w = self._wind
+            t = self._t[self.filled : hi]
+            for axis in range(3):
+                block = self._cos[axis][self.filled : hi]
+                np.cos(np.outer(t, w._omega[axis]) + w._phase[axis], out=block)
+                self.values[:, axis] = w._steady[axis] + self._cos[axis] @ w._amp[axis]
+            self.filled = hi
+        return self.values
 
 
 # The loop's per-tick work in one compiled kernel, for a chunk of ticks at a time (the progress
@@ -356,7 +387,8 @@ def simulate(
     fence = mission.limits.fence
     wind = Wind(tuple(setup.wind_ned_m_s), setup.gust_std_m_s, setup.gust_time_constant_s, seed=setup.seed)
     n_ticks = int(math.ceil(cap / ctrl_dt)) + 2
-    gusts = _gusts(wind, np.arange(n_ticks) * ctrl_dt) if setup.gust_std_m_s > 0.0 else None
+    gust_series = _GustSeries(wind, np.arange(n_ticks) * ctrl_dt) if setup.gust_std_m_s > 0.0 else None
+    gusts = None if gust_series is None else gust_series.fill(1)
     wind_now = np.array(setup.wind_ned_m_s, dtype=float)
     noise = SensorNoise(*setup.sensor_noise)
     noisy = any(x > 0.0 for x in setup.sensor_noise)
@@ -382,10 +414,12 @@ def simulate(
     while True:
         if progress is not None:
             progress(k * ctrl_dt, total)
+        k1 = min(k + _CHUNK_TICKS, n_ticks)
+        if gust_series is not None:
+            gust_series.fill(k1)
         last, ended, law, y, att_y = _flight_kernel(
             cfg, fa, law, y, att_params.packed, quad.packed, att_y, setup.fidelity == "paper", n_sub, plant_dt,
-            ctrl_dt, k, min(k + _CHUNK_TICKS, n_ticks), cap, gusts, wind_now, normals, noise_std, fence_m, ticks,
-            setup.record_rows, inputs)
+            ctrl_dt, k, k1, cap, gusts, wind_now, normals, noise_std, fence_m, ticks, setup.record_rows, inputs)
         # the end condition at each tick of the chunk, on the progress up to that tick's position
         # (tick 0's is the progress before any)
         if k == 0 and end_reached(mission.end, prog, setup.duration_s):
