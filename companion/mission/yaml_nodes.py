@@ -157,6 +157,9 @@ def _read_file(
         line = raw[: exc.start].count(b"\n") + 1
         file.report(line, "(file)", f"not UTF-8 text (byte 0x{raw[exc.start]:02x}); save the file as UTF-8")
         return None
+    node = _compose_fast(text)
+    if node is not None:
+        return node
     loader = None
     try:
         loader = yaml.SafeLoader(text)  # checks every character first (ReaderError)
@@ -185,6 +188,57 @@ def _read_file(
         if loader is not None:
             loader.dispose()
     return None
+
+
+# libyaml's composer (yaml.CSafeLoader), where PyYAML has it, composes a plain file's nodes some
+# ten times faster than the pure-Python one and gives the same nodes (tags, values, line marks;
+# a plain scalar's style is '' there, None here, and is set to None; a block sequence's
+# flow_style, which nothing here reads, may be False where it is None).  It is used only where the
+# two cannot differ: text without tabs, unusual line breaks, byte order marks or characters YAML
+# refuses, without aliases, and neither long nor nested deeply; anything else, and every text
+# libyaml refuses, goes through the pure-Python composer, whose messages the problems carry.
+_FAST_MAX_CHARS = 65536
+_FAST_MAX_BRACKETS = 256  # bounds libyaml's (recursive) composition of flow collections
+_FAST_MAX_DEPTH = 64  # far below the depth at which the pure-Python composer runs out of stack
+_FAST_REFUSED = ("\t", "\x85", "\u2028", "\u2029", "\ufeff")
+_CLoader = getattr(yaml, "CSafeLoader", None)
+
+
+def _compose_fast(text: str) -> Node | None:
+    """The root node of ``text`` composed by libyaml, or None where the pure-Python composer must
+    do it (see above)."""
+    if (_CLoader is None or len(text) > _FAST_MAX_CHARS
+            or text.count("[") + text.count("{") > _FAST_MAX_BRACKETS
+            or any(c in text for c in _FAST_REFUSED) or yaml.reader.Reader.NON_PRINTABLE.search(text)):
+        return None
+    loader = None
+    try:
+        loader = _CLoader(text)
+        root = loader.get_single_node()
+    except Exception:  # noqa: BLE001 - the pure-Python composer reports it
+        return None
+    finally:
+        if loader is not None:
+            loader.dispose()
+    if root is None:
+        return None
+    seen: set[int] = set()
+    stack = [(root, 1)]
+    while stack:
+        node, depth = stack.pop()
+        if id(node) in seen or depth > _FAST_MAX_DEPTH:  # an alias, or deep nesting
+            return None
+        seen.add(id(node))
+        if isinstance(node, ScalarNode):
+            if node.style == "":
+                node.style = None
+        elif isinstance(node, MappingNode):
+            for key, value in node.value:
+                stack.append((key, depth + 1))
+                stack.append((value, depth + 1))
+        else:
+            stack.extend((child, depth + 1) for child in node.value)
+    return root
 
 
 def _join(parent: str, key: str) -> str:
