@@ -40,6 +40,7 @@ whether or not the per-tick log rows are kept (``record_rows``: a campaign keeps
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass, field as dataclass_field, replace
 from typing import Callable
 
@@ -229,20 +230,35 @@ def _gusts(wind: Wind, t_s: np.ndarray) -> np.ndarray:
     return series.values
 
 
+_BUFFERS = threading.local()
+
+
+def _cos_buffers(rows: int, columns: int) -> list[np.ndarray]:
+    """Three (rows, columns) arrays for :class:`_GustSeries`, views of buffers this thread keeps
+    from flight to flight (a fresh array of some megabytes costs more in page faults than its
+    sinusoids).  What a previous flight left in them does not matter: a row of the product
+    depends on that row alone."""
+    kept = getattr(_BUFFERS, "cos", None)
+    if kept is None or kept[0].shape[0] < rows or kept[0].shape[1] != columns:
+        kept = _BUFFERS.cos = [np.zeros((rows, columns)) for _ in range(3)]
+    return [b[:rows] for b in kept]
+
+
 class _GustSeries:
     """:func:`_gusts` of a flight's tick times, filled as the flight gets there (:meth:`fill`): a
     flight that ends before its time cap does not pay for the sinusoids of the ticks it never
     flies.  Each row is the one :func:`_gusts` gives for the whole series, bit for bit: the
     sinusoids of a row are computed alone (elementwise), and their weighted sum is always the
-    product of the whole (n, components) matrix (rows not reached yet: zeros) with the
-    amplitudes, as the BLAS product's summation order depends on where the row sits in it."""
+    product of the whole (n, components) matrix (rows not reached yet: whatever the buffer
+    holds) with the amplitudes, as the BLAS product's summation order depends on where the row
+    sits in it."""
 
     _STEP = 1024  # rows computed at a time
 
     def __init__(self, wind: Wind, t_s: np.ndarray):
         self._wind = wind
         self._t = t_s
-        self._cos = [np.zeros((len(t_s), wind._omega.shape[1])) for _ in range(3)]
+        self._cos = _cos_buffers(len(t_s), wind._omega.shape[1])
         self.values = np.empty((len(t_s), 3))
         self.filled = 0
 
@@ -254,8 +270,10 @@ class _GustSeries:
             w = self._wind
             t = self._t[self.filled : hi]
             for axis in range(3):
-                block = self._cos[axis][self.filled : hi]
-                np.cos(np.outer(t, w._omega[axis]) + w._phase[axis], out=block)
+                block = self._cos[axis][self.filled : hi]  # cos(omega t + phase), in place
+                np.multiply.outer(t, w._omega[axis], out=block)
+                block += w._phase[axis]
+                np.cos(block, out=block)
                 self.values[:, axis] = w._steady[axis] + self._cos[axis] @ w._amp[axis]
             self.filled = hi
         return self.values
@@ -342,6 +360,7 @@ def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt
 
 
 _CHUNK_TICKS = 50  # ticks per kernel call: the progress callback's granularity
+_NORMALS_STEP = 1024  # ticks of sensor-noise normals drawn at a time
 
 
 def simulate(
@@ -392,7 +411,11 @@ def simulate(
     wind_now = np.array(setup.wind_ned_m_s, dtype=float)
     noise = SensorNoise(*setup.sensor_noise)
     noisy = any(x > 0.0 for x in setup.sensor_noise)
-    normals = np.random.default_rng(setup.seed).standard_normal((n_ticks, 12)) if noisy else None
+    # the noise's normals, drawn as the flight gets there: the same stream, row after row, as
+    # standard_normal((n_ticks, 12)) in one call
+    noise_rng = np.random.default_rng(setup.seed) if noisy else None
+    normals = np.empty((n_ticks, 12)) if noisy else None
+    drawn = 0
     plant = initial_state(mission, quad, setup.start_enu_m, wind_now if gusts is None else gusts[0])
     hold_tilt_deg = math.degrees(frames.tilt_rad(frames.rotation_from_quat(plant.quat_ned_frd)))
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
@@ -417,6 +440,10 @@ def simulate(
         k1 = min(k + _CHUNK_TICKS, n_ticks)
         if gust_series is not None:
             gust_series.fill(k1)
+        if noise_rng is not None and drawn < k1:
+            hi = n_ticks if n_ticks - k1 < _NORMALS_STEP // 2 else min(n_ticks, max(k1, drawn + _NORMALS_STEP))
+            noise_rng.standard_normal(out=normals[drawn:hi])
+            drawn = hi
         last, ended, law, y, att_y = _flight_kernel(
             cfg, fa, law, y, att_params.packed, quad.packed, att_y, setup.fidelity == "paper", n_sub, plant_dt,
             ctrl_dt, k, k1, cap, gusts, wind_now, normals, noise_std, fence_m, ticks, setup.record_rows, inputs)
