@@ -395,14 +395,19 @@ def _step_inplace(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, d
         for i in range(4):
             w0[i] = y[S_ROT + i]
             w_c[i] = min(max(cmd_in[i], p[P_WMIN]), p[P_WMAX])
+        # the lag's decay factors at the stage times, per time constant (exp(-0 / tau) is 1)
+        tau_up, tau_dn = p[P_TAU_UP], p[P_TAU_DN]
+        e_b_up, e_c_up = math.exp(-(0.5 * dt) / tau_up), math.exp(-dt / tau_up)
+        e_b_dn, e_c_dn = math.exp(-(0.5 * dt) / tau_dn), math.exp(-dt / tau_dn)
         for i in range(4):
             wc = w_c[i]
-            tau = p[P_TAU_UP] if wc >= w0[i] else p[P_TAU_DN]
-            w_a[i] = wc + (w0[i] - wc) * math.exp(-0.0 / tau)
+            up = wc >= w0[i]
+            tau = tau_up if up else tau_dn
+            w_a[i] = wc + (w0[i] - wc) * 1.0
             wd_a[i] = (wc - w_a[i]) / tau
-            w_b[i] = wc + (w0[i] - wc) * math.exp(-(0.5 * dt) / tau)
+            w_b[i] = wc + (w0[i] - wc) * (e_b_up if up else e_b_dn)
             wd_b[i] = (wc - w_b[i]) / tau
-            w_c[i] = wc + (w0[i] - wc) * math.exp(-dt / tau)
+            w_c[i] = wc + (w0[i] - wc) * (e_c_up if up else e_c_dn)
             wd_c[i] = (wc - w_c[i]) / tau
 
     xt = sx[_SX_T]
