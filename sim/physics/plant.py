@@ -811,15 +811,32 @@ def trimmed_hover(
     wind = np.asarray(wind_ned_m_s, dtype=np.float64)
     x = np.array([0.0, 0.0, params.hover_rotor_rad_s])
 
-    def state(x: np.ndarray) -> PlantState:
+    pos = _vec(pos_ned_m, 3, "PlantState.pos_ned_m")
+    p = params.packed
+
+    def quat(x: np.ndarray) -> tuple:
         cr, sr, cp, sp = math.cos(x[0] / 2), math.sin(x[0] / 2), math.cos(x[1] / 2), math.sin(x[1] / 2)
         cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-        quat = (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+        return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
                 cr * cp * sy - sr * sp * cy)
-        return PlantState(pos_ned_m=pos_ned_m, quat_ned_frd=quat, rotor_rad_s=np.full(4, x[2]))
+
+    def state(x: np.ndarray) -> PlantState:
+        return PlantState(pos_ned_m=pos_ned_m, quat_ned_frd=quat(x), rotor_rad_s=np.full(4, x[2]))
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return acceleration(params, state(x), RotorCommand(np.full(4, x[2])), wind)[0]
+        # acceleration(params, state(x), RotorCommand(np.full(4, x[2])), wind)[0], with the state
+        # packed directly (as PlantState packs it) rather than built and checked 28 times a call
+        if not np.all(np.isfinite(x)):
+            return acceleration(params, state(x), RotorCommand(np.full(4, x[2])), wind)[0]  # (raises as before)
+        q = np.array(quat(x), dtype=np.float64)
+        y = np.zeros(S_SIZE)
+        y[S_POS : S_POS + 3] = pos
+        y[S_Q : S_Q + 4] = q / np.linalg.norm(q)
+        y[S_ROT : S_ROT + 4] = x[2]
+        y.flags.writeable = False
+        w = np.full(4, x[2])
+        w.flags.writeable = False
+        return _accel_kernel(p, y, w, MODE_ROTOR, wind)[0:3]
 
     for _ in range(30):
         r = residual(x)
