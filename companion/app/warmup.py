@@ -90,7 +90,7 @@ def flight_path(mission) -> int:
     states = _states(mission)
     ticks = 0
     for config in _configs(mission):
-        law = LawState.engage(states[0])
+        law = LawState.engage(states[0], config)  # as the flight engages: with the hold it starts from
         progress = Progress()
         for k, state in enumerate(states):
             for dt in (0.02, 0.005):
