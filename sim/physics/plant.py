@@ -488,31 +488,20 @@ def _accel_kernel(p: np.ndarray, y: np.ndarray, cmd_in: np.ndarray, mode: int, w
 
 
 @numba.njit(cache=True)
-def _min4(a: float, b: float, c: float, d: float) -> float:
-    """The least of four, a NaN (the first) if any: what ndarray.min gives in a kernel."""
-    m = a
-    if math.isnan(m):
-        return m
+def _range4(a: float, b: float, c: float, d: float) -> tuple:
+    """(least, greatest) of four; both the first NaN if any is one: what ndarray.min and
+    ndarray.max give in a kernel."""
+    lo = hi = a
+    if math.isnan(a):
+        return a, a
     for v in (b, c, d):
         if math.isnan(v):
-            return v
-        if v < m:
-            m = v
-    return m
-
-
-@numba.njit(cache=True)
-def _max4(a: float, b: float, c: float, d: float) -> float:
-    """The greatest of four, a NaN (the first) if any: what ndarray.max gives in a kernel."""
-    m = a
-    if math.isnan(m):
-        return m
-    for v in (b, c, d):
-        if math.isnan(v):
-            return v
-        if v > m:
-            m = v
-    return m
+            return v, v
+        if v < lo:
+            lo = v
+        if v > hi:
+            hi = v
+    return lo, hi
 
 
 @numba.njit(cache=True)
@@ -531,8 +520,7 @@ def _mix_s(p: np.ndarray, thrust_n: float, t0: float, t1: float, t2: float) -> t
     yw2 = p[P_AINV + 11] * t2
     yw3 = p[P_AINV + 15] * t2
     span = fmax - fmin
-    lo = _min4(rp0, rp1, rp2, rp3)
-    hi = _max4(rp0, rp1, rp2, rp3)
+    lo, hi = _range4(rp0, rp1, rp2, rp3)
     s_rp = 1.0
     if hi - lo > span:
         s_rp = span / (hi - lo)
