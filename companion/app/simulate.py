@@ -230,6 +230,13 @@ def _gusts(wind: Wind, t_s: np.ndarray) -> np.ndarray:
     return series.values
 
 
+def _ahead(needed: int, done: int, total: int, step: int) -> int:
+    """How far to compute a per-tick series that is done up to ``done`` and now needed up to
+    ``needed``: a step of ``step`` rows at least, and the whole rest where under half a step
+    would be left."""
+    return total if total - needed < step // 2 else min(total, max(needed, done + step))
+
+
 _BUFFERS = threading.local()
 
 
@@ -266,7 +273,7 @@ class _GustSeries:
         """Rows up to ``k`` (exclusive, at least) computed; returns :attr:`values`."""
         n = len(self._t)
         if k > self.filled:
-            hi = n if n - k < self._STEP // 2 else min(n, max(k, self.filled + self._STEP))
+            hi = _ahead(k, self.filled, n, self._STEP)
             w = self._wind
             t = self._t[self.filled : hi]
             for axis in range(3):
@@ -441,7 +448,7 @@ def simulate(
         if gust_series is not None:
             gust_series.fill(k1)
         if noise_rng is not None and drawn < k1:
-            hi = n_ticks if n_ticks - k1 < _NORMALS_STEP // 2 else min(n_ticks, max(k1, drawn + _NORMALS_STEP))
+            hi = _ahead(k1, drawn, n_ticks, _NORMALS_STEP)
             noise_rng.standard_normal(out=normals[drawn:hi])
             drawn = hi
         last, ended, law, y, att_y = _flight_kernel(
