@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -620,6 +621,41 @@ def test_the_attractive_fields_turning_round_a_body_is_its_vorticity_over_the_bo
         gx, gy = np.meshgrid(xs, ys)
         inside = np.hypot(gx - centre[0], gy - centre[1]) < radius
         assert turning * 2.0 * math.pi * radius == pytest.approx(float((curl * inside).sum() * h * h), rel=0.03, abs=2e-3)
+
+
+def test_the_route_flips_only_senses_no_obstacle_fixes_and_only_where_it_saves_crawl():
+    """:func:`field.plan_senses` on a layout whose ideal route crawls round the far side of a merged
+    body (tests/data/long_way): the flip it keeps saves at least ``CRAWL_FLIP_S``, the flipped
+    body's members carry the sense (a field rebuilt from the obstacles alone has the same
+    senses), and it leaves alone the published field, a field whose route does not crawl (the
+    paper's scenes), obstacles whose senses are given, and a layout with a moving obstacle."""
+    from companion.mission import load_mission
+
+    root = Path(__file__).parent.parent
+    m = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
+    plain = VelocityField(m.path, m.obstacles, m.gamma_per_m, m.speed_m_s, m.field_options)
+    planned = field_mod.plan_senses(plain, m.start_enu_m)
+    assert planned is not plain and [b.members for b in planned.bodies] == [b.members for b in plain.bodies]
+    changed = [i for i, (a, b) in enumerate(zip(planned.bodies, plain.bodies)) if a.sense != b.sense]
+    assert changed
+    saved = field_mod.route_crawl_s(plain, m.start_enu_m) - field_mod.route_crawl_s(planned, m.start_enu_m)
+    assert saved >= field_mod.CRAWL_FLIP_S
+    rebuilt = VelocityField(m.path, planned.obstacles, m.gamma_per_m, m.speed_m_s, m.field_options)
+    assert [b.sense for b in rebuilt.bodies] == [b.sense for b in planned.bodies]
+    assert m.velocity_field().obstacles == planned.obstacles  # the mission's own field is the planned one
+    published = VelocityField(m.path, m.obstacles, m.gamma_per_m, m.speed_m_s, FieldOptions.published())
+    assert field_mod.plan_senses(published, m.start_enu_m) is published
+    given = tuple(dataclasses.replace(o, sense=int(b.sense)) for b in plain.bodies for o in [m.obstacles[i] for i in b.members])
+    fixed = VelocityField(m.path, given, m.gamma_per_m, m.speed_m_s, m.field_options)
+    assert field_mod.plan_senses(fixed, m.start_enu_m) is fixed
+    moving = VelocityField(m.path, m.obstacles + (Obstacle((60.0, 60.0), 0.5, "m", velocity_enu_m_s=(0.2, 0.0)),),
+                           m.gamma_per_m, m.speed_m_s, m.field_options)
+    assert field_mod.plan_senses(moving, m.start_enu_m) is moving
+    for name in ("paper_obstacles", "paper_experiment", "ellipse", "polygon_rounded"):
+        scene = load_mission(root / "missions" / f"{name}.yaml")
+        own = VelocityField(scene.path, scene.obstacles, scene.gamma_per_m, scene.speed_m_s, scene.field_options)
+        assert field_mod.route_crawl_s(own, scene.start_enu_m) < field_mod.CRAWL_FLIP_S
+        assert field_mod.plan_senses(own, scene.start_enu_m) is own
 
 
 def test_a_bodys_sense_is_the_way_the_attractive_field_turns_round_it():

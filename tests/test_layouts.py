@@ -12,6 +12,7 @@ cap.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ import pytest
 
 from companion.app.simulate import SimulationSetup, simulate
 from companion.core.control import VehicleModel
-from companion.core.field import CirclePath, Obstacle
+from companion.core.field import CirclePath, Obstacle, VelocityField, route_crawl_s
 from companion.mission import load_mission
 from companion.mission.model import EndCondition, Fence, Limits, Mission
 
@@ -127,3 +128,29 @@ def test_the_braking_asks_for_no_speed_bump_before_a_bend(path):
     report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
     assert report["status"] == "completed", report
     assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0
+
+
+LONG_WAY = sorted((Path(__file__).parent / "data" / "long_way").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", LONG_WAY, ids=[p.stem for p in LONG_WAY])
+def test_the_senses_the_route_asks_for_take_the_short_way_round(path):
+    """Campaign layouts (paper fidelity, emulated PX4 and ArduCopter, each with its wind, gusts and
+    noise) in which the vehicle, with every body's sense from the attractive field alone, was led
+    round the far side of large merged bodies at the braking's floor (or held on one's straight
+    wall) and did not fly its lap by the time cap.  The ideal route from the start crawled there
+    for 31-53 s; the mission's field flips the senses that save crawl (members of the flipped
+    bodies get the sense as their own), and the flight completes its lap, clear of the walls,
+    within 60 % of the cap."""
+    m = load_mission(path)
+    field = m.velocity_field()
+    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
+                          m.speed_m_s, m.field_options)
+    flipped = [b for b, p in zip(field.bodies, plain.bodies) if b.sense != p.sense]
+    assert flipped and all(field.obstacles[i].sense == b.sense for b in flipped for i in b.members)
+    assert route_crawl_s(plain, m.start_enu_m) >= 30.0
+    assert route_crawl_s(field, m.start_enu_m) <= route_crawl_s(plain, m.start_enu_m) - 10.0
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0
+    assert report["duration_s"] < 0.6 * report["time_cap_s"], report

@@ -978,7 +978,9 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "
     completed their laps.  Where the field turns round the body by less than ``_TURNING_SHARE``
     of its speed (it crosses the body nearly straight, as on the approach to the path: the paper's
     scenes), and for an obstacle that follows another system (each report places it anew, and
-    its sense must not change from one to the next), the sense is the path's direction."""
+    its sense must not change from one to the next), the sense is the path's direction.  A
+    mission's own field then questions these senses along the ideal route from its start
+    (:func:`plan_senses`)."""
     centres = [np.array(o.centre_enu_m, dtype=float) for o in obstacles]
     radii = [o.radius_m + options.margin_m for o in obstacles]
     groups = [[i] for i in range(len(obstacles))]
@@ -1544,3 +1546,97 @@ class VelocityField:
         c = [o.clearance_m(pos_enu_m, time_s) for o in self.obstacles]
         i = int(np.argmin(c))
         return float(c[i]), i
+
+
+# --- the senses a route asks for ------------------------------------------------------------------
+
+_CRAWL_SHARE = 0.3  # of Kv: below it the ideal route crawls
+_ROUTE_STEP_S = 0.2  # the ideal route's time step
+_ROUTE_TIME_FACTOR = 3.0  # the route's time limit over the time its length takes at the field's speed
+CRAWL_FLIP_S = 10.0  # the least crawl that has the senses questioned, and the least a flip must save
+
+
+@_jit
+def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s):
+    """The ideal route, ``p' = Kv W(p)`` from (x, y) (midpoint steps of ``dt_s``), until it has
+    flown ``distance_m`` or for ``duration_s``: the seconds it spends slower than ``_CRAWL_SHARE``
+    of Kv (where the braking holds it along a shear, or the flow stops: there the route stays,
+    and every second to ``duration_s`` counts)."""
+    kv = fa[7]
+    crawl = 0.0
+    flown = 0.0
+    t = 0.0
+    while t < duration_s and flown < distance_m:
+        v = _compose(fa, _at(x, y), True)
+        w = _compose(fa, _at(x + 0.5 * dt_s * kv * v[0][0], y + 0.5 * dt_s * kv * v[1][0]), True)
+        speed = math.hypot(w[0][0], w[1][0])
+        if speed < _CRAWL_SHARE:
+            crawl += dt_s
+        x += dt_s * kv * w[0][0]
+        y += dt_s * kv * w[1][0]
+        flown += dt_s * kv * speed
+        t += dt_s
+    return crawl
+
+
+def route_length_m(field: "VelocityField", start_enu_m) -> float:
+    """How far the ideal route is followed to judge the senses: the approach to the path and one
+    lap (or 100 m along an open path), a quarter longer for the detours round the bodies."""
+    length = field.path.length_m() if getattr(field.path, "closed", False) else 100.0
+    approach = abs(float(field.path.signed_distances_m(np.asarray(start_enu_m, dtype=float)[:2])[0]))
+    return 1.25 * (approach + length)
+
+
+def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None) -> float:
+    """How long the ideal route from a start crawls (:func:`_route_crawl_s`) over
+    :func:`route_length_m`, within ``_ROUTE_TIME_FACTOR`` times the time that length takes at the
+    field's speed; with the bodies' senses ``body_senses`` (default: theirs)."""
+    args = list(field.kernel_args())
+    if body_senses is not None:
+        rows = args[5].copy()
+        rows[:, 0] = body_senses
+        args[5] = rows
+    x, y = (float(c) for c in np.asarray(start_enu_m, dtype=float)[:2])
+    distance = route_length_m(field, start_enu_m)
+    return float(_route_crawl_s(tuple(args), x, y, distance, _ROUTE_TIME_FACTOR * distance / field.speed_m_s, _ROUTE_STEP_S))
+
+
+def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
+    """The field with each body's sense the one its ideal route from ``start_enu_m`` asks for.
+
+    A body's sense (:func:`field_bodies`) is chosen from the attractive field alone; where the
+    route from the start meets the body matters too.  In random layouts, vehicles were led round
+    the far side of large merged bodies that reach across the path or lie beside the approach,
+    30-50 m at the braking's floor, or held on a hull's straight wall, and did not fly their lap
+    by the time cap (8 of 2,000 layouts).  So where the ideal route (:func:`route_crawl_s`)
+    crawls for ``CRAWL_FLIP_S`` or more, each body whose sense no obstacle fixes is tried the
+    other way, one after another, and a flip is kept where it saves at least ``CRAWL_FLIP_S`` of
+    crawl (about one layout in eight keeps one; the 8 all complete).  The flipped bodies'
+    members get that sense as their own, so the field is rebuilt from its obstacles alone (the
+    flight log's plots).  Only for a field with a vortex and the braking, and fixed obstacles:
+    the published field is left as published, and a moving obstacle's route is not known
+    ahead.  About 10 ms a mission."""
+    if field.options.brake_gain_per_s <= 0.0 or (field.options.vortex == 0.0 and field.options.upstream_vortex <= 0.0):
+        return field
+    if not field.bodies or any(o.moving or o.follow is not None for o in field.obstacles):
+        return field
+    senses = np.array([b.sense for b in field.bodies], dtype=float)
+    best = route_crawl_s(field, start_enu_m, senses)
+    if best < CRAWL_FLIP_S:
+        return field
+    free = [i for i, b in enumerate(field.bodies) if all(field.obstacles[m].sense == 0 for m in b.members)]
+    flipped = []
+    for i in free:
+        trial = senses.copy()
+        trial[i] = -trial[i]
+        crawl = route_crawl_s(field, start_enu_m, trial)
+        if crawl <= best - CRAWL_FLIP_S:
+            senses, best = trial, crawl
+            flipped.append(i)
+    if not flipped:
+        return field
+    obstacles = list(field.obstacles)
+    for i in flipped:
+        for m in field.bodies[i].members:
+            obstacles[m] = dataclasses.replace(obstacles[m], sense=int(senses[i]))
+    return dataclasses.replace(field, obstacles=tuple(obstacles))

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from companion.core.field import Body, Obstacle
+from companion.core.field import CRAWL_FLIP_S, Body, Obstacle
 from companion.mission.model import TURN_LEAN_SHARE, Mission
 
 
@@ -116,14 +116,19 @@ def describe_layout(mission: Mission) -> list[str]:
     for number, body in enumerate(field.bodies, start=1):
         centre = _at(body.centre_enu_m)
         if body.merged:
-            lines.append(
+            line = (
                 f"body {number}: {_members(mission, body)}, flown round as one: their field discs overlap or "
                 f"leave gaps under {_g(options.merge_gap_m)} m, so the field goes round the group, the convex "
                 f"hull of their field discs (within {_g(body.radius_m)} m of {centre})"
             )
         else:
-            members = _members(mission, body)
-            lines.append(f"body {number}: {members}, field radius {_g(body.radius_m)} m centred {centre}")
+            line = f"body {number}: {_members(mission, body)}, field radius {_g(body.radius_m)} m centred {centre}"
+        if options.vortex != 0.0 or options.upstream_vortex > 0.0:
+            line += "; the field turns round it " + ("counter-clockwise" if body.sense > 0 else "clockwise")
+            if any(mission.obstacles[i].sense == 0 and field.obstacles[i].sense != 0 for i in body.members):
+                line += (" (for the route from the start: the other way, the ideal route crawls round it for "
+                         f"{_g(CRAWL_FLIP_S)} s or more longer)")
+        lines.append(line)
 
     for i, o in enumerate(mission.obstacles):
         own = o.radius_m + margin

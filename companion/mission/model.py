@@ -27,7 +27,7 @@ from companion.core.control import (
     VehicleModel,
     rate_limits_frd_rad_s,
 )
-from companion.core.field import FieldOptions, Follow, Obstacle, Path, VelocityField
+from companion.core.field import FieldOptions, Follow, Obstacle, Path, VelocityField, plan_senses
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.simulation import SimulationEnvironment
 
@@ -170,8 +170,9 @@ class Mission:
         return self._field_with(self.field_options)
 
     def _field_with(self, options: FieldOptions) -> VelocityField:
-        return VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
-                             speed_m_s=self.speed_m_s, options=options)
+        field = VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
+                              speed_m_s=self.speed_m_s, options=options)
+        return plan_senses(field, self.start_enu_m)
 
     def controller_config(
         self,
