@@ -1085,6 +1085,23 @@ def test_describe_layout_names_bodies_tight_obstacles_braking_and_the_path(tmp_p
     )
 
 
+def test_describe_layout_says_which_way_the_field_turns_round_each_body_and_which_the_route_chose():
+    """A campaign layout whose route turns a merged body the other way (tests/data/long_way): its
+    line says so; the bodies whose sense the attractive field chose, or an obstacle gives, say
+    only which way."""
+    from companion.mission.layout import describe_layout
+
+    mission = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
+    bodies = [line for line in describe_layout(mission) if line.startswith("body ")]
+    assert bodies[1].startswith("body 2: obstacles[1] 'o2', obstacles[2] 'o3' and obstacles[3] 'o4'")
+    assert bodies[1].endswith("; the field turns round it clockwise (for the route from the start: the other way, "
+                              "the ideal route crawls round it for 10 s or more longer)")
+    assert bodies[2].endswith("; the field turns round it counter-clockwise")
+    assert not any("route" in line for i, line in enumerate(bodies) if i != 1)
+    given = dataclasses.replace(mission, obstacles=tuple(dataclasses.replace(o, sense=-1) for o in mission.obstacles))
+    assert all(line.endswith("; the field turns round it clockwise") for line in describe_layout(given) if line.startswith("body "))
+
+
 def test_describe_layout_of_the_published_field_and_of_no_obstacles(tmp_path):
     from companion.mission.layout import describe_layout
 
