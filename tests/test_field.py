@@ -658,6 +658,29 @@ def test_the_route_flips_only_senses_no_obstacle_fixes_and_only_where_it_saves_c
         assert field_mod.plan_senses(own, scene.start_enu_m) is own
 
 
+def test_the_route_is_not_followed_beyond_its_step_limit(monkeypatch):
+    """A route longer than ``_ROUTE_STEPS_MAX`` steps of ``_ROUTE_STEP_M`` (an approach and a lap of
+    a circle of 1 km radius) is not followed: the senses stay as chosen.  (The schema's corrupted
+    missions once held the loader in the route for minutes.)  The campaign's layouts are well
+    within it."""
+    obstacles = (Obstacle((15.0, 0.0), 2.0),)
+    small = VelocityField(CirclePath((30.0, 0.0), 5.0), obstacles)
+    huge = VelocityField(CirclePath((1030.0, 0.0), 1000.0), obstacles)
+
+    def steps(f):
+        return field_mod._ROUTE_TIME_FACTOR * field_mod.route_length_m(f, (0.0, 0.0)) / field_mod._ROUTE_STEP_M
+
+    assert steps(small) < field_mod._ROUTE_STEPS_MAX / 20 and steps(huge) > field_mod._ROUTE_STEPS_MAX
+
+    def followed(*args):
+        raise AssertionError("the route was followed")
+
+    monkeypatch.setattr(field_mod, "_route_crawl_s", followed)
+    with pytest.raises(AssertionError, match="the route was followed"):
+        field_mod.plan_senses(small, (0.0, 0.0))
+    assert field_mod.plan_senses(huge, (0.0, 0.0)) is huge
+
+
 def test_a_bodys_sense_is_the_way_the_attractive_field_turns_round_it():
     """Counter-clockwise circle of 10 m: outside it the attractive field turns round a body
     against the path's direction, inside with it; on the approach, 20 m out, it barely turns and

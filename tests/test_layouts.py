@@ -154,3 +154,18 @@ def test_the_senses_the_route_asks_for_take_the_short_way_round(path):
     assert report["status"] == "completed", report
     assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0
     assert report["duration_s"] < 0.6 * report["time_cap_s"], report
+
+
+def test_a_start_given_to_simulate_plans_the_route_from_there():
+    """``SimulationSetup.start_enu_m`` flies the mission from another start, and the field's senses
+    are those of the route from that start: from the shipped start of seed 2's flight 43 the
+    route flips the two merged bodies beside its approach; from a start 12 m east of the circle's
+    centre, clear of them, the field keeps the senses the attractive field gives."""
+    m = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_s2_00043.yaml")
+    here = simulate(m, SimulationSetup.from_mission(m, record_rows=False, duration_s=1.0)).meta
+    other_start = (m.path.centre_enu_m[0] + 12.0, m.path.centre_enu_m[1])
+    other = dataclasses.replace(m, start_enu_m=other_start)
+    there = simulate(m, SimulationSetup.from_mission(m, record_rows=False, duration_s=1.0, start_enu_m=other_start)).meta
+    assert [o["sense"] for o in here["obstacles"]] == [o.sense for o in m.velocity_field().obstacles]
+    assert [o["sense"] for o in there["obstacles"]] == [o.sense for o in other.velocity_field().obstacles]
+    assert any(o["sense"] != 0 for o in here["obstacles"]) and all(o["sense"] == 0 for o in there["obstacles"])

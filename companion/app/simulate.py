@@ -375,6 +375,9 @@ def simulate(
 ) -> SimulationResult:
     """Fly the mission's follow phase offline (see the module docstring); `progress(t_s, total_s)` is
     called about once a simulated second."""
+    if setup.start_enu_m is not None and tuple(setup.start_enu_m) != tuple(mission.start_enu_m):
+        # the mission from that start: its field's senses are those of the route from there
+        mission = replace(mission, start_enu_m=(float(setup.start_enu_m[0]), float(setup.start_enu_m[1])))
     quad = _airframe(setup)
     output = "torque" if setup.fidelity == "paper" else "attitude"
     # The torque output needs the plant's own mass and inertia; the drag model is the mission's,

@@ -1551,8 +1551,9 @@ class VelocityField:
 # --- the senses a route asks for ------------------------------------------------------------------
 
 _CRAWL_SHARE = 0.3  # of Kv: below it the ideal route crawls
-_ROUTE_STEP_S = 0.2  # the ideal route's time step
+_ROUTE_STEP_M = 0.4  # the ideal route's step at the field's full speed (0.2 s at 2 m/s)
 _ROUTE_TIME_FACTOR = 3.0  # the route's time limit over the time its length takes at the field's speed
+_ROUTE_STEPS_MAX = 20_000  # a longer route (about 2.7 km) is not followed: the senses stay as chosen
 CRAWL_FLIP_S = 10.0  # the least crawl that has the senses questioned, and the least a flip must save
 
 
@@ -1590,7 +1591,8 @@ def route_length_m(field: "VelocityField", start_enu_m) -> float:
 def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None) -> float:
     """How long the ideal route from a start crawls (:func:`_route_crawl_s`) over
     :func:`route_length_m`, within ``_ROUTE_TIME_FACTOR`` times the time that length takes at the
-    field's speed; with the bodies' senses ``body_senses`` (default: theirs)."""
+    field's speed, in steps of ``_ROUTE_STEP_M`` at that speed; with the bodies' senses
+    ``body_senses`` (default: theirs)."""
     args = list(field.kernel_args())
     if body_senses is not None:
         rows = args[5].copy()
@@ -1598,7 +1600,8 @@ def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray |
         args[5] = rows
     x, y = (float(c) for c in np.asarray(start_enu_m, dtype=float)[:2])
     distance = route_length_m(field, start_enu_m)
-    return float(_route_crawl_s(tuple(args), x, y, distance, _ROUTE_TIME_FACTOR * distance / field.speed_m_s, _ROUTE_STEP_S))
+    duration = _ROUTE_TIME_FACTOR * distance / field.speed_m_s
+    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s))
 
 
 def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
@@ -1613,12 +1616,15 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     other way, one after another, and a flip is kept where it saves at least ``CRAWL_FLIP_S`` of
     crawl (about one layout in eight keeps one; the 8 all complete).  The flipped bodies'
     members get that sense as their own, so the field is rebuilt from its obstacles alone (the
-    flight log's plots).  Only for a field with a vortex and the braking, and fixed obstacles:
-    the published field is left as published, and a moving obstacle's route is not known
-    ahead.  About 10 ms a mission."""
+    flight log's plots).  Only for a field with a vortex and the braking, fixed obstacles (a
+    moving obstacle's route is not known ahead) and a route of at most ``_ROUTE_STEPS_MAX``
+    steps (its approach and lap within about 2.1 km); the published field is left as
+    published.  About 10 ms a mission."""
     if field.options.brake_gain_per_s <= 0.0 or (field.options.vortex == 0.0 and field.options.upstream_vortex <= 0.0):
         return field
     if not field.bodies or any(o.moving or o.follow is not None for o in field.obstacles):
+        return field
+    if _ROUTE_TIME_FACTOR * route_length_m(field, start_enu_m) / _ROUTE_STEP_M > _ROUTE_STEPS_MAX:
         return field
     senses = np.array([b.sense for b in field.bodies], dtype=float)
     best = route_crawl_s(field, start_enu_m, senses)
