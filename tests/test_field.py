@@ -681,6 +681,25 @@ def test_the_route_is_not_followed_beyond_its_step_limit(monkeypatch):
     assert field_mod.plan_senses(huge, (0.0, 0.0)) is huge
 
 
+def test_only_bodies_beside_the_crawl_are_tried_the_other_way(monkeypatch):
+    """With twenty more obstacles far from the route (a layout drawn with many), the route is
+    followed once and then for at most ``_FLIP_TRIALS_MAX`` bodies, those whose wall the crawling
+    route came within ``_CRAWL_NEAR_M`` of, and the senses it keeps are the same as without them."""
+    from companion.mission import load_mission
+
+    m = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
+    far = tuple(Obstacle((60.0 + 8.0 * (k % 5), 40.0 + 8.0 * (k // 5)), 0.5, f"far{k}") for k in range(20))
+    plain = VelocityField(m.path, m.obstacles, m.gamma_per_m, m.speed_m_s, m.field_options)
+    many = VelocityField(m.path, m.obstacles + far, m.gamma_per_m, m.speed_m_s, m.field_options)
+    assert len(many.bodies) == len(plain.bodies) + 20
+    expected = [o.sense for o in field_mod.plan_senses(plain, m.start_enu_m).obstacles]
+    real, runs = field_mod._route_crawl_s, []
+    monkeypatch.setattr(field_mod, "_route_crawl_s", lambda *a: runs.append(1) or real(*a))
+    planned = field_mod.plan_senses(many, m.start_enu_m)
+    assert 2 <= len(runs) <= 1 + field_mod._FLIP_TRIALS_MAX
+    assert [o.sense for o in planned.obstacles] == expected + [0] * len(far)
+
+
 def test_a_bodys_sense_is_the_way_the_attractive_field_turns_round_it():
     """Counter-clockwise circle of 10 m: outside it the attractive field turns round a body
     against the path's direction, inside with it; on the approach, 20 m out, it barely turns and

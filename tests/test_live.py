@@ -80,7 +80,6 @@ def test_an_orbit_by_latitude_and_longitude_with_the_sign_of_the_radius_as_its_s
     assert p.centre_enu_m == pytest.approx((20.0, 10.0), abs=1e-6)
     assert d.mission.speed_m_s == 2.5 and d.mission.altitude_m == pytest.approx(12.0)
     assert d.mission.end.laps == pytest.approx(1.5) and d.mission.end.time_s is None
-    assert d.mission.start_enu_m == (0.0, 2.0)  # where the vehicle is: the field's route starts there
     # the obstacles and limits stay; negative radius: counter-clockwise; NaN centre: here; NaN altitude: kept
     d2 = orbit_mission(mission, (-8, NAN, 0, 0, NAN, NAN, NAN), None, np.array([3.0, 4.0, 10.0]), HOME.alt_m, HOME, False)
     assert d2.result == mavlink.MAV_RESULT_ACCEPTED and not d2.mission.path.clockwise
@@ -142,19 +141,6 @@ def test_what_changed_in_words_and_what_a_live_edit_may_not_change(mission, tmp_
     assert live.mission_difference(mission, other) == ["altitude_m", "speed_m_s"]
     (tmp_path / "m.yaml").write_text(MISSION.replace("obstacles: obst.yaml", "obstacles: [{name: Z, centre: {east_m: 9, north_m: 9}, radius_m: 1}]"))
     assert live.mission_difference(mission, load_mission(tmp_path / "m.yaml")) == []
-
-
-def test_a_mission_changed_in_flight_starts_where_the_vehicle_is(mission, tmp_path):
-    """A live edit takes the edited file's obstacles and starts where the vehicle is, so that the
-    field's route (and the senses it asks for) begins there; with no position known the start
-    stays the mission's."""
-    (tmp_path / "m.yaml").write_text(MISSION.replace("obstacles: obst.yaml", "obstacles: [{name: Z, centre: {east_m: 9, north_m: 9}, radius_m: 1}]"))
-    edited = load_mission(tmp_path / "m.yaml")
-    here = live.edited_mission(mission, edited, np.array([3.0, -4.0, 10.0]))
-    assert here.start_enu_m == (3.0, -4.0) and here.obstacles == edited.obstacles
-    assert here.path == mission.path and here.altitude_m == mission.altitude_m
-    assert live.edited_mission(mission, edited, None).start_enu_m == mission.start_enu_m
-    assert live.starting_here(mission, None) is mission
 
 
 def test_the_convergence_figures_of_a_path_flown_from_a_time():

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from companion.core.control import G_M_S2, HoldGains, ReferenceLimits, SaturationGains
-from companion.core.field import CirclePath, FieldOptions, LinePath, Obstacle
+from companion.core.field import CirclePath, FieldOptions, Follow, LinePath, Obstacle
 from companion.core.frames import GeodeticPoint, enu_from_ned, ned_from_geodetic
 from companion.mission import MissionError, MissionProblem, load_mission, load_obstacles
 
@@ -1085,19 +1085,48 @@ def test_describe_layout_names_bodies_tight_obstacles_braking_and_the_path(tmp_p
     )
 
 
+def test_a_mission_changed_in_flight_keeps_the_senses_flown_and_does_not_follow_the_route(monkeypatch):
+    """A change in flight (an edit, the fence, a DO_ORBIT) keeps each unchanged obstacle's sense as
+    flown, the route's included, gives a moved one the attractive field's, keeps an obstacle's own
+    sense, and never follows the route again (it would run in the control loop); a mission with
+    followed obstacles does not follow it either, so their first report changes no sense."""
+    import companion.mission.model as model_mod
+
+    flown = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
+    flown_senses = [o.sense for o in flown.velocity_field().obstacles]
+    assert flown_senses != [0] * len(flown_senses)  # the route set some
+    calls = []
+    monkeypatch.setattr(model_mod, "plan_senses", lambda *a: calls.append(a) or a[0])
+    moved = dataclasses.replace(flown.obstacles[5], centre_enu_m=(8.5, -24.0))
+    changed = dataclasses.replace(flown, obstacles=flown.obstacles[:5] + (moved,)).changed_in_flight(flown)
+    assert not changed.route_senses
+    assert [o.sense for o in changed.obstacles] == flown_senses[:5] + [0]
+    assert [o.sense for o in changed.velocity_field().obstacles] == flown_senses[:5] + [0]
+    again = dataclasses.replace(changed, name="again").changed_in_flight(changed)
+    assert [o.sense for o in again.obstacles] == flown_senses[:5] + [0]
+    own = dataclasses.replace(flown.obstacles[0], sense=-1)
+    assert dataclasses.replace(flown, obstacles=(own,) + flown.obstacles[1:]).changed_in_flight(flown).obstacles[0].sense == -1
+    follows = dataclasses.replace(flown, followed=(Obstacle((90.0, 90.0), 1.0, "f", follow=Follow(system_id=2)),))
+    assert all(o.sense == 0 for o in follows.velocity_field().obstacles)
+    assert calls == []
+    dataclasses.replace(flown, name="fresh").velocity_field()  # a mission flown from its start does follow it
+    assert len(calls) == 1
+
+
 def test_describe_layout_says_which_way_the_field_turns_round_each_body_and_which_the_route_chose():
-    """A campaign layout whose route turns a merged body the other way (tests/data/long_way): its
-    line says so; the bodies whose sense the attractive field chose, or an obstacle gives, say
+    """A campaign layout whose route turns two merged bodies the other way (tests/data/long_way):
+    their lines say so; a body whose sense the attractive field chose, or an obstacle gives, says
     only which way."""
     from companion.mission.layout import describe_layout
 
     mission = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
     bodies = [line for line in describe_layout(mission) if line.startswith("body ")]
+    route = " (for the route from the start: the other way, the ideal route crawls round it for 10 s or more longer)"
+    assert bodies[0].startswith("body 1: obstacles[0] 'o1' and obstacles[4] 'o5'")
+    assert bodies[0].endswith("; the field turns round it counter-clockwise" + route)
     assert bodies[1].startswith("body 2: obstacles[1] 'o2', obstacles[2] 'o3' and obstacles[3] 'o4'")
-    assert bodies[1].endswith("; the field turns round it clockwise (for the route from the start: the other way, "
-                              "the ideal route crawls round it for 10 s or more longer)")
+    assert bodies[1].endswith("; the field turns round it clockwise" + route)
     assert bodies[2].endswith("; the field turns round it counter-clockwise")
-    assert not any("route" in line for i, line in enumerate(bodies) if i != 1)
     given = dataclasses.replace(mission, obstacles=tuple(dataclasses.replace(o, sense=-1) for o in mission.obstacles))
     assert all(line.endswith("; the field turns round it clockwise") for line in describe_layout(given) if line.startswith("body "))
 

@@ -681,8 +681,9 @@ class Flight(TakeoffMixin):
             self._file_mission = new
             return
         flown = self._newest_mission()
+        candidate = replace(flown, obstacles=new.obstacles, followed=new.followed,
+                            obstacle_source=new.obstacle_source).keeping_reports(flown).changed_in_flight(flown)
         pos = self._position_enu_m()
-        candidate = live.edited_mission(flown, new, pos)
         problems = placement_problems(candidate, pos) if pos is not None else []
         if problems:
             what = f"refused ({what}): " + "; ".join(problems)
@@ -756,8 +757,8 @@ class Flight(TakeoffMixin):
             for note in notes:
                 log.info("%s", note)
             flown = self._newest_mission()  # (its path may be a DO_ORBIT's, its followed obstacles reported)
-            mission = live.starting_here(replace(flown, obstacles=mission.obstacles, limits=mission.limits),
-                                         self._position_enu_m()).keeping_reports(flown)
+            mission = replace(flown, obstacles=mission.obstacles,
+                              limits=mission.limits).keeping_reports(flown).changed_in_flight(flown)
             why = (f"the autopilot's fence changed: {fence.describe(items)} -> {len(mission.obstacles)} obstacle(s), "
                    f"fence {mission.limits.fence.radius_m:.2f} m")
             self._record("the autopilot's fence", why, True)

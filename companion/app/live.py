@@ -80,22 +80,6 @@ def _label(o, i: int) -> str:
     return o.name or f"#{i + 1}"
 
 
-def starting_here(mission: Mission, pos_enu_m) -> Mission:
-    """``mission`` starting where the vehicle is (east and north of ``pos_enu_m``; unchanged when
-    that is not known): a mission changed in flight (a live edit, the autopilot's fence, a
-    DO_ORBIT) plans its field's route from there (:func:`companion.core.field.plan_senses`)."""
-    if pos_enu_m is None:
-        return mission
-    return dataclasses.replace(mission, start_enu_m=(float(pos_enu_m[0]), float(pos_enu_m[1])))
-
-
-def edited_mission(flown: Mission, edited: Mission, pos_enu_m) -> Mission:
-    """The mission flown after a live edit: ``flown`` with the edited file's obstacles, starting
-    where the vehicle is (:func:`starting_here`)."""
-    return starting_here(dataclasses.replace(flown, obstacles=edited.obstacles, followed=edited.followed,
-                                             obstacle_source=edited.obstacle_source), pos_enu_m).keeping_reports(flown)
-
-
 def obstacles_difference(old: tuple, new: tuple) -> str:
     """What changed between two sets of obstacles, in words ("" when nothing did); obstacles
     with a name are matched by name, the others by their place in the list."""

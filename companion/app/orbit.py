@@ -38,7 +38,6 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.app.live import starting_here
 from companion.core.control import G_M_S2
 from companion.core.field import CirclePath
 from companion.core.frames import GeodeticPoint, enu_from_ned, ned_from_geodetic
@@ -129,8 +128,8 @@ def orbit_mission(mission: Mission, params: tuple[float, ...], frame: int | None
     else:
         end = EndCondition(laps=None, time_s=None, action=mission.end.action)
         until = "until the pilot or another command"
-    orbit = starting_here(dataclasses.replace(mission, path=CirclePath(centre, radius, clockwise=clockwise),
-                                              speed_m_s=speed, altitude_m=float(altitude), end=end), pos_enu_m)
+    orbit = dataclasses.replace(mission, path=CirclePath(centre, radius, clockwise=clockwise), speed_m_s=speed,
+                                altitude_m=float(altitude), end=end).changed_in_flight(mission)
     problems = placement_problems(orbit, np.asarray(pos_enu_m, dtype=float))
     if problems:
         return denied("; ".join(problems))

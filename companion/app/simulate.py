@@ -160,7 +160,7 @@ def nominal_duration_s(mission: Mission, start_enu_m: tuple[float, float] | None
         lap_points = path.points_enu_m(360)
         approach_points = here + np.linspace(0.0, 1.0, 100)[:, None] * (path.closest_point_enu_m(here) - here)
         lap_detour = approach_detour = 0.0
-        for body in mission.velocity_field().bodies:
+        for body in mission.bodies:
             if body.clearances_m(lap_points).min() < 0.0:
                 lap_detour += body.perimeter_m()
             if body.clearances_m(approach_points).min() < 0.0:

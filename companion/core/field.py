@@ -1554,16 +1554,20 @@ _CRAWL_SHARE = 0.3  # of Kv: below it the ideal route crawls
 _ROUTE_STEP_M = 0.4  # the ideal route's step at the field's full speed (0.2 s at 2 m/s)
 _ROUTE_TIME_FACTOR = 3.0  # the route's time limit over the time its length takes at the field's speed
 _ROUTE_STEPS_MAX = 20_000  # a longer route (about 2.7 km) is not followed: the senses stay as chosen
+_CRAWL_NEAR_M = 2.0  # a body is tried the other way when the crawling route comes this close to its wall
+_FLIP_TRIALS_MAX = 4  # the most bodies tried, the closest to the crawling route first
 CRAWL_FLIP_S = 10.0  # the least crawl that has the senses questioned, and the least a flip must save
 
 
 @_jit
-def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s):
+def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near):
     """The ideal route, ``p' = Kv W(p)`` from (x, y) (midpoint steps of ``dt_s``), until it has
     flown ``distance_m`` or for ``duration_s``: the seconds it spends slower than ``_CRAWL_SHARE``
     of Kv (where the braking holds it along a shear, or the flow stops: there the route stays,
-    and every second to ``duration_s`` counts)."""
+    and every second to ``duration_s`` counts).  ``near[i]`` becomes the closest the route comes
+    to body i's wall while it crawls (left as it was where it never crawls near)."""
     kv = fa[7]
+    bodies, hull = fa[5], fa[9]
     crawl = 0.0
     flown = 0.0
     t = 0.0
@@ -1573,6 +1577,10 @@ def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s):
         speed = math.hypot(w[0][0], w[1][0])
         if speed < _CRAWL_SHARE:
             crawl += dt_s
+            for i in range(bodies.shape[0]):
+                d = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), x, y)[2]
+                if d < near[i]:
+                    near[i] = d
         x += dt_s * kv * w[0][0]
         y += dt_s * kv * w[1][0]
         flown += dt_s * kv * speed
@@ -1588,20 +1596,23 @@ def route_length_m(field: "VelocityField", start_enu_m) -> float:
     return 1.25 * (approach + length)
 
 
-def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None) -> float:
+def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None,
+                  near_m: np.ndarray | None = None) -> float:
     """How long the ideal route from a start crawls (:func:`_route_crawl_s`) over
     :func:`route_length_m`, within ``_ROUTE_TIME_FACTOR`` times the time that length takes at the
     field's speed, in steps of ``_ROUTE_STEP_M`` at that speed; with the bodies' senses
-    ``body_senses`` (default: theirs)."""
+    ``body_senses`` (default: theirs).  ``near_m`` (one per body, given as +inf) receives the
+    closest the route comes to each body's wall while it crawls."""
     args = list(field.kernel_args())
     if body_senses is not None:
         rows = args[5].copy()
         rows[:, 0] = body_senses
         args[5] = rows
+    near = np.full(len(field.bodies), np.inf) if near_m is None else near_m
     x, y = (float(c) for c in np.asarray(start_enu_m, dtype=float)[:2])
     distance = route_length_m(field, start_enu_m)
     duration = _ROUTE_TIME_FACTOR * distance / field.speed_m_s
-    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s))
+    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s, near))
 
 
 def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
@@ -1612,14 +1623,15 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     the far side of large merged bodies that reach across the path or lie beside the approach,
     30-50 m at the braking's floor, or held on a hull's straight wall, and did not fly their lap
     by the time cap (8 of 2,000 layouts).  So where the ideal route (:func:`route_crawl_s`)
-    crawls for ``CRAWL_FLIP_S`` or more, each body whose sense no obstacle fixes is tried the
-    other way, one after another, and a flip is kept where it saves at least ``CRAWL_FLIP_S`` of
-    crawl (about one layout in eight keeps one; the 8 all complete).  The flipped bodies'
-    members get that sense as their own, so the field is rebuilt from its obstacles alone (the
-    flight log's plots).  Only for a field with a vortex and the braking, fixed obstacles (a
-    moving obstacle's route is not known ahead) and a route of at most ``_ROUTE_STEPS_MAX``
-    steps (its approach and lap within about 2.1 km); the published field is left as
-    published.  About 10 ms a mission."""
+    crawls for ``CRAWL_FLIP_S`` or more, the bodies whose sense no obstacle fixes and whose wall
+    the crawling route comes within ``_CRAWL_NEAR_M`` of are tried the other way, the closest
+    first and at most ``_FLIP_TRIALS_MAX`` of them, and a flip is kept where it saves at least
+    ``CRAWL_FLIP_S`` of crawl.  The flipped bodies' members get that sense as their own, so a
+    field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
+    the braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
+    at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
+    field is left as published.  It runs where a mission is loaded, never in flight
+    (:meth:`companion.mission.model.Mission.changed_in_flight`)."""
     if field.options.brake_gain_per_s <= 0.0 or (field.options.vortex == 0.0 and field.options.upstream_vortex <= 0.0):
         return field
     if not field.bodies or any(o.moving or o.follow is not None for o in field.obstacles):
@@ -1627,12 +1639,14 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     if _ROUTE_TIME_FACTOR * route_length_m(field, start_enu_m) / _ROUTE_STEP_M > _ROUTE_STEPS_MAX:
         return field
     senses = np.array([b.sense for b in field.bodies], dtype=float)
-    best = route_crawl_s(field, start_enu_m, senses)
+    near = np.full(len(field.bodies), np.inf)
+    best = route_crawl_s(field, start_enu_m, senses, near)
     if best < CRAWL_FLIP_S:
         return field
-    free = [i for i, b in enumerate(field.bodies) if all(field.obstacles[m].sense == 0 for m in b.members)]
+    free = [i for i, b in enumerate(field.bodies)
+            if near[i] <= _CRAWL_NEAR_M and all(field.obstacles[m].sense == 0 for m in b.members)]
     flipped = []
-    for i in free:
+    for i in sorted(free, key=lambda i: near[i])[:_FLIP_TRIALS_MAX]:
         trial = senses.copy()
         trial[i] = -trial[i]
         crawl = route_crawl_s(field, start_enu_m, trial)

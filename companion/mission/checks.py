@@ -98,7 +98,7 @@ def _check_path_reachable(mission: Mission, read: _Read, placed: Sequence[_Place
             "(or part of it) out of the obstacles, or shrink them",
         )
         return
-    bodies = [b for b in mission.velocity_field().bodies if not any(mission.obstacles[i].moving for i in b.members)]
+    bodies = [b for b in mission.bodies if not any(mission.obstacles[i].moving for i in b.members)]
     covering = _covering([b.clearances_m(samples) < 0.0 for b in bodies])
     if covering is None:
         return

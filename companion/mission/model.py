@@ -27,7 +27,7 @@ from companion.core.control import (
     VehicleModel,
     rate_limits_frd_rad_s,
 )
-from companion.core.field import FieldOptions, Follow, Obstacle, Path, VelocityField, plan_senses
+from companion.core.field import Body, FieldOptions, Follow, Obstacle, Path, VelocityField, plan_senses
 from companion.core.frames import GeodeticPoint, heading_enu_from_yaw_ned
 from companion.mission.simulation import SimulationEnvironment
 
@@ -111,6 +111,9 @@ class Mission:
     # obstacles that follow another MAVLink system: in ``obstacles`` only from their first report
     # (:meth:`with_report`), placed there by the flight
     followed: tuple[Obstacle, ...] = ()
+    # whether the field's senses are those of the route from the start (plan_senses): False for a
+    # mission changed in flight (:meth:`changed_in_flight`)
+    route_senses: bool = True
 
     @property
     def moving(self) -> bool:
@@ -165,14 +168,44 @@ class Mission:
             return self._own_field
         return self._field_with(options)
 
+    @property
+    def bodies(self) -> tuple[Body, ...]:
+        """The bodies the mission's field flies round, for their geometry (the loader's checks, the
+        time cap): built once, without following the route."""
+        return self._plain_field.bodies
+
+    @functools.cached_property
+    def _plain_field(self) -> VelocityField:
+        return VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
+                             speed_m_s=self.speed_m_s, options=self.field_options)
+
     @functools.cached_property
     def _own_field(self) -> VelocityField:
-        return self._field_with(self.field_options)
+        return self._planned(self._plain_field)
 
     def _field_with(self, options: FieldOptions) -> VelocityField:
-        field = VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
-                              speed_m_s=self.speed_m_s, options=options)
+        return self._planned(VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
+                                           speed_m_s=self.speed_m_s, options=options))
+
+    def _planned(self, field: VelocityField) -> VelocityField:
+        """``field`` with the senses of the route from the start (:func:`plan_senses`), for a mission
+        flown from its start; as it is for one changed in flight or with followed obstacles (they
+        join ``obstacles`` at their first report, and the senses must not change then)."""
+        if not self.route_senses or self.followed:
+            return field
         return plan_senses(field, self.start_enu_m)
+
+    def changed_in_flight(self, flown: "Mission") -> "Mission":
+        """This mission as a change in flight of ``flown`` (a live edit, the autopilot's fence, a
+        DO_ORBIT): it does not follow the route again (up to seconds with many obstacles, in the
+        control loop, and a new plan could turn a body the vehicle is flying round), and each of its
+        obstacles without a sense of its own that ``flown`` also has (same name, centre and radius)
+        is flown with the sense ``flown``'s field gives it."""
+        flown_senses = {(o.name, o.centre_enu_m, o.radius_m): o.sense for o in flown.velocity_field().obstacles}
+        obstacles = tuple(
+            dataclasses.replace(o, sense=flown_senses.get((o.name, o.centre_enu_m, o.radius_m), 0)) if o.sense == 0 else o
+            for o in self.obstacles)
+        return dataclasses.replace(self, obstacles=obstacles, route_senses=False)
 
     def controller_config(
         self,
