@@ -770,6 +770,11 @@ class FieldOptions:
         """flowpilot's default; the README compares it with the published field."""
         return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.5)
 
+    @property
+    def circulates(self) -> bool:
+        """Whether the bodies have a vortex (``vortex`` or ``upstream_vortex``), so a sense."""
+        return self.vortex != 0.0 or self.upstream_vortex > 0.0
+
 
 @dataclass(frozen=True)
 class Body:
@@ -1632,7 +1637,7 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
     field is left as published.  It runs where a mission is loaded, never in flight
     (:meth:`companion.mission.model.Mission.changed_in_flight`)."""
-    if field.options.brake_gain_per_s <= 0.0 or (field.options.vortex == 0.0 and field.options.upstream_vortex <= 0.0):
+    if field.options.brake_gain_per_s <= 0.0 or not field.options.circulates:
         return field
     if not field.bodies or any(o.moving or o.follow is not None for o in field.obstacles):
         return field

@@ -123,7 +123,7 @@ def describe_layout(mission: Mission) -> list[str]:
             )
         else:
             line = f"body {number}: {_members(mission, body)}, field radius {_g(body.radius_m)} m centred {centre}"
-        if options.vortex != 0.0 or options.upstream_vortex > 0.0:
+        if options.circulates:
             line += "; the field turns round it " + ("counter-clockwise" if body.sense > 0 else "clockwise")
             if any(mission.obstacles[i].sense == 0 and field.obstacles[i].sense != 0 for i in body.members):
                 line += (" (for the route from the start: the other way, the ideal route crawls round it for "

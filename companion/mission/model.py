@@ -176,16 +176,19 @@ class Mission:
 
     @functools.cached_property
     def _plain_field(self) -> VelocityField:
-        return VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
-                             speed_m_s=self.speed_m_s, options=self.field_options)
+        return self._built(self.field_options)
 
     @functools.cached_property
     def _own_field(self) -> VelocityField:
         return self._planned(self._plain_field)
 
     def _field_with(self, options: FieldOptions) -> VelocityField:
-        return self._planned(VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
-                                           speed_m_s=self.speed_m_s, options=options))
+        return self._planned(self._built(options))
+
+    def _built(self, options: FieldOptions) -> VelocityField:
+        """The mission's field with ``options``, its senses those :func:`companion.core.field.field_bodies` chooses."""
+        return VelocityField(path=self.path, obstacles=self.obstacles, gamma_per_m=self.gamma_per_m,
+                             speed_m_s=self.speed_m_s, options=options)
 
     def _planned(self, field: VelocityField) -> VelocityField:
         """``field`` with the senses of the route from the start (:func:`plan_senses`), for a mission
