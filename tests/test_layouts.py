@@ -61,6 +61,15 @@ def test_hard_layout_is_flown_round_and_the_lap_completed(case, autopilot):
     assert report["max_tilt_deg"] <= 33.0  # the lean limit (30 deg) and the attitude loop's overshoot
 
 
+def completed_lap(m: Mission, min_clearance_m: float) -> dict:
+    """Fly a mission file's own setup (its simulation: section) and assert that it completed its
+    lap with more than ``min_clearance_m`` to every wall; returns the report."""
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "completed", report
+    assert report["min_clearance_m"] > min_clearance_m and report["laps"] >= 1.0
+    return report
+
+
 HELD = sorted((Path(__file__).parent / "data" / "held_layouts").glob("*.yaml"))
 
 
@@ -74,9 +83,7 @@ def test_random_layouts_that_once_held_a_vehicle_are_flown(path):
     m = load_mission(path)
     body = min(m.velocity_field().bodies, key=lambda b: b.clearance_m(m.path.closest_point_enu_m(b.centre_enu_m)))
     assert body.merged and body.sense == -m.path.direction  # the body beside which it was held
-    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
-    assert report["status"] == "completed", report
-    assert report["min_clearance_m"] > 0.0 and report["laps"] >= 1.0
+    completed_lap(m, min_clearance_m=0.0)
 
 
 WIND_STARTS = sorted((Path(__file__).parent / "data" / "wind_starts").glob("*.yaml"))
@@ -125,9 +132,7 @@ def test_the_braking_asks_for_no_speed_bump_before_a_bend(path):
     speed = _speed_along_the_field(m, BUMP_STARTS[path.stem])
     bump = max(min(s - speed[: i + 1].min(), s - speed[i:].min()) for i, s in enumerate(speed))
     assert bump < 0.1, (bump, speed[::10])
-    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
-    assert report["status"] == "completed", report
-    assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0
+    completed_lap(m, min_clearance_m=0.3)
 
 
 LONG_WAY = sorted((Path(__file__).parent / "data" / "long_way").glob("*.yaml"))
@@ -150,9 +155,7 @@ def test_the_senses_the_route_asks_for_take_the_short_way_round(path):
     assert flipped and all(field.obstacles[i].sense == b.sense for b in flipped for i in b.members)
     assert route_crawl_s(plain, m.start_enu_m) >= 30.0
     assert route_crawl_s(field, m.start_enu_m) <= route_crawl_s(plain, m.start_enu_m) - 10.0
-    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
-    assert report["status"] == "completed", report
-    assert report["min_clearance_m"] > 0.3 and report["laps"] >= 1.0
+    report = completed_lap(m, min_clearance_m=0.3)
     assert report["duration_s"] < 0.6 * report["time_cap_s"], report
 
 
