@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from companion.core.field import FieldOptions  # noqa: E402
 from companion.mission import load_mission  # noqa: E402
-from companion.app.simulate import SimulationSetup, simulate  # noqa: E402
+from companion.app.simulate import SimulationSetup, law_overrides, simulate  # noqa: E402
 
 FIELDS = {"published": FieldOptions.published(), "default": None}
 
@@ -31,8 +31,7 @@ def run(mission_name: str, fidelity: str, field: str = "default", law: str = "de
     setup = SimulationSetup(
         fidelity=fidelity,
         field_options=FIELDS[field],
-        observer_bandwidth_rad_s=0.0 if law == "published" else None,
-        recovery_tilt_share=0.0 if law == "published" else None,
+        **law_overrides(law),
         saturators=saturators,
     )
     report = simulate(mission, setup).report

@@ -643,3 +643,95 @@ def test_engaged_holding_station_in_wind_the_law_takes_the_tilt_for_a_disturbanc
     np.testing.assert_array_equal(calm.tilt_ref, t)
     published = LawState.engage(state, dataclasses.replace(cfg, observer_bandwidth_rad_s=0.0))
     np.testing.assert_array_equal(published.disturbance_enu_m_s2, 0.0)
+
+
+# --- speed in a wind: the lean allocation and the speed governor -------------------------------
+
+
+def test_a_command_beyond_the_lean_limit_keeps_its_part_across_the_flow_and_gives_up_the_forward_part():
+    """allocate_lean: the identity inside the lean limit and never beyond it; a command that pushes
+    forward along the desired velocity keeps its cross-flow part exactly (up to the limit) and
+    loses forward tilt only; a braking one is scaled back whole (parallel to itself); continuous."""
+    from companion.core.control import allocate_lean
+    rng = np.random.default_rng(31)
+    t_max = math.tan(ANGLE_MAX)
+    kept_cross = braked = 0
+    for _ in range(4000):
+        t = rng.normal(size=2) * t_max * rng.uniform(0.2, 2.0)
+        along = rng.normal(size=2) * rng.choice([0.0, 1e-3, 2.0], p=[0.05, 0.05, 0.9])
+        out = allocate_lean(t, t_max, along)
+        r = math.hypot(*t)
+        assert math.hypot(*out) <= t_max * (1.0 + 1e-12)
+        if r <= t_max:
+            np.testing.assert_array_equal(out, t)
+            continue
+        assert math.hypot(*out) == pytest.approx(t_max, rel=1e-12)
+        speed = math.hypot(*along)
+        if speed < 1e-6:
+            np.testing.assert_allclose(out, t * t_max / r, rtol=1e-12)
+            continue
+        n = along / speed
+        fwd, fwd_out = t @ n, out @ n
+        cross, cross_out = t - fwd * n, out - fwd_out * n
+        if fwd > 0.0:
+            assert -1e-12 <= fwd_out < fwd
+            if math.hypot(*cross) <= t_max:
+                np.testing.assert_allclose(cross_out, cross, atol=1e-12)
+                kept_cross += 1
+            else:
+                np.testing.assert_allclose(out, cross * t_max / math.hypot(*cross), atol=1e-12)
+        else:
+            np.testing.assert_allclose(out, t * t_max / r, rtol=1e-12)
+            braked += 1
+        nudge = rng.normal(size=2) * 1e-7
+        assert math.hypot(*(allocate_lean(t + nudge, t_max, along) - out)) < 1e-5  # continuous
+    assert kept_cross > 300 and braked > 300  # both branches were exercised
+
+
+def governed_flight(reserve: float, seconds: float = 8.0):
+    """The paper's model (torque output, exact: the body is the law's double integrator) engaged at
+    rest on paper_obstacles' start with a 5 deg lean limit: accelerating to the field's 2 m/s the
+    law asks for about half the limit's tilt, pushing forward (its recovery bounds)."""
+    m = shipped_mission("paper_obstacles")
+    cfg = config("torque", observer_bandwidth_rad_s=0.0, angle_max_rad=math.radians(5.0),
+                 lean_reserve_share=reserve)
+    plant = PlantState(pos_ned_m=frames.ned_from_enu([*m.start_enu_m, 10.0]), quat_ned_frd=frames.quat_from_euler(0.0, 0.0, 0.0),
+                       rotor_rad_s=np.full(4, PAPER_QUAD.hover_rotor_rad_s))
+    law = LawState.engage(vehicle_state(plant))
+    outs = []
+    for _ in range(int(seconds / DT)):
+        state = vehicle_state(plant)
+        out, law = control_step(cfg, law, state, DT)
+        outs.append(out)
+        plant = step_many(PAPER_QUAD, plant, WrenchCommand(out.thrust_n, frames.frd_from_flu(out.torque_flu_n_m)), DT / 8, 8)
+    return outs
+
+
+def test_the_speed_governor_slows_a_vehicle_at_the_lean_limit_and_its_desired_velocity_derivatives_are_exact():
+    """With the lean limit taken up pushing forward, the speed share falls (not below its 0.6
+    floor) and returns toward 1; the desired velocity is Kv s W, and its three derivatives (the
+    field's with the share's, by Leibniz) agree with central differences of the desired velocity
+    over the flown ticks.  Without the s' terms the first derivative would be off by Kv |W| s',
+    over 0.15 m/s^2 here, some 30 times the tolerance."""
+    outs = governed_flight(reserve=0.8)  # reaching into the top 80 %: the paper's model has no wind
+    share = np.array([o.speed_share for o in outs])
+    assert share.min() < 0.85 and share.min() >= 0.6 - 1e-9 and share[-1] > share.min() + 0.05
+    kv = 2.0
+    for o in outs:
+        np.testing.assert_allclose(o.desired_derivs_enu[0], kv * o.speed_share * o.sample.unit_derivs[0], atol=1e-12)
+    d = np.array([o.desired_derivs_enu for o in outs])  # (ticks, 4, 2)
+    s_rate = np.abs(np.diff(share)) / DT
+    assert s_rate.max() > 0.1  # the share moves (1/s): the s' terms matter
+    for k, tol in ((1, 0.02), (2, 0.05), (3, 0.1)):
+        fd = (d[2:, k - 1] - d[:-2, k - 1]) / (2 * DT)
+        mid = d[1:-1, k]
+        err = np.abs(fd - mid)
+        scale = np.abs(mid).max()
+        assert err.max() < tol * max(scale, 1e-3) + 1e-3, (k, err.max(), scale)
+    without_s = kv * np.array([o.speed_share * o.sample.unit_derivs[1] for o in outs])
+    assert np.abs(d[:, 1] - without_s).max() > 0.15  # what the s' W term adds
+
+
+def test_without_a_lean_reserve_the_speed_share_stays_1_as_published():
+    share = [o.speed_share for o in governed_flight(reserve=0.0, seconds=4.0)]
+    assert share == [1.0] * len(share)

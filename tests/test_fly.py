@@ -210,6 +210,25 @@ def test_telemetry_loss_trips_the_failsafe_and_hands_the_vehicle_to_loiter(tmp_p
     assert late == [], "setpoints sent after the failsafe"
 
 
+def test_a_wind_the_airframe_cannot_hold_station_in_is_not_followed_and_the_vehicle_is_landed(tmp_path):
+    """In 4 m/s of wind the simulator's IRIS holds station at about 10.6 deg, a third of its 30 deg
+    lean limit: with ``limits.wind_hold_share_max`` at 0.3 the companion does not follow (no
+    attitude setpoint is ever sent), hands the vehicle to LAND naming the wind, and exits once it
+    is landed and disarmed."""
+    limits = "limits:\n  angle_max_deg: 30\n  wind_hold_share_max: 0.3\n  fence: {radius_m: 150, alt_max_m: 60}"
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", limits=limits)
+    port = free_port()
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--wind", "0,4,0"):
+        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
+    assert report.get("status") == "failsafe" and "wind: holding station takes" in report["failsafe"], out[-3000:]
+    assert "handing the vehicle to LAND" in out
+    packets = read_tlog(Path(report["tlog"]))
+    assert any(d == "out" and m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE
+               and int(m.param2) == 9 for _, d, m in packets)  # ArduCopter's LAND
+    assert not [m for _, d, m in packets if d == "out" and m.get_type() == "SET_ATTITUDE_TARGET"]
+    assert rc != 0
+
+
 @pytest.mark.parametrize("blackout_s", [0.3, 5.0])  # (1 s trips the same failsafe as 5 s: kept out of CI's time)
 def test_a_link_blackout_longer_than_the_telemetry_timeout_trips_the_failsafe_and_nothing_follows(tmp_path, blackout_s):
     """flowpilot-sim --lockstep --fault 0:blackout=S@30: the companion's link carries nothing

@@ -172,3 +172,35 @@ def test_a_start_given_to_simulate_plans_the_route_from_there():
     assert [o["sense"] for o in here["obstacles"]] == [o.sense for o in m.velocity_field().obstacles]
     assert [o["sense"] for o in there["obstacles"]] == [o.sense for o in other.velocity_field().obstacles]
     assert any(o["sense"] != 0 for o in here["obstacles"]) and all(o["sense"] == 0 for o in there["obstacles"])
+
+
+WIND_WALLS = sorted((Path(__file__).parent / "data" / "wind_walls").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", WIND_WALLS, ids=[p.stem for p in WIND_WALLS])
+def test_flying_upwind_along_a_wall_at_the_lean_limit_the_vehicle_slows_and_keeps_off_it(path):
+    """Campaign layouts on the emulated PX4 in 3.3 and 4.4 m/s of wind (with gusts and noise) in
+    which the vehicle flew upwind along a wall with its tilt on the lean limit and drifted into
+    the wall.  With the forward part of the command given up first and the speed governor slowing
+    the field, each completes its lap more than 0.3 m off the walls, the governor having asked
+    for less than 0.9 of the field's speed; with no lean reserve (the speed asked for never
+    falls) the vehicle still hits the wall."""
+    m = load_mission(path)
+    report = completed_lap(m, min_clearance_m=0.3)
+    assert report["min_speed_share"] < 0.9, report
+    unreserved = simulate(m, SimulationSetup.from_mission(m, record_rows=False, lean_reserve_share=0.0)).report
+    assert unreserved["status"] == "collided" and unreserved["min_speed_share"] == 1.0, unreserved
+
+
+def test_a_wind_beyond_what_the_airframe_holds_station_in_is_not_followed():
+    """Seed 2's flight 690: in 4.2 m/s of wind (gusts of 0.9 m/s) the emulated PX4's trim takes
+    112 % of the lean limit.  The wind check at engagement ends the flight at once with the
+    failsafe that lands it, naming the wind; with the check lifted the vehicle is followed and
+    blown into a wall."""
+    m = load_mission(Path(__file__).parent / "data" / "wind_beyond" / "flight_s2_00690.yaml")
+    report = simulate(m, SimulationSetup.from_mission(m, record_rows=False)).report
+    assert report["status"] == "failsafe" and report["duration_s"] == 0.0, report
+    assert report["failsafe"].startswith("wind: holding station takes") and report["max_hold_share"] >= 1.0
+    lifted = dataclasses.replace(m, limits=dataclasses.replace(m.limits, wind_hold_share_max=2.0))
+    flown = simulate(lifted, SimulationSetup.from_mission(lifted, record_rows=False)).report
+    assert flown["status"] == "collided", flown

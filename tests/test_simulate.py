@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -295,11 +296,14 @@ def test_cli_check_accepts_the_shipped_missions_and_refuses_a_bad_one(tmp_path):
 def headwind_mission(start_enu_m: tuple[float, float]) -> Mission:
     """Two laps of a circle of radius 5 m about (0, 20) with a lean limit of 5 deg: in autopilot
     fidelity an 8 m/s wind from the north (toward the south) is more than the IRIS can fly against
-    at 5 deg of tilt, whatever the field (no obstacle), so it is blown away from the circle."""
+    at 5 deg of tilt, whatever the field (no obstacle), so it is blown away from the circle.  The
+    wind check at engagement would land it at once (holding station takes about five times the
+    lean limit's tilt); it is off here (``wind_hold_share_max`` infinite), so the time cap is what
+    ends the flight."""
     return Mission(
         name="headwind", source="<test_simulate>", path=CirclePath((0.0, 20.0), 5.0), obstacles=(),
         start_enu_m=start_enu_m, altitude_m=10.0, end=EndCondition(laps=2, time_s=None),
-        limits=Limits(angle_max_deg=5.0, fence=Fence(radius_m=2000.0, alt_max_m=60.0)),
+        limits=Limits(angle_max_deg=5.0, wind_hold_share_max=math.inf, fence=Fence(radius_m=2000.0, alt_max_m=60.0)),
     )
 
 

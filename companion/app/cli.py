@@ -96,7 +96,7 @@ def _write_outputs(log_obj, report: dict, args) -> None:
 def cmd_simulate(args) -> int:
     from companion.core.field import FieldOptions
     from companion.app.flightlog import FlightLog, FlightLogWriter
-    from companion.app.simulate import SimulationSetup, simulate
+    from companion.app.simulate import SimulationSetup, law_overrides, simulate
 
     mission = _load(args.mission)
     if mission is None:
@@ -104,8 +104,7 @@ def cmd_simulate(args) -> int:
     options = {"published": FieldOptions.published(), "default": FieldOptions.default(), None: None}[args.field]
     # the mission file's simulation: section gives the defaults, the flags override them
     overrides = dict(saturators=args.saturators, duration_s=args.duration, field_options=options,
-                     observer_bandwidth_rad_s=0.0 if args.law == "published" else None,
-                     recovery_tilt_share=0.0 if args.law == "published" else None)
+                     **law_overrides(args.law))
     if args.fidelity is not None:
         overrides["fidelity"] = args.fidelity
     if args.autopilot is not None:
@@ -531,7 +530,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "cap, 2 x the nominal duration + 30 s)")
     s.add_argument("--field", choices=("default", "published"), help="override the mission's field options")
     s.add_argument("--law", choices=("default", "published"),
-                   help="published: the paper's law exactly (no disturbance observer); default: the mission's")
+                   help="published: the paper's law exactly (no disturbance observer, recovery bounds or lean "
+                        "reserve); default: the mission's")
     s.add_argument("--wind", type=_wind_arg, nargs="+", metavar="N,E,D[,GUST_STD]",
                    help="steady wind NED m/s (toward), optional gust standard deviation m/s, as flowpilot-sim's "
                         "(N E D also accepted)")

@@ -111,7 +111,7 @@ from companion.core.frames import GeodeticPoint
 from companion.mavlink.session import GcsCommand, GpsStatus, Heartbeat, Sample, Traffic
 from companion.mission import Mission, MissionError, load_mission
 from companion.app.phases import (AUTHORITY, CONTROL_MODE, END_ACTION_MODE, HOLD_MODE, LAND_MODE, PHASES, Authority, Ev,
-                              Failsafe, ModeEv, Phase, check_position)
+                              Failsafe, ModeEv, Phase, check_position, check_wind)
 from companion.mission.progress import Progress, advance, end_reached
 from companion.mission.report import Status, flight_report, segment_figures
 from companion.mavlink.tlog import TlogWriter
@@ -1004,7 +1004,8 @@ class Flight(TakeoffMixin):
             self.backend.counters.samples_skipped += 1
             return
         period = 1.0 / self.mission.control_rate_hz
-        if self._last_time_ms is None:
+        first = self._last_time_ms is None  # the first tick since engaging
+        if first:
             dt = period
         else:
             dt = (s.time_boot_ms - self._last_time_ms) / 1000.0
@@ -1039,6 +1040,10 @@ class Flight(TakeoffMixin):
                 raise FloatingPointError("non-finite setpoint")
         except Exception as e:  # noqa: BLE001 - any failure of the computation is a failsafe
             await self._trip(Failsafe(f"setpoint computation failed: {e!r}"))
+            return
+        windy = check_wind(out.hold_share, lim.wind_hold_share_max) if first else None
+        if windy is not None:
+            await self._trip(windy)
             return
         self.law = law
         self.backend.send_attitude(s.time_boot_ms, out.quat_ned_frd, out.rate_frd_rad_s, thrust)

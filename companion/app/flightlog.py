@@ -1,11 +1,14 @@
 """The controller's log: one CSV row per control tick, the same format offline and in flight.
 
-The first line is ``# flowpilot-log 1 {json}``: what the flight was (mission name, path and
+The first line is ``# flowpilot-log 2 {json}``: what the flight was (mission name, path and
 obstacle geometry, speed, fidelity or backend), so that :mod:`companion.app.plots` and
 :mod:`companion.mission.report` work from the log alone.  Then a header row and one row per tick.
 Positions and velocities are local ENU (east, north, up) metres and m/s; angles in degrees; the
 field's derivatives in 1/s^k; ``z*`` and ``sat*`` are the nested-saturation variables and whether
-each saturator clipped, by axis (east, north).
+each saturator clipped, by axis (east, north); ``speed_share`` the share of the field's speed
+the law's speed governor asked for (:mod:`companion.core.control`, "Speed in a wind") and
+``hold_share`` what holding the vehicle takes of the lean limit (the wind failsafe's measure).
+Version 1 logs (the same without these two) are read too.
 
 :class:`FlightLogWriter` flushes at least once a second of wall time, so a crash loses at most
 the last second; :func:`read_flight_log` drops a last row cut short by a crash.
@@ -27,7 +30,8 @@ from companion.core.control import ControlOutput, VehicleState
 from companion.core.field import VelocityField
 from companion.mavlink.tlog import FlushedLog
 
-MAGIC = "# flowpilot-log 1 "
+MAGIC = "# flowpilot-log 2 "
+_MAGIC_PREFIX = "# flowpilot-log "
 
 COLUMNS: tuple[str, ...] = (
     "t_s",
@@ -88,8 +92,12 @@ COLUMNS: tuple[str, ...] = (
     "sp_yaw_rate_rad_s",
     "thrust_norm",
     "climb_rate_m_s",
+    "speed_share",
+    "hold_share",
 )
 _TEXT_COLUMNS = {"phase"}
+# the columns of each version this reader reads: version 1 had no speed_share and hold_share
+_VERSION_COLUMNS = {"1": COLUMNS[:-2], "2": COLUMNS}
 
 
 def field_meta(field: VelocityField) -> dict:
@@ -147,6 +155,8 @@ def record_row(t_s: float, phase: str, state: VehicleState, out: ControlOutput, 
         *out.rate_frd_rad_s,
         out.thrust_norm,
         out.climb_rate_m_s,
+        out.speed_share,
+        out.hold_share,
     ]
     return row
 
@@ -189,10 +199,10 @@ class FlightLog:
         return len(self.columns["t_s"])
 
 
-def columns_from_rows(rows: list[list]) -> dict:
-    """Column arrays from rows in COLUMNS order (what the writer writes, kept in memory)."""
+def columns_from_rows(rows: list[list], columns: tuple[str, ...] = COLUMNS) -> dict:
+    """Column arrays from rows in ``columns`` order (COLUMNS: what the writer writes, kept in memory)."""
     cols = {}
-    for i, name in enumerate(COLUMNS):
+    for i, name in enumerate(columns):
         values = [r[i] for r in rows]
         cols[name] = np.array(values, dtype=object if name in _TEXT_COLUMNS else float)
     return cols
@@ -201,22 +211,25 @@ def columns_from_rows(rows: list[list]) -> dict:
 def read_flight_log(path: str | Path) -> FlightLog:
     """Read a log; a last row cut short (a crash mid-write) is dropped."""
     text = Path(path).read_text(encoding="utf-8")
-    if not text.startswith(MAGIC):
-        raise ValueError(f"{path}: not a flowpilot log (first line must start with {MAGIC.strip()!r})")
     first, _, rest = text.partition("\n")
-    meta = json.loads(first[len(MAGIC) :])
+    version, _, meta_text = first[len(_MAGIC_PREFIX):].partition(" ")
+    if not first.startswith(_MAGIC_PREFIX) or version not in _VERSION_COLUMNS:
+        raise ValueError(f"{path}: not a flowpilot log (first line must start with {MAGIC.strip()!r}; "
+                         f"this reader knows versions {', '.join(_VERSION_COLUMNS)})")
+    meta = json.loads(meta_text)
+    columns = _VERSION_COLUMNS[version]
     if rest and not rest.endswith("\n"):
         rest = rest[: rest.rfind("\n") + 1]  # the last row was cut short
     reader = csv.reader(io.StringIO(rest))
     header = next(reader)
-    if tuple(header) != COLUMNS:
-        raise ValueError(f"{path}: unexpected columns; this reader knows flowpilot-log 1")
+    if tuple(header) != columns:
+        raise ValueError(f"{path}: unexpected columns for flowpilot-log {version}")
     rows = []
     for row in reader:
-        if len(row) != len(COLUMNS):
+        if len(row) != len(columns):
             continue
         try:
-            rows.append([row[i] if name in _TEXT_COLUMNS else float(row[i]) for i, name in enumerate(COLUMNS)])
+            rows.append([row[i] if name in _TEXT_COLUMNS else float(row[i]) for i, name in enumerate(columns)])
         except ValueError:
             continue
-    return FlightLog(meta, columns_from_rows(rows))
+    return FlightLog(meta, columns_from_rows(rows, columns))

@@ -168,6 +168,20 @@ class Failsafe:
     hand_to: str = "hold"
 
 
+def check_wind(hold_share: float, hold_share_max: float) -> Failsafe | None:
+    """The wind check at engagement (pure): holding the vehicle as the autopilot hands it over
+    (holding station) takes ``hold_share_max`` of the lean limit's tilt or more
+    (:attr:`ControlOutput.hold_share <companion.core.control.ControlOutput.hold_share>` of the
+    first tick, the observer's estimate started from the measured tilt): the airframe cannot hold
+    itself in that wind, let alone follow the field, so the companion does not follow and the
+    vehicle is landed where it is (PX4's COM_WIND_MAX_ACT can do the same on its wind estimate)."""
+    if hold_share >= hold_share_max:
+        return Failsafe(f"wind: holding station takes {100.0 * hold_share:.0f} % of the lean limit's tilt "
+                        f"(limits.wind_hold_share_max {hold_share_max:g}): the airframe cannot fly in it",
+                        hand_to="land")
+    return None
+
+
 def check_position(
     pos_enu_m,
     speed_m_s: float,

@@ -30,7 +30,9 @@ the distance from the start to the path plus the laps' length, flown at the miss
 flight with ``end.time_s`` or ``duration_s`` ends at that time first).  The status says what
 happened (:func:`companion.mission.report.end_status`): ``completed``, ``never_reached`` (never
 within 0.5 m of the path), ``laps_not_flown`` (the cap came before the laps), ``collided``,
-``diverged``.
+``diverged``, ``failsafe`` (the wind check at engagement, :func:`companion.app.phases.check_wind`:
+holding station took ``limits.wind_hold_share_max`` of the lean limit or more; ``companion fly``
+would land the vehicle there, and the flight ends at once).
 
 The report is computed from the true state of each tick (position, velocity, tilt, clearance: a
 noisy measurement does not hide a collision) and the speed error the law computed; the same
@@ -55,7 +57,8 @@ from companion.core.frames import rotation_from_quat_kernel, swap_attitude_frame
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
 from companion.mission import Mission
 from companion.mission.progress import Progress, end_reached, track
-from companion.mission.report import PATH_NEAR_M, end_status, flight_report
+from companion.app.phases import check_wind
+from companion.mission.report import PATH_NEAR_M, Status, end_status, flight_report
 from sim.autopilot.attitude import M_QUAT_RATES, AttitudeControllerParams, AttitudeControllerState
 from sim.autopilot.attitude import _fly_kernel
 from sim.physics.environment import SensorNoise, Wind
@@ -69,14 +72,28 @@ TIME_CAP_FACTOR = 2.0
 TIME_CAP_MARGIN_S = 30.0
 # compact per-tick record behind the report (columns of SimulationResult.flown)
 FLOWN_COLUMNS = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "speed_error_m_s", "path_error_m",
-                 "clearance_m", "tilt_deg")
+                 "clearance_m", "tilt_deg", "speed_share", "hold_share")
+
+
+# the law's additions to the published one, each off (SimulationSetup's overrides)
+_PUBLISHED_LAW = {"observer_bandwidth_rad_s": 0.0, "recovery_tilt_share": 0.0, "lean_reserve_share": 0.0}
+LAWS = ("default", "published")
+
+
+def law_overrides(law: str | None) -> dict:
+    """The :class:`SimulationSetup` overrides of a law: ``published`` turns the disturbance observer,
+    the recovery bounds and the lean reserve off (the paper's law exactly); ``default`` or None
+    keeps the mission's."""
+    if law not in (*LAWS, None):
+        raise ValueError(f"law must be one of {LAWS}, got {law!r}")
+    return dict(_PUBLISHED_LAW) if law == "published" else {k: None for k in _PUBLISHED_LAW}
 
 
 @dataclass(frozen=True)
 class SimulationSetup:
     """How to fly a mission offline.  ``duration_s`` replaces the mission's end condition;
-    ``saturators``, ``field_options``, ``observer_bandwidth_rad_s`` and ``recovery_tilt_share`` (0 both: the law as published)
-    override the mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start
+    ``saturators``, ``field_options``, ``observer_bandwidth_rad_s``, ``recovery_tilt_share`` and
+    ``lean_reserve_share`` (0 all three: the law as published, :func:`law_overrides`) override the mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start
     point, as when a pilot takes off by hand and hands over somewhere else.
 
     The world: ``wind_ned_m_s`` steady wind (NED m/s, toward), ``gust_std_m_s`` and
@@ -98,6 +115,7 @@ class SimulationSetup:
     wind_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     observer_bandwidth_rad_s: float | None = None
     recovery_tilt_share: float | None = None
+    lean_reserve_share: float | None = None
     start_enu_m: tuple[float, float] | None = None
     gust_std_m_s: float = 0.0
     gust_time_constant_s: float = 3.0
@@ -197,7 +215,8 @@ def initial_state(mission: Mission, quad: QuadParams, start_enu_m: tuple[float, 
 
 
 # what the loop records a tick; the report's columns (FLOWN_COLUMNS) are computed from it at the end
-_TICK = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "e_east", "e_north", "qw", "qx", "qy", "qz")
+_TICK = ("t_s", "east_m", "north_m", "vel_east_m_s", "vel_north_m_s", "e_east", "e_north", "qw", "qx", "qy", "qz",
+         "speed_share", "hold_share")
 
 
 def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
@@ -218,7 +237,8 @@ def _flown_columns(ticks: np.ndarray, path, obstacles) -> dict:
         "t_s": c["t_s"], "east_m": east, "north_m": north, "vel_east_m_s": c["vel_east_m_s"],
         "vel_north_m_s": c["vel_north_m_s"], "speed_error_m_s": np.hypot(c["e_east"], c["e_north"]),
         "path_error_m": path_error, "clearance_m": clearance,
-        "tilt_deg": np.degrees(np.arccos(np.clip(tilt_cos, -1.0, 1.0))),
+        "tilt_deg": np.degrees(np.arccos(np.clip(tilt_cos, -1.0, 1.0))), "speed_share": c["speed_share"],
+        "hold_share": c["hold_share"],
     }
 
 
@@ -296,7 +316,7 @@ _INPUT_LAW = 0
 _INPUT_MEASURED = L_SIZE  # pos ENU (3), vel ENU (3), R ENU<-FLU (9, row-major), rate FLU (3)
 _INPUT_TRUE = L_SIZE + 18  # the plant's packed pos, vel, quat, rate (13, NED / FRD)
 _INPUT_SIZE = L_SIZE + 31
-_ENDED_NO, _ENDED_CAP, _ENDED_DIVERGED = 0, 1, 2
+_ENDED_NO, _ENDED_CAP, _ENDED_DIVERGED, _ENDED_FAILSAFE = 0, 1, 2, 3
 
 
 @numba.njit(cache=True)
@@ -345,8 +365,12 @@ def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt
         row[0], row[1], row[2], row[3], row[4] = t, p0, p1, y[S_VEL + 1], y[S_VEL]
         row[5], row[6] = e_v[0], e_v[1]
         row[7], row[8], row[9], row[10] = y[S_Q], y[S_Q + 1], y[S_Q + 2], y[S_Q + 3]
+        row[11] = scalars[3]
+        row[12] = scalars[4]
         if t >= cap_s - 1e-9:
             return k, _ENDED_CAP, law, y, att_y
+        if k == 0 and scalars[4] >= fence[2]:  # the wind check at engagement (companion.app.phases.check_wind)
+            return k, _ENDED_FAILSAFE, law, y, att_y
         law = new
         # a NaN or an infinity anywhere makes the sum non-finite
         total = torque[0] + torque[1] + torque[2] + quat[0] + quat[1] + quat[2] + quat[3] + p0 + p1 + p2
@@ -403,6 +427,8 @@ def simulate(
         config = replace(config, observer_bandwidth_rad_s=setup.observer_bandwidth_rad_s)
     if setup.recovery_tilt_share is not None:
         config = replace(config, recovery_tilt_share=setup.recovery_tilt_share)
+    if setup.lean_reserve_share is not None:
+        config = replace(config, lean_reserve_share=setup.lean_reserve_share)
     field = config.field
     ctrl_dt = 1.0 / mission.control_rate_hz
     n_sub = max(1, int(round(setup.plant_rate_hz * ctrl_dt)))
@@ -438,11 +464,11 @@ def simulate(
     gusts = no_rows if gusts is None else gusts
     normals = np.empty((0, 12)) if normals is None else normals
     noise_std = np.array([noise.pos_std_m, noise.vel_std_m_s, noise.att_std_rad, noise.rate_std_rad_s])
-    fence_m = np.array([fence.radius_m, fence.alt_max_m])
+    fence_m = np.array([fence.radius_m, fence.alt_max_m, mission.limits.wind_hold_share_max])
     ticks = np.full((n_ticks, len(_TICK)), np.nan)
     inputs = np.empty((n_ticks if setup.record_rows else 0, _INPUT_SIZE))
     prog = Progress()
-    met = diverged = False
+    met = diverged = failsafe = False
     k = 0
     while True:
         if progress is not None:
@@ -470,13 +496,16 @@ def simulate(
             ended = _ENDED_CAP  # (the cap stops the kernel first: n_ticks leaves room past it)
         if met or ended != _ENDED_NO:
             diverged = not met and ended == _ENDED_DIVERGED
+            failsafe = not met and ended == _ENDED_FAILSAFE
             k = last
             break
         k = last + 1
     rows = [] if not setup.record_rows else _log_rows(config, field, inputs[: k + 1], ctrl_dt)
     columns = _flown_columns(ticks[: k + 1], mission.path, field.obstacles)
     reached = bool(np.any(columns["path_error_m"] < PATH_NEAR_M))
-    status = end_status(met, reached, diverged)
+    # a flight that hit a wall before the failsafe landed it collided (flight_report says so)
+    hit = bool(np.any(columns["clearance_m"] < 0.0))
+    status = end_status(met, reached, diverged, failsafe and not hit)
     meta = {
         "mission": mission.name,
         "source": mission.source,
@@ -504,6 +533,8 @@ def simulate(
         "sensor_noise": list(setup.sensor_noise),
         "seed": setup.seed,
     }
+    if status is Status.FAILSAFE:
+        extra["failsafe"] = check_wind(float(columns["hold_share"][0]), mission.limits.wind_hold_share_max).reason
     report = flight_report(columns, status, extra)
     return SimulationResult(meta, rows, report, columns)
 

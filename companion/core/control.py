@@ -78,6 +78,28 @@ saturator.  The attitude output's command turns, from tick to tick, by at most t
 (``ControllerConfig.rate_max_frd_rad_s``) times the tick on each body axis, its rate feed-forward is
 within those limits, and whatever these limits and the lean limit take from the reference model is
 taken from the feasible reference too.
+
+Speed in a wind
+---------------
+Against a head wind the tilt that holds the vehicle's speed takes most of the lean limit (the
+emulated PX4, SIH's 1 kg airframe with 1 N/(m/s) of drag, needs 28 deg to fly 2 m/s into 3.3
+m/s of wind), and what is left cannot also turn it along a curved wall: vehicles flying upwind
+along a wall at the lean limit for seconds drifted 0.1-0.4 m into it.  Two parts keep the tilt
+for the field's direction:
+
+* :func:`allocate_lean`: a command beyond the lean limit that pushes forward along the desired
+  velocity keeps its part across the flow and gives up the forward part (as ArduPilot's
+  ``limit_accel_xy`` gives cornering priority over speed); one that brakes is scaled back whole.
+* the speed governor: the desired velocity is ``Kv s W``, ``s`` in [0.6, 1].  Its target falls
+  while the actual tilt the law asks for reaches into the top ``lean_reserve_share`` (0.1) of the
+  lean limit pushing forward, in proportion to how far into it, and returns to 1 at 0.25 1/s
+  otherwise; ``s`` follows the target through a critically damped chain (triple pole at 3
+  rad/s) whose state is ``(s, s', s'')``, so ``s'''`` is known and the derivatives of ``s W``
+  (Leibniz) stay exact.  The floor is 0.6 because slower was worse: with a floor of 0.3 and a
+  reserve of 0.2, vehicles in 4-5 m/s of wind spent so long beside walls, in gusts their airframe
+  could not hold, that 4 of the 55 random flights whose hold took 75 % or more of the lean limit
+  collided; with these values none did.
+  ``lean_reserve_share = 0`` is the law exactly as published (``s = 1``).
 """
 
 from __future__ import annotations
@@ -218,10 +240,17 @@ class ControllerConfig:
     # bounds b1..b4 are scaled up by one common factor until b2 / (k3 k4) reaches it.  0: the
     # bounds as given everywhere (the law exactly as published).
     recovery_tilt_share: float = 0.5
+    # Share of the lean limit kept in reserve (see "Speed in a wind" in the module docstring):
+    # where the actual tilt the law asks for reaches into the top ``lean_reserve_share`` of the lean
+    # limit pushing forward, the speed asked for falls (to no less than 0.6 of the field's).  0:
+    # never (the law exactly as published).
+    lean_reserve_share: float = 0.1
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.recovery_tilt_share <= 1.0:
             raise ValueError(f"recovery_tilt_share must be in [0, 1], got {self.recovery_tilt_share}")
+        if not 0.0 <= self.lean_reserve_share < 1.0:
+            raise ValueError(f"lean_reserve_share must be in [0, 1), got {self.lean_reserve_share}")
         object.__setattr__(self, "rate_max_frd_rad_s", rate_limits_frd_rad_s(self.rate_max_frd_rad_s))
         object.__setattr__(self, "_packed", pack_config(self))
 
@@ -263,6 +292,10 @@ class LawState:
     tilt_cmd: np.ndarray | None = None
     tilt_feasible: np.ndarray | None = None
     tilt_rate_feasible_per_s: np.ndarray | None = None
+    # the speed governor (see "Speed in a wind" in the module docstring): the share of the field's
+    # speed it aims at, and the share asked for with its first two time derivatives (1/s, 1/s^2)
+    speed_target_share: float = 1.0
+    speed_share: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
     @classmethod
     def engage(cls, state: VehicleState, config: "ControllerConfig | None" = None) -> "LawState":
@@ -302,6 +335,8 @@ class LawState:
         y[L_TCMD : L_TCMD + 2] = self.tilt_ref if self.tilt_cmd is None else self.tilt_cmd
         y[L_TF : L_TF + 2] = np.nan if self.tilt_feasible is None else self.tilt_feasible
         y[L_TFD : L_TFD + 2] = np.nan if self.tilt_rate_feasible_per_s is None else self.tilt_rate_feasible_per_s
+        y[L_GOV] = self.speed_target_share
+        y[L_SPD : L_SPD + 3] = self.speed_share
         return y
 
     @classmethod
@@ -309,7 +344,7 @@ class LawState:
         return cls(
             y[L_INT : L_INT + 2], y[L_TREF : L_TREF + 2], y[L_TDREF : L_TDREF + 2], y[L_OBSV : L_OBSV + 3],
             y[L_DIST : L_DIST + 3], y[L_DRATE : L_DRATE + 3], float(y[L_AZ]), y[L_TCMD : L_TCMD + 2],
-            y[L_TF : L_TF + 2], y[L_TFD : L_TFD + 2],
+            y[L_TF : L_TF + 2], y[L_TFD : L_TFD + 2], float(y[L_GOV]), tuple(float(v) for v in y[L_SPD : L_SPD + 3]),
         )
 
 
@@ -338,6 +373,14 @@ class ControlOutput:
     z: np.ndarray
     saturated: np.ndarray
     disturbance_enu_m_s2: np.ndarray
+    # the desired velocity Kv s W and its first three time derivatives along the measured motion
+    # (4, 2: m/s, m/s^2, m/s^3, m/s^4), and s, the speed governor's share of the field's speed
+    desired_derivs_enu: np.ndarray
+    speed_share: float
+    # the tilt that holds the vehicle unaccelerated at its velocity against the modelled drag and
+    # the observer's disturbance estimate, over the lean limit's (tan angle_max); at engagement,
+    # holding station, from 1 on the airframe cannot hold itself in that wind
+    hold_share: float
 
 
 # --- compiled pieces (plain arrays; the dataclasses above are packed into them) ---------------
@@ -345,10 +388,11 @@ class ControlOutput:
 # packed configuration
 (C_K1, C_K2, C_K3, C_K4, C_B1, C_B2, C_B3, C_B4, C_SATS, C_KPZ, C_KVZ, C_KPY, C_KVY, C_CLIMB, C_TMAX,
  C_RATE_MAX, C_ACC_MAX, C_HOVER, C_OUTPUT, C_MASS, C_JX, C_JY, C_JZ, C_DRAG, C_DRAG2, C_OBS, C_ALT,
- C_HEADING, C_KV, C_AMAX, C_BOOST, C_WMAX, C_REC, C_REC_V, C_SIZE) = (*range(29), 29, 32, 33, 36, 37, 38)
+ C_HEADING, C_KV, C_AMAX, C_BOOST, C_WMAX, C_REC, C_REC_V, C_RESERVE, C_SIZE) = (
+    *range(29), 29, 32, 33, 36, 37, 38, 39)
 # packed law state
-L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_TF, L_TFD, L_SIZE = (
-    0, 2, 4, 6, 9, 12, 15, 16, 18, 20, 22)
+L_INT, L_TREF, L_TDREF, L_OBSV, L_DIST, L_DRATE, L_AZ, L_TCMD, L_TF, L_TFD, L_GOV, L_SPD, L_SIZE = (
+    0, 2, 4, 6, 9, 12, 15, 16, 18, 20, 22, 23, 26)
 
 
 @_jit
@@ -552,6 +596,37 @@ def project_lean(t: np.ndarray, t_max: float) -> np.ndarray:
 
 
 @_jit
+def allocate_lean(t: np.ndarray, t_max: float, along: np.ndarray) -> np.ndarray:
+    """The tilt command brought within the lean limit, the forward part given up first.
+
+    ``along`` is the direction the field asks the vehicle to fly (its desired velocity).  Where a
+    command beyond the limit pushes forward along it (``t . n > 0``: speeding up, or holding the
+    speed against a head wind) the part across the flow is kept, up to the limit, and the forward
+    part gets what tilt is left: flying upwind along a wall at the lean limit, the vehicle gives
+    up ground speed rather than the tilt that holds it off the wall.  (Scaled back radially, the
+    cross-wind hold shrank with the forward push, and emulated PX4 vehicles in 3-5 m/s of wind
+    drifted 0.1-0.4 m into walls.)  A command that brakes (``t . n <= 0``) is scaled back as a
+    whole, as is any where the field asks for no speed.  Continuous, and the identity inside the
+    limit."""
+    r = math.hypot(t[0], t[1])
+    if r <= t_max:
+        return t
+    speed = math.hypot(along[0], along[1])
+    if speed < 1e-6:
+        return t * (t_max / r)
+    n0, n1 = along[0] / speed, along[1] / speed
+    fwd = t[0] * n0 + t[1] * n1
+    if fwd <= 0.0:
+        return t * (t_max / r)
+    cross = np.array([t[0] - fwd * n0, t[1] - fwd * n1])
+    c = math.hypot(cross[0], cross[1])
+    if c >= t_max:
+        return cross * (t_max / c)
+    fwd_left = math.sqrt(t_max * t_max - c * c)
+    return np.array([cross[0] + fwd_left * n0, cross[1] + fwd_left * n1])
+
+
+@_jit
 def _rate_scale(c: np.ndarray, w_flu: np.ndarray) -> float:
     """The largest factor <= 1 that brings body rates (FLU) within the vehicle's limits."""
     scale = 1.0
@@ -606,6 +681,38 @@ def reference_bounds(c: np.ndarray) -> tuple[float, float]:
     rate = min(c[C_RATE_MAX], _REFERENCE_SHARE * min(c[C_WMAX], c[C_WMAX + 1]))
     acc = min(c[C_ACC_MAX], _REFERENCE_SHARE * min(c[C_AMAX], c[C_AMAX + 1]))
     return rate, acc
+
+
+# The speed governor (see "Speed in a wind" in the module docstring).
+_GOVERNOR_FLOOR = 0.6  # the least share of the field's speed it asks for
+_GOVERNOR_DOWN_PER_S = 2.0  # how fast the target falls with the whole reserve used, toward the floor
+_GOVERNOR_UP_PER_S = 0.25  # how fast it returns to the field's speed with the reserve untouched
+_GOVERNOR_SMOOTH_RAD_S = 3.0  # the triple pole of the chain from the target to the share asked for
+
+
+@_jit
+def _governor_rate(c: np.ndarray, target: float, demand: np.ndarray, along: np.ndarray) -> float:
+    """The time derivative of the governor's target share: falling while the actual tilt the law
+    asks for reaches into the lean limit's reserve (the top ``c[C_RESERVE]`` of it) and pushes
+    forward along the desired velocity ``along``, in proportion to how far into it; rising back to 1
+    otherwise.  0 with no reserve (the law as published)."""
+    reserve = c[C_RESERVE]
+    if reserve <= 0.0:
+        return 0.0
+    q = math.hypot(demand[0], demand[1]) / c[C_TMAX]
+    a = min(max((q - (1.0 - reserve)) / reserve, 0.0), 1.0)
+    if a > 0.0 and demand[0] * along[0] + demand[1] * along[1] <= 0.0:
+        a = 0.0  # braking, or across the flow only: slowing down asks for no less tilt
+    return -_GOVERNOR_DOWN_PER_S * a * (target - _GOVERNOR_FLOOR) + _GOVERNOR_UP_PER_S * (1.0 - a) * (1.0 - target)
+
+
+@_jit
+def _governor_jerk(target: float, share: np.ndarray) -> float:
+    """s''' of the smoothing chain from the target to the share asked for (critically damped,
+    triple pole at ``_GOVERNOR_SMOOTH_RAD_S``): s, s' and s'' are the chain's state, so the share
+    and its three derivatives are exact."""
+    w = _GOVERNOR_SMOOTH_RAD_S
+    return w**3 * (target - share[0]) - 3.0 * w * w * share[1] - 3.0 * w * share[2]
 
 
 @_jit
@@ -663,7 +770,18 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
         derivs[k, 1] = v_jet[1][k] * fact
 
     t_max = c[C_TMAX]
-    vel_des = kv * derivs[0]
+    # the desired velocity Kv s W, s the governor's speed share (1 without it), and its derivatives
+    # exactly: (s W)^(k) by Leibniz, s''' from the governor's smoothing chain
+    share = law[L_SPD : L_SPD + 3]
+    share3 = _governor_jerk(law[L_GOV], share)
+    scaled = np.empty((4, 2))
+    for i in range(2):
+        w0, w1, w2, w3 = derivs[0, i], derivs[1, i], derivs[2, i], derivs[3, i]
+        scaled[0, i] = share[0] * w0
+        scaled[1, i] = share[0] * w1 + share[1] * w0
+        scaled[2, i] = share[0] * w2 + 2.0 * share[1] * w1 + share[2] * w0
+        scaled[3, i] = share[0] * w3 + 3.0 * share[1] * w2 + 3.0 * share[2] * w1 + share3 * w0
+    vel_des = kv * scaled[0]
     e_v = vel[:2] - vel_des
     offset_rate = (dist_rate[:2] + _drag(c, vel[:2], g * t_src)[1]) / g
     # The feasible reference: the tilt, tilt rate and tilt acceleration the field asks for (eqs.
@@ -674,9 +792,9 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     # what cannot be flown is left to the velocity error instead of to tilt rates that the
     # saturated feedback (at most b4 of tilt acceleration) would take seconds to undo.
     rate_f, acc_f = reference_bounds(c)
-    t_d = clip_norm(kv * derivs[1] / g, t_max)
-    t_d_dot = clip_norm(kv * derivs[2] / g, _GUARD)
-    t_d_ddot = clip_norm(kv * derivs[3] / g, _GUARD)
+    t_d = clip_norm(kv * scaled[1] / g, t_max)
+    t_d_dot = clip_norm(kv * scaled[2] / g, _GUARD)
+    t_d_ddot = clip_norm(kv * scaled[3] / g, _GUARD)
     if np.isnan(law[L_TF]):  # the first tick: start on the field's, as far as the bounds allow
         tilt_des = t_d
         tilt_rate_des = clip_norm(t_d_dot, rate_f)
@@ -711,12 +829,13 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
         for i in range(2):
             integral[i] = min(max(integral[i] + e_v[i] * dt, -bound), bound)
     # reference model (attitude output): exact integration of t_c'' = u over the tick; the
-    # commanded actual tilt t_c - offset is kept inside the lean limit
+    # commanded actual tilt t_c - offset is kept inside the lean limit (the forward part given up first)
     t_ref_free = law[L_TREF : L_TREF + 2] + law[L_TDREF : L_TDREF + 2] * dt + 0.5 * u_law * dt * dt
     t_dot_ref_free = law[L_TDREF : L_TDREF + 2] + u_law * dt
     t_ref = law[L_TREF : L_TREF + 2] + law[L_TDREF : L_TDREF + 2] * dt + 0.5 * u * dt * dt
     t_dot_ref = law[L_TDREF : L_TDREF + 2] + u * dt
-    t_cmd = project_lean(t_ref - offset, t_max)
+    demand = t_ref - offset  # the actual tilt the law asks for
+    t_cmd = allocate_lean(demand, t_max, vel_des)
     # what the vehicle can follow: from one tick to the next the command turns no faster than the
     # vehicle's body-rate limits (the first command may jump from a measured tilt outside the
     # lean limit onto it), and the rate feed-forward is within them too
@@ -754,6 +873,13 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     new[L_TCMD : L_TCMD + 2] = t_cmd
     new[L_TF : L_TF + 2] = tilt_f
     new[L_TFD : L_TFD + 2] = tilt_rate_f
+    if torque_out:
+        demand = t_meas  # the body is the double integrator: its own tilt is what the law asks for
+    gov = law[L_GOV]
+    new[L_GOV] = gov + dt * _governor_rate(c, gov, demand, vel_des)
+    new[L_SPD] = share[0] + dt * share[1]
+    new[L_SPD + 1] = share[1] + dt * share[2]
+    new[L_SPD + 2] = share[2] + dt * share3
 
     # yaw (7)
     heading = math.atan2(r[1, 0], r[0, 0])
@@ -781,8 +907,9 @@ def _tick_kernel(c, field_args, law, pos, vel, r, rate_flu, dt):
     rate_frd = np.array([w_sp[0], -w_sp[1], -w_sp[2]])
     # the autopilot may divide by b_z itself (ArduCopter's angle boost): then send the thrust level
     thrust_norm = min(max(c[C_HOVER] * thrust_per_weight * (1.0 if c[C_BOOST] > 0.5 else b_z), 0.0), 1.0)
-    scalars = np.array([thrust_n, thrust_norm, climb_rate])
-    return new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist
+    # what holding the vehicle unaccelerated takes of the lean limit (ControlOutput.hold_share)
+    scalars = np.array([thrust_n, thrust_norm, climb_rate, share[0], math.hypot(offset[0], offset[1]) / t_max])
+    return new, scalars, torque, quat, rate_frd, derivs, kv * scaled, e_v, t_src, tilt_des, u, z, flags, dist
 
 
 def recovery_scale(config: ControllerConfig) -> float:
@@ -822,6 +949,7 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
     c[C_ALT] = config.altitude_m
     c[C_HEADING] = config.heading_enu_rad
     c[C_KV] = config.field.speed_m_s
+    c[C_RESERVE] = config.lean_reserve_share
     return c
 
 
@@ -850,7 +978,7 @@ def control_step(
     disturbance that turns with the vehicle without lag."""
     packed = config._packed if hasattr(config, "_packed") else pack_config(config)
     args = config.field.kernel_args(time_s)
-    new, scalars, torque, quat, rate_frd, derivs, vel_des, e_v, t_src, tilt_des, u, z, flags, dist = _tick_kernel(
+    new, scalars, torque, quat, rate_frd, derivs, desired, e_v, t_src, tilt_des, u, z, flags, dist = _tick_kernel(
         packed, args, law.packed(), np.asarray(state.pos_enu_m, dtype=float), np.asarray(state.vel_enu_m_s, dtype=float),
         np.ascontiguousarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float), float(dt_s),
     )
@@ -862,7 +990,10 @@ def control_step(
         thrust_norm=float(scalars[1]),
         climb_rate_m_s=float(scalars[2]),
         sample=FieldSample(derivs),
-        vel_des_enu_m_s=vel_des,
+        vel_des_enu_m_s=desired[0],
+        desired_derivs_enu=desired,
+        speed_share=float(scalars[3]),
+        hold_share=float(scalars[4]),
         vel_error_enu_m_s=e_v,
         tilt=t_src,
         tilt_des=tilt_des,

@@ -81,6 +81,8 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       tilt_accel_max_rad_s2: 100
       observer_bandwidth_rad_s: 3   # disturbance observer, >= 0; 0 = the law exactly as published
       recovery_tilt_share: 0.5      # 0..1: bounds grown outside the published region; 0 = as published
+      lean_reserve_share: 0.1       # 0..0.9: the top of the lean limit kept in reserve; asked to push
+                                    #   forward into it, the law slows the speed; 0 = as published
       rate_hz: 50                   # control rate, 5..400
     vehicle:                        # what the law knows of the vehicle (VehicleModel)
       mass_kg: 1.5                  # > 0; with inertia_kg_m2, used by the torque output only
@@ -92,6 +94,8 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       speed_max_m_s: 5              # > 0
       min_clearance_m: 0.0          # failsafe distance to an obstacle's real wall, >= 0
       telemetry_timeout_s: 0.5      # > 0
+      wind_hold_share_max: 1.0      # wind check at engagement (land): holding station takes this
+                                    #   share of the lean limit's tilt or more; > 0
       fence: {radius_m: 150, alt_max_m: 60}   # inclusion cylinder around home, both > 0
     end:                            # default when absent: {time_s: 60, action: hold}
       laps: 2                       # laps of the path, > 0 (closed paths only), and/or

@@ -211,7 +211,8 @@ def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | No
 
 def _read_control(
     cm: _Map,
-) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None, float | None]:
+) -> tuple[SaturationGains | None, HoldGains | None, ReferenceLimits | None, float | None, float | None, float | None,
+           float | None]:
     saturation = {k: cm.value(k) for k in ("saturators", *_SATURATION_KEYS)}
     hold = {k: cm.value(k) for k in _HOLD_KEYS}
     reference = {k: cm.value(k) for k in _REFERENCE_KEYS}
@@ -222,6 +223,7 @@ def _read_control(
         cm.value("observer_bandwidth_rad_s"),
         cm.value("rate_hz"),
         cm.value("recovery_tilt_share"),
+        cm.value("lean_reserve_share"),
     )
 
 
@@ -231,7 +233,8 @@ def _read_vehicle(vm: _Map) -> VehicleModel | None:
 
 
 def _read_limits(lm: _Map) -> Limits | None:
-    parts = {k: lm.value(k) for k in ("angle_max_deg", "speed_max_m_s", "min_clearance_m", "telemetry_timeout_s")}
+    parts = {k: lm.value(k) for k in ("angle_max_deg", "speed_max_m_s", "min_clearance_m", "telemetry_timeout_s",
+                                      "wind_hold_share_max")}
     fence = None
     fm = lm.section("fence", _FENCE)
     if fm is not None:
@@ -313,7 +316,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
     fm = read.field_map = top.section("field", _FIELD)
     gamma, speed, options = _read_field(fm) if fm is not None else (None, None, None)
     cm = top.section("control", _CONTROL)
-    gains, hold, reference, observer, rate, recovery = _read_control(cm) if cm is not None else (None,) * 6
+    gains, hold, reference, observer, rate, recovery, reserve = _read_control(cm) if cm is not None else (None,) * 7
     vm = top.section("vehicle", _VEHICLE)
     vehicle = _read_vehicle(vm) if vm is not None else None
     lm = top.section("limits", _LIMITS)
@@ -356,6 +359,7 @@ def _build_mission(path: Path, name: str, problems: list[MissionProblem]) -> Mis
         reference_limits=reference,
         observer_bandwidth_rad_s=observer,
         recovery_tilt_share=recovery,
+        lean_reserve_share=reserve,
         vehicle=vehicle,
         control_rate_hz=rate,
         limits=limits,

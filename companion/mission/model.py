@@ -38,6 +38,9 @@ DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
 # Outside the published law's region the saturation bounds grow up to this share of the lean
 # limit's tilt for the velocity loop (companion.core.control, "The basin"); 0 = the law as published.
 DEFAULT_RECOVERY_TILT_SHARE = 0.5
+# The top share of the lean limit the law keeps in reserve: reaching into it pushing forward, the
+# speed asked for falls (companion.core.control, "Speed in a wind"); 0 = the law as published.
+DEFAULT_LEAN_RESERVE_SHARE = 0.1
 # The share of g tan(angle_max) a steady turn may use: the rest is left for tracking and gusts.
 TURN_LEAN_SHARE = 0.5
 
@@ -64,6 +67,9 @@ class Limits:
     speed_max_m_s: float = 5.0
     min_clearance_m: float = 0.0
     telemetry_timeout_s: float = 0.5
+    # the wind check at engagement: holding station takes this share of the lean limit's tilt or
+    # more (companion.app.phases.check_wind): the vehicle is landed instead of following
+    wind_hold_share_max: float = 1.0
     fence: Fence = field(default_factory=Fence)
 
 
@@ -100,6 +106,7 @@ class Mission:
     reference_limits: ReferenceLimits = field(default_factory=ReferenceLimits)
     observer_bandwidth_rad_s: float = DEFAULT_OBSERVER_BANDWIDTH_RAD_S
     recovery_tilt_share: float = DEFAULT_RECOVERY_TILT_SHARE
+    lean_reserve_share: float = DEFAULT_LEAN_RESERVE_SHARE
     vehicle: VehicleModel = field(default_factory=VehicleModel)
     control_rate_hz: float = 50.0
     limits: Limits = field(default_factory=Limits)
@@ -239,6 +246,7 @@ class Mission:
             vehicle=vehicle if vehicle is not None else self.vehicle,
             observer_bandwidth_rad_s=self.observer_bandwidth_rad_s,
             recovery_tilt_share=self.recovery_tilt_share,
+            lean_reserve_share=self.lean_reserve_share,
             tilt_compensated_thrust=tilt_compensated_thrust,
             rate_max_frd_rad_s=rate_limits_frd_rad_s(rate_max_frd_rad_s),
         )

@@ -107,12 +107,15 @@ def longest_stretch_above(t: np.ndarray, err: np.ndarray, threshold: float) -> t
     return best, best_start
 
 
-def end_status(end_condition_met: bool, reached_path: bool, diverged: bool = False) -> Status:
-    """How an offline flight ended: ``diverged`` stops it; else ``never_reached`` if it never came
-    within ``PATH_NEAR_M`` of the path, else ``completed`` if the end condition was met, else
-    (the time cap ended it) ``laps_not_flown``.  A collision is applied by :func:`flight_report`."""
+def end_status(end_condition_met: bool, reached_path: bool, diverged: bool = False, failsafe: bool = False) -> Status:
+    """How an offline flight ended: ``diverged`` stops it, and a failsafe (the wind's) lands it;
+    else ``never_reached`` if it never came within ``PATH_NEAR_M`` of the path, else ``completed``
+    if the end condition was met, else (the time cap ended it) ``laps_not_flown``.  A collision is
+    applied by :func:`flight_report`."""
     if diverged:
         return Status.DIVERGED
+    if failsafe:
+        return Status.FAILSAFE
     if not reached_path:
         return Status.NEVER_REACHED
     return Status.COMPLETED if end_condition_met else Status.LAPS_NOT_FLOWN
@@ -172,6 +175,11 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         "collided": bool(min_clearance is not None and min_clearance < 0.0),
         "max_tilt_deg": _maybe(float(np.max(columns["tilt_deg"][follow])) if len(t) else None, 3),
         "max_speed_m_s": _maybe(float(np.max(speed)) if len(speed) else None),
+        # the least share of the field's speed the law's speed governor asked for (1: it never
+        # slowed; None: a log without the column)
+        "min_speed_share": _maybe(float(np.min(columns["speed_share"][follow])) if "speed_share" in columns and len(t) else None),
+        # the most that holding the vehicle took of the lean limit (None: a log without it)
+        "max_hold_share": _maybe(float(np.max(columns["hold_share"][follow])) if "hold_share" in columns and len(t) else None),
         "ticks": int(len(t)),
     }
     if report["collided"] and status in _COLLISION_REPLACES:

@@ -127,6 +127,8 @@ _CONTROL = MappingProxyType({
                                         default=_default_of(Mission, "observer_bandwidth_rad_s")),
     "recovery_tilt_share": _Number(unit="of the lean limit's tilt (0 = off)", lo=0.0, hi=1.0,
                                    default=_default_of(Mission, "recovery_tilt_share")),
+    "lean_reserve_share": _Number(unit="of the lean limit (0 = off)", lo=0.0, hi=0.9,
+                                  default=_default_of(Mission, "lean_reserve_share")),
     "rate_hz": _Number(unit="Hz", lo=5.0, hi=400.0, default=_default_of(Mission, "control_rate_hz")),
 })
 _VEHICLE = MappingProxyType({
@@ -148,6 +150,9 @@ _LIMITS = MappingProxyType({
     "min_clearance_m": _Number(unit="m", lo=0.0, default=_default_of(Limits, "min_clearance_m"),
                                description="failsafe distance to an obstacle's real wall"),
     "telemetry_timeout_s": _Number(unit="s", lo=0.0, lo_open=True, default=_default_of(Limits, "telemetry_timeout_s")),
+    "wind_hold_share_max": _Number(unit="of the lean limit", lo=0.0, lo_open=True,
+                                   default=_default_of(Limits, "wind_hold_share_max"),
+                                   description="wind check at engagement: the tilt that holds station"),
     "fence": _Section(_FENCE),
 })
 # An absent end: is EndCondition(); a given one has no defaults for laps and time_s.
