@@ -245,6 +245,29 @@ def test_magic_line_names_the_format(tmp_path):
     assert len(read_flight_log(path)) == 0
 
 
+
+def test_a_version_1_log_without_the_governor_columns_is_still_read(tmp_path):
+    """Logs written before the speed governor (flowpilot-log 1: no speed_share, no hold_share)
+    open for plots and reports; their report has no governor figures.  An unknown version is
+    refused, naming the versions read."""
+    import csv
+    old = COLUMNS[:-2]
+    assert "speed_share" not in old and "hold_share" not in old
+    path = tmp_path / "v1.csv"
+    with open(path, "w", newline="") as f:
+        f.write('# flowpilot-log 1 {"mission": "old"}\n')
+        w = csv.writer(f)
+        w.writerow(old)
+        for k in range(3):
+            w.writerow(["follow" if name == "phase" else (0.02 * k if name == "t_s" else 0.5) for name in old])
+    log = read_flight_log(path)
+    assert len(log) == 3 and log.meta["mission"] == "old" and "speed_share" not in log.columns
+    rep = flight_report(log.columns, Status.COMPLETED)
+    assert rep["min_speed_share"] is None and rep["max_hold_share"] is None
+    path.write_text(path.read_text().replace("flowpilot-log 1", "flowpilot-log 7", 1))
+    with pytest.raises(ValueError, match="knows versions 1, 2"):
+        read_flight_log(path)
+
 # --- a slowdown after the initial acceleration shows wherever it happens ---------------------------
 
 
