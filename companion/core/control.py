@@ -608,20 +608,19 @@ def allocate_lean(t: np.ndarray, t_max: float, along: np.ndarray) -> np.ndarray:
     drifted 0.1-0.4 m into walls.)  A command that brakes (``t . n <= 0``) is scaled back as a
     whole, as is any where the field asks for no speed.  Continuous, and the identity inside the
     limit."""
-    r = math.hypot(t[0], t[1])
-    if r <= t_max:
+    if math.hypot(t[0], t[1]) <= t_max:
         return t
     speed = math.hypot(along[0], along[1])
     if speed < 1e-6:
-        return t * (t_max / r)
+        return clip_norm(t, t_max)
     n0, n1 = along[0] / speed, along[1] / speed
     fwd = t[0] * n0 + t[1] * n1
     if fwd <= 0.0:
-        return t * (t_max / r)
+        return clip_norm(t, t_max)
     cross = np.array([t[0] - fwd * n0, t[1] - fwd * n1])
     c = math.hypot(cross[0], cross[1])
     if c >= t_max:
-        return cross * (t_max / c)
+        return clip_norm(cross, t_max)
     fwd_left = math.sqrt(t_max * t_max - c * c)
     return np.array([cross[0] + fwd_left * n0, cross[1] + fwd_left * n1])
 
