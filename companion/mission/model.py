@@ -37,10 +37,10 @@ from companion.mission.simulation import SimulationEnvironment
 DEFAULT_OBSERVER_BANDWIDTH_RAD_S = 3.0
 # Outside the published law's region the saturation bounds grow up to this share of the lean
 # limit's tilt for the velocity loop (companion.core.control, "The basin"); 0 = the law as published.
-DEFAULT_RECOVERY_TILT_SHARE = 0.5
+DEFAULT_RECOVERY_TILT_SHARE = ControllerConfig.recovery_tilt_share
 # The top share of the lean limit the law keeps in reserve: reaching into it pushing forward, the
 # speed asked for falls (companion.core.control, "Speed in a wind"); 0 = the law as published.
-DEFAULT_LEAN_RESERVE_SHARE = 0.1
+DEFAULT_LEAN_RESERVE_SHARE = ControllerConfig.lean_reserve_share
 # The share of g tan(angle_max) a steady turn may use: the rest is left for tracking and gusts.
 TURN_LEAN_SHARE = 0.5
 
