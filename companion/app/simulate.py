@@ -93,8 +93,9 @@ def law_overrides(law: str | None) -> dict:
 class SimulationSetup:
     """How to fly a mission offline.  ``duration_s`` replaces the mission's end condition;
     ``saturators``, ``field_options``, ``observer_bandwidth_rad_s``, ``recovery_tilt_share`` and
-    ``lean_reserve_share`` (0 all three: the law as published, :func:`law_overrides`) override the mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start
-    point, as when a pilot takes off by hand and hands over somewhere else.
+    ``lean_reserve_share`` (0 all three: the law as published, :func:`law_overrides`) override the
+    mission's; ``start_enu_m`` (east, north; metres from home) replaces the mission's start point,
+    as when a pilot takes off by hand and hands over somewhere else.
 
     The world: ``wind_ned_m_s`` steady wind (NED m/s, toward), ``gust_std_m_s`` and
     ``gust_time_constant_s`` its gusts, ``sensor_noise`` the standard deviations (position m,
@@ -321,10 +322,11 @@ _ENDED_NO, _ENDED_CAP, _ENDED_DIVERGED, _ENDED_FAILSAFE = 0, 1, 2, 3
 
 @numba.njit(cache=True)
 def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt, ctrl_dt, k0, k1, cap_s,
-                   gusts, wind_steady, normals, noise, fence, ticks, keep_inputs, inputs):
+                   gusts, wind_steady, normals, noise, limits, ticks, keep_inputs, inputs):
     """Ticks ``k0`` .. ``k1 - 1``: measure (``normals[k]`` times ``noise``: pos, vel, att, rate
     standard deviations; no noise when ``normals`` has no rows), :func:`_tick_kernel`, record,
-    stop at the time cap or on divergence, then ``n_sub`` plant steps under the command (the law's
+    stop at the time cap, on divergence (``limits``: the fence's radius and ceiling) or at the
+    wind check of the first tick (``limits[2]``), then ``n_sub`` plant steps under the command (the law's
     wrench in paper fidelity, else the emulated autopilot's fast loop) in that tick's wind
     (``gusts[k]``, or ``wind_steady`` when ``gusts`` has no rows).  Returns the last tick flown,
     why it stopped (``_ENDED_*``) and the law's, the plant's and the autopilot's states after it."""
@@ -369,12 +371,12 @@ def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt
         row[12] = scalars[4]
         if t >= cap_s - 1e-9:
             return k, _ENDED_CAP, law, y, att_y
-        if k == 0 and scalars[4] >= fence[2]:  # the wind check at engagement (companion.app.phases.check_wind)
+        if k == 0 and scalars[4] >= limits[2]:  # the wind check at engagement (companion.app.phases.check_wind)
             return k, _ENDED_FAILSAFE, law, y, att_y
         law = new
         # a NaN or an infinity anywhere makes the sum non-finite
         total = torque[0] + torque[1] + torque[2] + quat[0] + quat[1] + quat[2] + quat[3] + p0 + p1 + p2
-        if not math.isfinite(total) or math.hypot(p0, p1) > fence[0] or p2 > fence[1] or p2 < 0.0:
+        if not math.isfinite(total) or math.hypot(p0, p1) > limits[0] or p2 > limits[1] or p2 < 0.0:
             return k, _ENDED_DIVERGED, law, y, att_y  # left the fence, hit the ground, or a non-finite command
         wind = gusts[k] if gusts.shape[0] > 0 else wind_steady
         if paper:
@@ -464,7 +466,8 @@ def simulate(
     gusts = no_rows if gusts is None else gusts
     normals = np.empty((0, 12)) if normals is None else normals
     noise_std = np.array([noise.pos_std_m, noise.vel_std_m_s, noise.att_std_rad, noise.rate_std_rad_s])
-    fence_m = np.array([fence.radius_m, fence.alt_max_m, mission.limits.wind_hold_share_max])
+    # the kernel's limits: the fence's radius and ceiling (m), the wind check's hold share
+    limits = np.array([fence.radius_m, fence.alt_max_m, mission.limits.wind_hold_share_max])
     ticks = np.full((n_ticks, len(_TICK)), np.nan)
     inputs = np.empty((n_ticks if setup.record_rows else 0, _INPUT_SIZE))
     prog = Progress()
@@ -482,7 +485,7 @@ def simulate(
             drawn = hi
         last, ended, law, y, att_y = _flight_kernel(
             cfg, fa, law, y, att_params.packed, quad.packed, att_y, setup.fidelity == "paper", n_sub, plant_dt,
-            ctrl_dt, k, k1, cap, gusts, wind_now, normals, noise_std, fence_m, ticks, setup.record_rows, inputs)
+            ctrl_dt, k, k1, cap, gusts, wind_now, normals, noise_std, limits, ticks, setup.record_rows, inputs)
         # the end condition at each tick of the chunk, on the progress up to that tick's position
         # (tick 0's is the progress before any)
         if k == 0 and end_reached(mission.end, prog, setup.duration_s):

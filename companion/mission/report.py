@@ -177,9 +177,11 @@ def flight_report(columns: dict, status: Status | str, extra: dict | None = None
         "max_speed_m_s": _maybe(float(np.max(speed)) if len(speed) else None),
         # the least share of the field's speed the law's speed governor asked for (1: it never
         # slowed; None: a log without the column)
-        "min_speed_share": _maybe(float(np.min(columns["speed_share"][follow])) if "speed_share" in columns and len(t) else None),
+        "min_speed_share": _maybe(float(np.min(columns["speed_share"][follow]))
+                                  if "speed_share" in columns and len(t) else None),
         # the most that holding the vehicle took of the lean limit (None: a log without it)
-        "max_hold_share": _maybe(float(np.max(columns["hold_share"][follow])) if "hold_share" in columns and len(t) else None),
+        "max_hold_share": _maybe(float(np.max(columns["hold_share"][follow]))
+                                 if "hold_share" in columns and len(t) else None),
         "ticks": int(len(t)),
     }
     if report["collided"] and status in _COLLISION_REPLACES:
