@@ -645,6 +645,41 @@ def test_engaged_holding_station_in_wind_the_law_takes_the_tilt_for_a_disturbanc
     np.testing.assert_array_equal(published.disturbance_enu_m_s2, 0.0)
 
 
+def test_the_wind_margin_at_engagement_points_upwind_and_grows_from_0_7_of_the_lean_limit():
+    """windward_margin_enu_m on SIH's airframe holding station in winds of 0-7 m/s toward the west:
+    none while holding takes at most 0.7 of the lean limit's tilt; beyond, it points upwind (east)
+    and is wind_margin_m times (share - 0.7) / 0.3, capped at wind_margin_m; engaged_config gives
+    the field that margin (the same config where there is none), a field without wind_margin_m
+    none; and in flight the hold counts the drag of the vehicle's own velocity (t + drag(v)/g)."""
+    from companion.core.control import WIND_MARGIN_FROM, engaged_config, hold_tilt, windward_margin_enu_m
+    from sim.physics.plant import trimmed_hover
+    quad = QuadParams.px4_sih()
+    cfg = config("attitude", observer_bandwidth_rad_s=2.0, vehicle=dataclasses.replace(config().vehicle, drag_per_s=1.0))
+    assert cfg.field.options.wind_margin_m == 1.0 and WIND_MARGIN_FROM == 0.7
+    seen = []
+    for wind in (0.0, 2.0, 3.0, 4.0, 4.5, 5.0, 5.6, 7.0):
+        state = vehicle_state(trimmed_hover(quad, frames.ned_from_enu([0.0, 0.0, 10.0]), 0.0, (0.0, -wind, 0.0)))
+        t, _ = tilt_and_rate(state)
+        share = math.hypot(*t) / math.tan(ANGLE_MAX)
+        w = windward_margin_enu_m(state, cfg)
+        expected = min(1.0, max(0.0, (share - 0.7) / 0.3))
+        assert math.hypot(*w) == pytest.approx(expected, abs=1e-12), wind
+        engaged = engaged_config(cfg, state)
+        if expected == 0.0:
+            assert w == (0.0, 0.0) and engaged is cfg
+            continue
+        assert w[0] > 0.0 and abs(w[1]) < 1e-6 * w[0]  # upwind: east, the way the vehicle leans
+        assert engaged.field.windward_m == w and engaged.field.obstacles == cfg.field.obstacles
+        plain = dataclasses.replace(cfg, field=paper_field(dataclasses.replace(FieldOptions.default(), wind_margin_m=0.0)))
+        assert windward_margin_enu_m(state, plain) == (0.0, 0.0)
+        seen.append(expected)
+    assert seen[0] < 0.5 and seen[-1] == 1.0  # the ramp and its cap were both reached
+    level = vehicle_state(trimmed_hover(quad, frames.ned_from_enu([0.0, 0.0, 10.0]), 0.0))
+    moving = dataclasses.replace(level, vel_enu_m_s=np.array([3.0, 0.0, 0.0]))
+    np.testing.assert_allclose(hold_tilt(moving, cfg), [-3.0 * (1.0 + cfg.vehicle.drag_quadratic_per_m * 3.0) / G_M_S2, 0.0],
+                               atol=1e-9)
+
+
 # --- speed in a wind: the lean allocation and the speed governor -------------------------------
 
 

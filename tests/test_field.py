@@ -444,6 +444,40 @@ def test_hull_of_any_group_holds_every_disc_and_is_a_streamline():
         assert np.abs(np.sum(v * normals, axis=1)).max() < 1e-6, trial  # 1e-12 m out: beside a stagnation point the unit field turns fast
 
 
+def test_the_wind_margin_moves_every_wall_upwind_keeping_the_bodies_and_the_wall_condition():
+    """``VelocityField.windward_m`` = w (|w| = delta, pointing upwind): every field disc is grown by
+    delta/2 and moved w/2 before the bodies are formed; a group (or one obstacle) keeps its
+    members, hull order and sense; its support in each direction u is the plain body's plus delta/2 (1 + u.w/delta), so the
+    wall stands delta farther on the windward side and where it was on the leeward side; and the
+    grown wall is a streamline.  Random groups and single obstacles, random wind directions."""
+    rng = np.random.default_rng(17)
+    directions = np.linspace(0.0, 2 * np.pi, 180, endpoint=False)
+    u = np.stack([np.cos(directions), np.sin(directions)], axis=1)
+    for trial in range(60):
+        obstacles = _random_group(rng) if trial % 2 else (Obstacle(tuple(rng.uniform(-3, 3, size=2)), rng.uniform(0.2, 4.0)),)
+        options = FieldOptions.default()
+        plain = VelocityField(CirclePath((40.0, 5.0), 8.0), obstacles, options=options)
+        delta, heading = rng.uniform(0.05, 1.0), rng.uniform(-np.pi, np.pi)
+        w = delta * np.array([math.cos(heading), math.sin(heading)])
+        windy = dataclasses.replace(plain, windward_m=tuple(w))
+        assert len(windy.bodies) == len(plain.bodies)
+        for a, b in zip(plain.bodies, windy.bodies):
+            assert (a.members, a.hull, a.sense) == (b.members, b.hull, b.sense), trial
+            ra, rb = a.hull_features(), b.hull_features()
+            support_a = (u @ ra[:, 0:2].T + ra[None, :, 2]).max(axis=1)
+            support_b = (u @ rb[:, 0:2].T + rb[None, :, 2]).max(axis=1)
+            np.testing.assert_allclose(support_b - support_a, 0.5 * delta + 0.5 * (u @ w), atol=1e-9, err_msg=f"trial {trial}")
+            # the hull rebuilt from the grown discs is the grown body's (the walls keep their normals)
+            discs = [(np.array(c) + 0.5 * w, r + 0.5 * delta) for c, r in zip(a.member_centres_enu_m, a.member_radii_m)]
+            np.testing.assert_allclose(rb, field_mod._hull_features([discs[k] for k in a.hull]), atol=1e-9)
+        if len(windy.bodies) == 1:
+            pts, normals = _wall_samples(windy, rng)
+            v = unit_many(windy, pts)
+            assert np.abs(np.sum(v * normals, axis=1)).max() < 1e-6, trial
+    with pytest.raises(ValueError, match="windward_m must be finite"):
+        VelocityField(CirclePath((40.0, 5.0), 8.0), windward_m=(math.nan, 0.0))
+
+
 def _wall_samples(f: VelocityField, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Points just outside the one body's wall (arcs and straight walls) and the wall's normals."""
     rows = f.bodies[0].hull_features()

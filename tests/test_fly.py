@@ -229,6 +229,23 @@ def test_a_wind_the_airframe_cannot_hold_station_in_is_not_followed_and_the_vehi
     assert rc != 0
 
 
+def test_engaging_in_a_strong_wind_the_companion_measures_the_wind_margin_and_flies_with_it(tmp_path):
+    """In 4 m/s of wind (toward the east) the simulator's IRIS holds station at about 10.6 deg; with
+    a 13 deg lean limit that is about 0.8 of it, so at engagement the companion gives the field a
+    wind margin pointing upwind (west) of wind_margin_m (1 m) x (share - 0.7) / 0.3, says so, and
+    flies the mission with it: the report carries the margin."""
+    limits = "limits:\n  angle_max_deg: 13\n  fence: {radius_m: 150, alt_max_m: 60}"
+    mission = short_mission(tmp_path, MISSIONS / "paper_circle.yaml", limits=limits, end="end:\n  time_s: 8\n  action: hold")
+    port = free_port()
+    with simulator("--listen", f"udpout:127.0.0.1:{port}", "--speed", SPEED, "--wind", "0,4,0"):
+        rc, report, out = fly(mission, f"udpin:127.0.0.1:{port}", tmp_path, "--arm", "--takeoff")
+    assert rc == 0 and report.get("status") == "completed", out[-3000:]
+    east, north = report["windward_m"]
+    assert 0.15 < -east < 0.6 and abs(north) < 0.1 * -east, report["windward_m"]
+    assert "more off the windward walls" in out
+    assert not report["failsafes"]
+
+
 @pytest.mark.parametrize("blackout_s", [0.3, 5.0])  # (1 s trips the same failsafe as 5 s: kept out of CI's time)
 def test_a_link_blackout_longer_than_the_telemetry_timeout_trips_the_failsafe_and_nothing_follows(tmp_path, blackout_s):
     """flowpilot-sim --lockstep --fault 0:blackout=S@30: the companion's link carries nothing

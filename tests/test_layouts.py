@@ -13,6 +13,7 @@ cap.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +191,23 @@ def test_flying_upwind_along_a_wall_at_the_lean_limit_the_vehicle_slows_and_keep
     assert report["min_speed_share"] < 0.9, report
     unreserved = simulate(m, SimulationSetup.from_mission(m, record_rows=False, lean_reserve_share=0.0)).report
     assert unreserved["status"] == "collided" and unreserved["min_speed_share"] == 1.0, unreserved
+
+
+def test_in_gusts_beyond_what_the_airframe_holds_the_wind_margin_keeps_the_vehicle_off_windward_walls():
+    """Seed 2's flight 35: in 4.8 m/s of wind (gusts of 0.86 m/s) holding station takes 96 % of the
+    emulated PX4's lean limit, and in the gusts the vehicle, flying upwind away from a body, was
+    blown back for seconds at the lean limit.  With the wind margin measured at engagement (the
+    field's walls about 0.9 m farther upwind) it completes its lap more than 0.3 m off the walls;
+    without it (``field.wind_margin_m: 0``) it is blown into the body's windward wall."""
+    m = load_mission(Path(__file__).parent / "data" / "wind_gusts" / "flight_s2_00035.yaml")
+    report = completed_lap(m, min_clearance_m=0.3)
+    margin = math.hypot(*report["windward_m"])
+    assert 0.8 < margin <= 1.0, report["windward_m"]
+    wind_east, wind_north = m.simulation.wind_ned_m_s[1], m.simulation.wind_ned_m_s[0]
+    assert report["windward_m"][0] * wind_east + report["windward_m"][1] * wind_north < 0.0  # upwind
+    plain = dataclasses.replace(m, field_options=dataclasses.replace(m.field_options, wind_margin_m=0.0))
+    unmargined = simulate(plain, SimulationSetup.from_mission(plain, record_rows=False)).report
+    assert unmargined["status"] == "collided" and unmargined["windward_m"] == [0.0, 0.0], unmargined
 
 
 def test_a_wind_beyond_what_the_airframe_holds_station_in_is_not_followed():

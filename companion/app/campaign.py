@@ -61,7 +61,7 @@ FIGURES = (
     "status", "collided", "min_clearance_m", "laps", "laps_asked", "t_path_reached_s", "t_path_within_0_5m_s",
     "duration_s", "time_cap_s", "speed_error_p50_after_10s_m_s", "speed_error_p95_after_10s_m_s",
     "speed_error_max_after_10s_m_s", "max_tilt_deg", "max_speed_m_s", "final_path_error_m", "hold_lean_share",
-    "min_speed_share", "max_hold_share", "failsafe",
+    "min_speed_share", "max_hold_share", "failsafe", "windward_m",
 )
 HOLD_SHARE_BANDS = (0.5, 0.75)  # the summary's bands of the share of the lean limit the start's hold took
 

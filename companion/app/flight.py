@@ -102,7 +102,7 @@ from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_me
 from companion.app.preflight import (Preflight, PreflightError, fit_vehicle, mission_state, parameter_names,
                                     placement_problems, thrust_setpoint, traffic_enu)
 from companion.app.takeoff import TakeoffMixin
-from companion.core.control import LawState, VehicleState, control_step
+from companion.core.control import LawState, VehicleState, control_step, engaged_config, hold_tilt, with_windward
 from companion.core.field import MOVING_SHARE
 from companion.mavlink.backends import make_backend
 from companion.app import live
@@ -200,6 +200,7 @@ class Flight(TakeoffMixin):
         self._fence_items: list | None = None  # the autopilot's fence last seen (obstacles_from_fence)
         self.fence_notes: list[str] = []  # what the fence's conversion approximated or ignored
         self._engaged_at = 0.0
+        self._windward_m = (0.0, 0.0)  # the field's wind margin, measured at the last engagement
         self._end_deadline = math.inf  # when the end action stops being waited for
         self._handback_deadline = math.inf  # stood down / failsafe: when waiting for the pilot ends
         self.authority = Authority.PILOT  # who chose the mode the heartbeats show (phases.AUTHORITY)
@@ -537,10 +538,12 @@ class Flight(TakeoffMixin):
         self._move(Ev.PREFLIGHT_OK)
 
     def _controller_config(self, mission: Mission):
-        """The law's configuration for ``mission`` on this vehicle (what preflight read)."""
-        return mission.controller_config(
+        """The law's configuration for ``mission`` on this vehicle (what preflight read), with the
+        wind margin measured at the last engagement."""
+        config = mission.controller_config(
             output="attitude", hover_thrust_norm=self.pre.hover_thrust_norm,
             tilt_compensated_thrust=not self.pre.autopilot_boosts, rate_max_frd_rad_s=self.pre.rate_max_frd_rad_s)
+        return with_windward(config, self._windward_m)
 
     def change_mission(self, mission: Mission, why: str, restart_progress: bool = False, quiet: bool = False) -> None:
         """Fly ``mission`` (already validated) from the next sample on: its field, obstacles, fence
@@ -980,6 +983,13 @@ class Flight(TakeoffMixin):
         sample is answered (a lockstep simulator waits for it)."""
         st = self.backend.status
         s = st.last_sample
+        self.config = engaged_config(self.config, self._state(s))  # the wind margin, measured holding station
+        self._windward_m = self.config.field.windward_m
+        if any(self._windward_m):
+            log.info("wind: holding station takes %.0f %% of the lean limit's tilt; the field keeps %.2f m more off "
+                     "the windward walls (field.wind_margin_m %g)",
+                     100.0 * float(np.hypot(*hold_tilt(self._state(s), self.config))) / math.tan(self.config.angle_max_rad),
+                     float(np.hypot(*self._windward_m)), self.config.field.options.wind_margin_m)
         self.law = LawState.engage(self._state(s), self.config)
         self._last_time_ms = None
         mission = self._newest_mission()
@@ -1187,6 +1197,7 @@ class Flight(TakeoffMixin):
             "laps": round(self.progress.laps, 3),
             "failsafe": self.failsafe.reason if self.failsafe else None,
             "failsafes": list(self.failsafes),
+            "windward_m": [round(float(x), 4) for x in self._windward_m],  # the wind margin of the last engagement
             "refused": self.status_reason or None,
             "link": dict(self.backend.counters.__dict__),
             "link_quality": getattr(self.backend, "link_quality", lambda: None)(),

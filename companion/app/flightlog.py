@@ -114,7 +114,9 @@ def field_meta(field: VelocityField) -> dict:
         "vortex": field.options.vortex,
         "margin_m": field.options.margin_m,
         "smooth_blend": field.options.smooth_blend,
+        "wind_margin_m": field.options.wind_margin_m,
     }
+    meta["windward_m"] = [round(float(x), 4) for x in field.windward_m]  # the wind margin flown with
     return meta
 
 

@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import matplotlib
@@ -27,7 +28,8 @@ def field_from_meta(meta: dict) -> VelocityField:
     obstacles = tuple(
         Obstacle(tuple(o["centre_enu_m"]), o["radius_m"], o.get("name", ""), o.get("sense", 0)) for o in meta["obstacles"]
     )
-    return VelocityField(path, obstacles, meta["gamma_per_m"], meta["speed_m_s"], FieldOptions(**meta["options"]))
+    return VelocityField(path, obstacles, meta["gamma_per_m"], meta["speed_m_s"], FieldOptions(**meta["options"]),
+                         windward_m=tuple(meta.get("windward_m", (0.0, 0.0))))
 
 
 def _extent(field: VelocityField, east: np.ndarray, north: np.ndarray) -> tuple[float, float, float, float]:
@@ -51,13 +53,16 @@ def _draw_geometry(ax, field: VelocityField) -> None:
         p, h = field.path.point_enu_m, field.path.heading_enu_rad
         s = np.array([-1e3, 1e3])
         ax.plot(p[0] + s * np.cos(h), p[1] + s * np.sin(h), "--", color="tab:green", lw=1.5, label="desired path")
-    margin = field.options.margin_m
+    # each obstacle's field disc: the margin, and the wind margin it was flown with (grown by half
+    # its length and moved half of it upwind: VelocityField.windward_m)
+    wx, wy = (0.5 * float(x) for x in field.windward_m)
+    margin = field.options.margin_m + math.hypot(wx, wy)
     for i, o in enumerate(field.obstacles):
         ax.add_patch(plt.Circle(o.centre_enu_m, o.radius_m, color="0.45", alpha=0.6, label="obstacle" if i == 0 else None))
         if margin > 0:
             ax.add_patch(
-                plt.Circle(o.centre_enu_m, o.radius_m + margin, fill=False, ls=":", color="0.3",
-                           label="field margin" if i == 0 else None)
+                plt.Circle((o.centre_enu_m[0] + wx, o.centre_enu_m[1] + wy), o.radius_m + margin, fill=False, ls=":",
+                           color="0.3", label="field margin" if i == 0 else None)
             )
         if o.name:
             ax.annotate(o.name, o.centre_enu_m, ha="center", va="center", color="white", fontsize=8)

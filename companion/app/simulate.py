@@ -51,7 +51,8 @@ import numpy as np
 import numba
 
 from companion.core import frames
-from companion.core.control import L_SIZE, LawState, VehicleModel, VehicleState, _tick_kernel, control_step, pack_config
+from companion.core.control import (L_SIZE, LawState, VehicleModel, VehicleState, _tick_kernel, control_step, engaged_config,
+                                    pack_config)
 from companion.core.field import FieldOptions
 from companion.core.frames import rotation_from_quat_kernel, swap_attitude_frames_kernel
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
@@ -431,7 +432,6 @@ def simulate(
         config = replace(config, recovery_tilt_share=setup.recovery_tilt_share)
     if setup.lean_reserve_share is not None:
         config = replace(config, lean_reserve_share=setup.lean_reserve_share)
-    field = config.field
     ctrl_dt = 1.0 / mission.control_rate_hz
     n_sub = max(1, int(round(setup.plant_rate_hz * ctrl_dt)))
     plant_dt = ctrl_dt / n_sub
@@ -457,6 +457,8 @@ def simulate(
     plant = initial_state(mission, quad, setup.start_enu_m, wind_now if gusts is None else gusts[0])
     hold_tilt_deg = math.degrees(frames.tilt_rad(frames.rotation_from_quat(plant.quat_ned_frd)))
     state = VehicleState.from_ned(plant.pos_ned_m, plant.vel_ned_m_s, plant.quat_ned_frd, plant.rate_frd_rad_s)
+    config = engaged_config(config, state)  # the wind margin, measured holding station
+    field = config.field
     cfg = config._packed if hasattr(config, "_packed") else pack_config(config)
     fa = field.kernel_args(0.0)  # (moving obstacles: t0 = 0, the start)
     law = LawState.engage(state, config).packed()  # holding station: unaccelerated
@@ -532,6 +534,7 @@ def simulate(
         # what holding station in the first tick's wind takes of the lean limit: near 1, the
         # airframe has little tilt left to brake or turn with downwind
         "hold_lean_share": round(hold_tilt_deg / mission.limits.angle_max_deg, 3),
+        "windward_m": meta["windward_m"],  # the field's wind margin, measured holding station
         "gust_std_m_s": setup.gust_std_m_s,
         "sensor_noise": list(setup.sensor_noise),
         "seed": setup.seed,

@@ -100,12 +100,25 @@ for the field's direction:
   could not hold, that 4 of the 55 random flights whose hold took 75 % or more of the lean limit
   collided; with these values none did.
   ``lean_reserve_share = 0`` is the law exactly as published (``s = 1``).
+
+What neither can do is fly in the gusts of a wind that holding station already takes most of
+the lean limit against: beyond what is left, the vehicle is blown downwind, onto the windward
+walls of the bodies behind it.  At engagement, :func:`windward_margin_enu_m` measures the tilt
+that holds the vehicle (:func:`hold_tilt`) and gives the field a wind margin
+(:attr:`companion.core.field.VelocityField.windward_m`, pointing upwind): 0 while holding station
+takes at most ``WIND_MARGIN_FROM`` (0.7) of the lean limit, growing in proportion to
+``FieldOptions.wind_margin_m`` (1 m in the default field) when it takes all of it.  In random
+layouts a ramp from 0.5 narrowed a gap between two bodies from 1.8 to 1.5 m in 3.7 m/s of wind
+(holding station at 0.65 of the lean limit's tilt) and the vehicle was held in its mouth; the
+flights that came within 0.3 m of a wall without the margin, or collided, had all started tilted
+at 0.73 of the lean limit's angle or more.
+:func:`engaged_config` is the configuration a flight engages with.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numba
 import numpy as np
@@ -317,9 +330,7 @@ class LawState:
         dist = np.zeros(3)
         tilt_ref = t
         if config is not None and config.observer_bandwidth_rad_s > 0.0:
-            packed = config._packed if hasattr(config, "_packed") else pack_config(config)
-            drag, _ = _drag(packed, vel[:2], np.zeros(2))  # the law's own drag model
-            dist[:2] = -(G_M_S2 * t + drag)
+            dist[:2] = -G_M_S2 * hold_tilt(state, config)
             tilt_ref = np.zeros(2)
         return cls(np.zeros(2), tilt_ref, t_dot, vel, dist, np.zeros(3), 0.0, t)
 
@@ -955,6 +966,47 @@ def pack_config(config: ControllerConfig) -> np.ndarray:
 def tilt_and_rate(state: VehicleState) -> tuple[np.ndarray, np.ndarray]:
     """Tilt vector t = b_xy / b_z of a state and its time derivative."""
     return _tilt_and_rate(np.asarray(state.r_enu_flu, dtype=float), np.asarray(state.rate_flu_rad_s, dtype=float))
+
+
+def hold_tilt(state: VehicleState, config: ControllerConfig) -> np.ndarray:
+    """The tilt vector (2,) that holds the vehicle unaccelerated at its velocity, as it flies
+    steadily or holds station when it is handed over: its measured tilt less what the config's
+    vehicle model's drag at that velocity takes, ``t + drag(v) / g``.  It points upwind."""
+    t, _ = tilt_and_rate(state)
+    packed = config._packed if hasattr(config, "_packed") else pack_config(config)
+    drag, _ = _drag(packed, np.asarray(state.vel_enu_m_s, dtype=float)[:2], np.zeros(2))
+    return t + drag / G_M_S2
+
+
+WIND_MARGIN_FROM = 0.7  # the share of the lean limit holding station takes up to which there is no wind margin
+
+
+def windward_margin_enu_m(state: VehicleState, config: ControllerConfig) -> tuple[float, float]:
+    """The wind margin (:attr:`companion.core.field.VelocityField.windward_m`, ENU m, pointing
+    upwind) for engaging in ``state``: of length ``wind_margin_m`` times how far the share of the
+    lean limit's tilt that holding the vehicle takes (:func:`hold_tilt` over tan angle_max) lies
+    between ``WIND_MARGIN_FROM`` and 1, clipped to [0, 1]."""
+    h = hold_tilt(state, config)
+    size = math.hypot(h[0], h[1])
+    share = size / math.tan(config.angle_max_rad)
+    depth = min(1.0, max(0.0, (share - WIND_MARGIN_FROM) / (1.0 - WIND_MARGIN_FROM)))
+    length = config.field.options.wind_margin_m * depth
+    if length <= 0.0 or size <= 0.0:
+        return (0.0, 0.0)
+    return (float(length * h[0] / size), float(length * h[1] / size))
+
+
+def with_windward(config: ControllerConfig, windward_m: tuple[float, float]) -> ControllerConfig:
+    """``config`` with its field's wind margin ``windward_m`` (``config`` itself when unchanged)."""
+    if tuple(config.field.windward_m) == tuple(windward_m):
+        return config
+    return replace(config, field=replace(config.field, windward_m=tuple(windward_m)))
+
+
+def engaged_config(config: ControllerConfig, state: VehicleState) -> ControllerConfig:
+    """The configuration a flight engages with in ``state``: ``config`` with the wind margin
+    :func:`windward_margin_enu_m` measures there."""
+    return with_windward(config, windward_margin_enu_m(state, config))
 
 
 def control_step(

@@ -60,6 +60,10 @@ bend the field again: their walls inside the hull would lead the vehicle into it
                the circulation is ``vortex`` (< 2), so the flow still leaves the wall and no
                streamline closes round the body.
 ``margin_m``   the field treats each obstacle as larger by this much (clearance for tracking error).
+``wind_margin_m`` how much farther off each body's windward wall the field keeps the vehicle when
+               holding station takes the whole lean limit (see "The wind margin" below); the field
+               itself holds no wind: :attr:`VelocityField.windward_m` is the margin a flight engages
+               with (:func:`companion.core.control.windward_margin_enu_m`).
 ``smooth_blend`` replaces F2 = 1 - tanh(gamma |s| / 2), whose kink at s = 0 makes the second
                derivative of V jump as the vehicle crosses the path, with F2 = 1 - tanh^2(gamma s/2),
                smooth and equal to 1 on the path.
@@ -70,6 +74,19 @@ bend the field again: their walls inside the hull would lead the vehicle into it
                the law's velocity loop can follow, and by the slowing at stagnation points
                (:func:`_unit_and_slowing`), where W falls to 0 smoothly as an ideal fluid's
                velocity does.  0: W = V (the published field).
+
+The wind margin
+---------------
+In a wind that takes most of the lean limit to hold against, gusts beyond what is left blow the
+vehicle downwind for seconds whatever it asks for: on the emulated PX4 in 4.8 m/s of wind with
+0.9 m/s gusts, a vehicle flying upwind away from an obstacle with its tilt on the lean limit
+was blown 1.9 m back, 0.36 m into the obstacle's windward wall.  ``VelocityField.windward_m`` (a vector pointing upwind, of
+length delta) grows every field disc by delta/2 and moves it delta/2 upwind before the bodies
+are formed (:func:`field_bodies`): the field's wall stands delta farther off each windward wall,
+as far off each leeward wall as before (where the wind blows the vehicle away from the body), and
+delta/2 farther beside it.  Growing the discs of a group alike keeps the same discs on its hull in
+the same order; a gap between bodies that the growth narrows below ``merge_gap_m`` joins them, as
+the margins' own do.
 
 Moving obstacles
 ----------------
@@ -759,6 +776,7 @@ class FieldOptions:
     merge_gap_m: float | None = None
     brake_gain_per_s: float = 0.0
     upstream_vortex: float = 0.0
+    wind_margin_m: float = 0.0
 
     @classmethod
     def published(cls) -> "FieldOptions":
@@ -768,7 +786,8 @@ class FieldOptions:
     @classmethod
     def default(cls) -> "FieldOptions":
         """flowpilot's default; the README compares it with the published field."""
-        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.5)
+        return cls(vortex=1.5, margin_m=1.0, smooth_blend=False, merge_gap_m=1.5, brake_gain_per_s=0.5, upstream_vortex=2.5,
+                   wind_margin_m=1.0)
 
     @property
     def circulates(self) -> bool:
@@ -966,9 +985,10 @@ def incoming_turning(path: "Path", gamma_per_m: float, rows: np.ndarray) -> floa
 
 
 def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "Path",
-                 gamma_per_m: float) -> tuple[Body, ...]:
+                 gamma_per_m: float, windward_m: tuple[float, float] = (0.0, 0.0)) -> tuple[Body, ...]:
     """The bodies the field flies round (see :class:`Body`): each obstacle's field disc (radius +
-    margin); with ``merge_gap_m`` set, discs whose walls are closer than it (0: discs that touch or
+    margin, and with a wind margin ``windward_m`` of length delta, grown by delta/2 more and moved
+    delta/2 upwind: the module docstring); with ``merge_gap_m`` set, discs whose walls are closer than it (0: discs that touch or
     overlap) join one group, and groups whose hulls come that close join too, until none do, so
     that obstacles drawn overlapping, or a gap the margins close, are flown round as one.
 
@@ -986,8 +1006,9 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "
     its sense must not change from one to the next), the sense is the path's direction.  A
     mission's own field then questions these senses along the ideal route from its start
     (:func:`plan_senses`)."""
-    centres = [np.array(o.centre_enu_m, dtype=float) for o in obstacles]
-    radii = [o.radius_m + options.margin_m for o in obstacles]
+    shift = 0.5 * np.asarray(windward_m, dtype=float)
+    centres = [np.array(o.centre_enu_m, dtype=float) + shift for o in obstacles]
+    radii = [o.radius_m + options.margin_m + float(np.hypot(*shift)) for o in obstacles]
     groups = [[i] for i in range(len(obstacles))]
 
     def features(group: list[int]) -> np.ndarray:
@@ -1468,9 +1489,14 @@ class VelocityField:
     gamma_per_m: float = 0.4
     speed_m_s: float = 2.0
     options: FieldOptions = field(default_factory=FieldOptions.default)
+    # the wind margin a flight engages with (module docstring): a vector pointing upwind, ENU m;
+    # every body grown by half its length and moved half of it upwind
+    windward_m: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
-        bodies = field_bodies(self.obstacles, self.options, self.path, self.gamma_per_m)
+        if not all(math.isfinite(float(x)) for x in self.windward_m):
+            raise ValueError(f"VelocityField.windward_m must be finite, got {self.windward_m}")
+        bodies = field_bodies(self.obstacles, self.options, self.path, self.gamma_per_m, self.windward_m)
         for i, o in enumerate(self.obstacles):
             speed = math.hypot(*o.velocity_enu_m_s)
             if speed >= MOVING_SHARE * self.speed_m_s:

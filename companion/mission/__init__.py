@@ -53,6 +53,9 @@ Required: ``start``, ``altitude_m`` and ``path``.  The other values shown are th
       smooth_blend: false           #   points leave the wall); margin_m >= 0; true | false;
       brake_gain_per_s: 0.5         #   >= 0, 0 = no braking (see companion.core.field);
       upstream_vortex: 2.5          #   >= 0, the circulation where the flow meets a wall, 0 = vortex
+      wind_margin_m: 1.0            #   >= 0, how much farther off each windward wall the field keeps
+                                    #   the vehicle when holding station at engagement takes the
+                                    #   whole lean limit (none up to 0.7 of it; companion.core.field)
     obstacles: obstacles_fig4.yaml  # an OBSTACLE FILE, relative to this file, or an inline list,
                                     # or {plan: site.plan}: the exclusion circles of a
                                     # QGroundControl plan, its inclusion circle the fence radius

@@ -202,7 +202,7 @@ def _read_field(fm: _Map) -> tuple[float | None, float | None, FieldOptions | No
     # the variant's own options are the defaults of the keys that override them
     own = {
         k: fm.value(k, default=getattr(base, k))
-        for k in ("vortex", "margin_m", "smooth_blend", "brake_gain_per_s", "upstream_vortex")
+        for k in ("vortex", "margin_m", "smooth_blend", "brake_gain_per_s", "upstream_vortex", "wind_margin_m")
     }
     if variant is None or None in own.values():
         return gamma, speed, None

@@ -100,6 +100,10 @@ _FIELD = MappingProxyType({
                                 description="0 = no braking; default: the variant's"),
     "upstream_vortex": _Number(lo=0.0, default=_FIELD_DEFAULT.upstream_vortex,
                                description="the circulation where the flow meets a wall, 0 = vortex; default: the variant's"),
+    "wind_margin_m": _Number(unit="m", lo=0.0, default=_FIELD_DEFAULT.wind_margin_m,
+                             description="how much farther off each windward wall the field keeps the vehicle when "
+                                         "holding station at engagement takes the whole lean limit (none up to 0.7 of it); "
+                                         "0 = none; default: the variant's"),
 })
 
 
