@@ -236,6 +236,30 @@ def test_report_clearance_collision_and_tilt():
     assert rep["collided"] is False and rep["min_clearance_m"] == pytest.approx(0.25)
 
 
+def test_the_field_a_plot_draws_from_a_log_is_the_field_flown(flights):
+    """The log's metadata holds every field option and the wind margin the flight engaged with, so
+    ``plots.field_from_meta`` rebuilds the field that was flown: the default variant's merging,
+    braking and upstream circulation included (a plot once drew the field without them).
+    ``paper_obstacles`` on the emulated PX4 in 4.5 m/s of wind, where holding station takes more
+    than 0.7 of the lean limit."""
+    import dataclasses
+
+    from companion.app.plots import field_from_meta
+    from conftest import shipped_mission
+
+    result = flights("paper_obstacles", fidelity="autopilot", autopilot="px4", wind_ned_m_s=(0.0, -4.5, 0.0), duration_s=2.0)
+    m = shipped_mission("paper_obstacles")
+    windward = tuple(result.report["windward_m"])
+    assert windward[0] > 0.1  # upwind: east (the wind blows toward the west)
+    flown = dataclasses.replace(m.velocity_field(), windward_m=windward)
+    drawn = field_from_meta(result.meta)
+    assert drawn.options == m.field_options and drawn.options.merge_gap_m is not None
+    assert drawn.windward_m == windward
+    rng = np.random.default_rng(3)
+    for p in rng.uniform([-5.0, -5.0], [45.0, 40.0], size=(200, 2)):
+        np.testing.assert_allclose(drawn.velocity_at(p), flown.velocity_at(p), atol=1e-12)
+
+
 def test_magic_line_names_the_format(tmp_path):
     path = tmp_path / "m.csv"
     with FlightLogWriter(path, {"mission": "x"}):

@@ -17,6 +17,7 @@ the last second; :func:`read_flight_log` drops a last row cut short by a crash.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import math
@@ -110,12 +111,7 @@ def field_meta(field: VelocityField) -> dict:
          "velocity_enu_m_s": list(o.velocity_enu_m_s), "t0_s": o.t0_s}
         for o in field.obstacles
     ]
-    meta["options"] = {
-        "vortex": field.options.vortex,
-        "margin_m": field.options.margin_m,
-        "smooth_blend": field.options.smooth_blend,
-        "wind_margin_m": field.options.wind_margin_m,
-    }
+    meta["options"] = dataclasses.asdict(field.options)  # every option, so a plot rebuilds the field flown
     meta["windward_m"] = [round(float(x), 4) for x in field.windward_m]  # the wind margin flown with
     return meta
 
