@@ -54,6 +54,7 @@ TICKS_PER_S = 100_000  # the timestamp counts 10 us
 MAX_AGE_TICKS = 60 * TICKS_PER_S  # rule 4: one minute
 KEY_BYTES = 32
 SIGNATURE_BYTES = 13  # link id, timestamp, signature
+TIMESTAMP_LIMIT = 1 << 48  # the timestamp is 6 bytes on the wire: 89 years of 10 us from 2015
 IFLAG_SIGNED = 0x01
 MAGIC_V2 = 0xFD
 _HEADER_V2 = 10
@@ -150,6 +151,8 @@ def sign_frame(frame: bytes, crc_extra: int, key: bytes, link_id: int, timestamp
     new header (``crc_extra``: the message's CRC_EXTRA byte), the 13 signature bytes appended."""
     if frame[0] != MAGIC_V2 or frame[2] & IFLAG_SIGNED:
         raise ValueError("only an unsigned MAVLink 2 frame can be signed")
+    if not 0 <= timestamp < TIMESTAMP_LIMIT:
+        raise ValueError(f"a signing timestamp is 6 bytes (below 2^48), got {timestamp}")
     body = bytearray(frame[:-2])
     body[2] |= IFLAG_SIGNED
     crc = x25_crc(bytes([crc_extra]), x25_crc(body[1:]))
@@ -189,6 +192,8 @@ class SigningState:
     def __init__(self, key: bytes, link_id: int = 0, timestamp: int = 0) -> None:
         if len(key) != KEY_BYTES:
             raise ValueError(f"a signing key is {KEY_BYTES} bytes, got {len(key)}")
+        if not 0 <= timestamp < TIMESTAMP_LIMIT:
+            raise ValueError(f"a signing timestamp is 6 bytes (below 2^48), got {timestamp}")
         self.key = bytes(key)
         self.link_id = link_id
         self.timestamp = timestamp

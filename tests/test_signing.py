@@ -309,6 +309,31 @@ def test_setup_signing_from_a_trusted_link_sets_the_key_and_an_untrusted_one_is_
     assert sim.signing is None
 
 
+def test_a_setup_signing_whose_timestamp_does_not_fit_a_signature_is_refused_and_counted():
+    """SETUP_SIGNING's initial_timestamp is 8 bytes, a signature's timestamp 6: one at 2^48 or more
+    cannot be signed with.  The simulator refuses it, counts it and keeps its state (a random
+    message once set 2^64 - 1 and the next frame sent raised in the packing); a SigningState
+    refuses such a timestamp too, and so does sign_frame.  One that leaves fewer than 2^32 frames
+    before the limit is refused as well."""
+    from flowpilot.signing import TIMESTAMP_LIMIT, SigningState, sign_frame
+    sim = MavlinkVehicle(SimConfig(gps_fix_delay_s=1.0))
+    gcs = SignedClient(sim, "gcs", None)
+    run_frames(sim, 0.5, gcs)
+    for timestamp in (TIMESTAMP_LIMIT - 1, TIMESTAMP_LIMIT, 2**64 - 1):
+        gcs.send(gcs.mav.setup_signing_encode(1, 1, list(KEY), timestamp))
+    counters = sim.links[gcs.link].counters
+    assert sim.signing is None and counters.setup_signing_refused == 3 and counters.setup_signing_accepted == 0
+    run_frames(sim, 0.5, gcs)
+    assert gcs.take("HEARTBEAT")  # the simulator still sends
+    gcs.send(gcs.mav.setup_signing_encode(1, 1, list(KEY), sim.signing_now()))
+    assert sim.signing is not None and sim.signing.key == KEY and counters.setup_signing_accepted == 1
+    with pytest.raises(ValueError, match="6 bytes"):
+        SigningState(KEY, timestamp=TIMESTAMP_LIMIT)
+    frame = gcs.mav.heartbeat_encode(6, 8, 0, 0, 0).pack(gcs.mav)
+    with pytest.raises(ValueError, match="6 bytes"):
+        sign_frame(frame, 50, KEY, 0, TIMESTAMP_LIMIT)
+
+
 # --- the command line ------------------------------------------------------------------------------------
 
 

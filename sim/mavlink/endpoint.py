@@ -59,7 +59,8 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.core.frames import GeodeticPoint
-from flowpilot.signing import EPOCH_2015_UNIX_S, SigningState, count_refusal, message_id, timestamp_from_unix
+from flowpilot.signing import (EPOCH_2015_UNIX_S, TIMESTAMP_LIMIT, SigningState, count_refusal, message_id,
+                               timestamp_from_unix)
 from flowpilot.statemachine import IllegalTransition
 from sim.physics.environment import SensorNoise, Wind
 from sim.mavlink.commands import COMMAND_HANDLERS, COMMANDS, CommandsMixin
@@ -75,6 +76,8 @@ from sim.autopilot.mavparams import ParamTable, load_param_file
 from sim.physics.params import QuadParams
 from sim.autopilot.personality import ARDUPILOT, Personality
 from sim.autopilot.vehicle import ArmingChanged, HomeChanged, ModeChanged, Outcome, Severity, StatusText, Telemetry, Vehicle
+
+SETUP_HEADROOM_TICKS = 1 << 32  # a SETUP_SIGNING's timestamp must leave this many frames before 2^48
 
 log = logging.getLogger(__name__)
 
@@ -278,6 +281,12 @@ class MavlinkVehicle(StreamsMixin, TelemetryMixin, ParametersMixin, CommandsMixi
         if not self._for_us(link, msg):
             return
         key = bytes(msg.secret_key)
+        # the field is 8 bytes, a signature's timestamp 6, and each frame sent adds at least 1 to it
+        if int(msg.initial_timestamp) >= TIMESTAMP_LIMIT - SETUP_HEADROOM_TICKS:
+            link.counters.setup_signing_refused += 1
+            log.warning("link %s: refused SETUP_SIGNING from system %d: initial_timestamp %d leaves no room in the "
+                        "6 bytes of a signature's timestamp", link.name, msg.get_srcSystem(), msg.initial_timestamp)
+            return
         link.counters.setup_signing_accepted += 1
         if not any(key) and msg.initial_timestamp == 0:
             self.signing = None
