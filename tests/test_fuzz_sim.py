@@ -161,6 +161,17 @@ def test_random_messages_never_crash_a_handler_nor_arm_unasked(script):
             assert asked_to_arm, f"armed or off the ground without an arm command: {[m for m, _ in script]}"
 
 
+def test_a_reposition_with_nan_flags_is_refused_not_an_error():
+    """Found by the test above: MAV_CMD_DO_REPOSITION with NaN in param2 (its flags) raised in the
+    handler (int(nan)).  Outside GUIDED, NaN flags are no flags (ArduCopter casts the float to an
+    integer): the command is refused, the mode unchanged, and nothing counts as an error."""
+    sim, client = fresh()
+    mode = sim.vehicle.mode
+    ack = client.command(M.MAV_CMD_DO_REPOSITION, 0.0, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+    assert ack.result == M.MAV_RESULT_FAILED
+    assert sim.vehicle.mode == mode and sim.links[client.link].counters.handler_errors == 0
+
+
 # --- setpoints, parameters and commands in flight ---------------------------------------------------------------
 
 _SETPOINT_TYPES = ("SET_ATTITUDE_TARGET", "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT",

@@ -159,7 +159,8 @@ class CommandsMixin:
             return Outcome(Result.UNSUPPORTED)
         v = self.vehicle
         if v.mode.behaviour is not Behaviour.GUIDED:
-            if int(p[1]) & 1:  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+            flags = int(p[1]) if math.isfinite(p[1]) else 0  # (ArduCopter casts the float to uint32)
+            if flags & 1:  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
                 out = v.set_mode(self.personality.mode_by_name("GUIDED"))
                 if not out.accepted:
                     return out
