@@ -80,13 +80,13 @@ The wind margin
 In a wind that takes most of the lean limit to hold against, gusts beyond what is left blow the
 vehicle downwind for seconds whatever it asks for: on the emulated PX4 in 4.8 m/s of wind with
 0.9 m/s gusts, a vehicle flying upwind away from an obstacle with its tilt on the lean limit
-was blown 1.9 m back, 0.36 m into the obstacle's windward wall.  ``VelocityField.windward_m`` (a vector pointing upwind, of
-length delta) grows every field disc by delta/2 and moves it delta/2 upwind before the bodies
-are formed (:func:`field_bodies`): the field's wall stands delta farther off each windward wall,
-as far off each leeward wall as before (where the wind blows the vehicle away from the body), and
-delta/2 farther beside it.  Growing the discs of a group alike keeps the same discs on its hull in
-the same order; a gap between bodies that the growth narrows below ``merge_gap_m`` joins them, as
-the margins' own do.
+was blown 1.9 m back, 0.36 m into the obstacle's windward wall.  ``VelocityField.windward_m``
+(a vector pointing upwind, of length delta) grows every field disc by delta/2 and moves it
+delta/2 upwind before the bodies are formed (:func:`field_bodies`): the field's wall stands
+delta farther off each windward wall, as far off each leeward wall as before (where the wind
+blows the vehicle away from the body), and delta/2 farther beside it.  Growing the discs of a
+group alike keeps the same discs on its hull in the same order; a gap between bodies that the
+growth narrows below ``merge_gap_m`` joins them, as the margins' own do.
 
 Moving obstacles
 ----------------
@@ -988,8 +988,8 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "
                  gamma_per_m: float, windward_m: tuple[float, float] = (0.0, 0.0)) -> tuple[Body, ...]:
     """The bodies the field flies round (see :class:`Body`): each obstacle's field disc (radius +
     margin, and with a wind margin ``windward_m`` of length delta, grown by delta/2 more and moved
-    delta/2 upwind: the module docstring); with ``merge_gap_m`` set, discs whose walls are closer than it (0: discs that touch or
-    overlap) join one group, and groups whose hulls come that close join too, until none do, so
+    delta/2 upwind: the module docstring); with ``merge_gap_m`` set, discs whose walls are closer
+    than it (0: discs that touch or overlap) join one group, and groups whose hulls come that close join too, until none do, so
     that obstacles drawn overlapping, or a gap the margins close, are flown round as one.
 
     A body's sense (its vortex's) is its members' when they all give the same one; otherwise the
