@@ -102,7 +102,7 @@ from companion.app.flightlog import FlightLogWriter, columns_from_rows, field_me
 from companion.app.preflight import (Preflight, PreflightError, fit_vehicle, mission_state, parameter_names,
                                     placement_problems, thrust_setpoint, traffic_enu)
 from companion.app.takeoff import TakeoffMixin
-from companion.core.control import LawState, VehicleState, control_step, engaged_config, hold_tilt, with_windward
+from companion.core.control import LawState, VehicleState, control_step, engaged_config, hold_share, with_windward
 from companion.core.field import MOVING_SHARE
 from companion.mavlink.backends import make_backend
 from companion.app import live
@@ -983,14 +983,14 @@ class Flight(TakeoffMixin):
         sample is answered (a lockstep simulator waits for it)."""
         st = self.backend.status
         s = st.last_sample
-        self.config = engaged_config(self.config, self._state(s))  # the wind margin, measured holding station
+        state = self._state(s)
+        self.config = engaged_config(self.config, state)  # the wind margin, measured holding station
         self._windward_m = self.config.field.windward_m
         if any(self._windward_m):
             log.info("wind: holding station takes %.0f %% of the lean limit's tilt; the field keeps %.2f m more off "
-                     "the windward walls (field.wind_margin_m %g)",
-                     100.0 * float(np.hypot(*hold_tilt(self._state(s), self.config))) / math.tan(self.config.angle_max_rad),
+                     "the windward walls (field.wind_margin_m %g)", 100.0 * hold_share(state, self.config),
                      float(np.hypot(*self._windward_m)), self.config.field.options.wind_margin_m)
-        self.law = LawState.engage(self._state(s), self.config)
+        self.law = LawState.engage(state, self.config)
         self._last_time_ms = None
         mission = self._newest_mission()
         if not self._epoch_set and any(o.moving and o.follow is None for o in mission.obstacles):
@@ -1002,7 +1002,7 @@ class Flight(TakeoffMixin):
         self.failsafe = None
         self.end_status = None
         self._handback_deadline = math.inf
-        log.info("engaged at E %.1f N %.1f: following %s", *self._state(s).pos_enu_m[:2], self.mission.name)
+        log.info("engaged at E %.1f N %.1f: following %s", *state.pos_enu_m[:2], self.mission.name)
 
     async def _control(self, s: Sample) -> None:
         if s.received_s and s.received_s < self._engaged_at:

@@ -978,6 +978,12 @@ def hold_tilt(state: VehicleState, config: ControllerConfig) -> np.ndarray:
     return t + drag / G_M_S2
 
 
+def hold_share(state: VehicleState, config: ControllerConfig) -> float:
+    """What holding the vehicle takes of the lean limit's tilt: ``|hold_tilt|`` over tan angle_max."""
+    h = hold_tilt(state, config)
+    return math.hypot(h[0], h[1]) / math.tan(config.angle_max_rad)
+
+
 WIND_MARGIN_FROM = 0.7  # the share of the lean limit holding station takes up to which there is no wind margin
 
 
@@ -988,8 +994,7 @@ def windward_margin_enu_m(state: VehicleState, config: ControllerConfig) -> tupl
     between ``WIND_MARGIN_FROM`` and 1, clipped to [0, 1]."""
     h = hold_tilt(state, config)
     size = math.hypot(h[0], h[1])
-    share = size / math.tan(config.angle_max_rad)
-    depth = min(1.0, max(0.0, (share - WIND_MARGIN_FROM) / (1.0 - WIND_MARGIN_FROM)))
+    depth = min(1.0, max(0.0, (hold_share(state, config) - WIND_MARGIN_FROM) / (1.0 - WIND_MARGIN_FROM)))
     length = config.field.options.wind_margin_m * depth
     if length <= 0.0 or size <= 0.0:
         return (0.0, 0.0)
