@@ -21,7 +21,7 @@ import pytest
 
 from companion.app.simulate import SimulationSetup, simulate
 from companion.core.control import VehicleModel
-from companion.core.field import CirclePath, Obstacle, VelocityField, route_crawl_s
+from companion.core.field import CRAWL_FLIP_S, STILL_NUDGE_M, CirclePath, Obstacle, VelocityField, route_crawl_s
 from companion.mission import load_mission
 from companion.mission.model import EndCondition, Fence, Limits, Mission
 
@@ -158,6 +158,37 @@ def test_the_senses_the_route_asks_for_take_the_short_way_round(path):
     assert route_crawl_s(field, m.start_enu_m) <= route_crawl_s(plain, m.start_enu_m) - 10.0
     report = completed_lap(m, min_clearance_m=0.3)
     assert report["duration_s"] < 0.6 * report["time_cap_s"], report
+
+
+SADDLE = Path(__file__).parent / "data" / "saddle" / "flight_s3_00968.yaml"
+
+
+def test_a_flip_whose_saving_is_a_saddle_ride_is_not_kept():
+    """Seed 3's flight 968 (paper fidelity): a pole on the circle joins the merged body beside it,
+    which then reaches across the circle.  The attractive field turns round it clockwise, and the
+    ideal route that way rode the wall's streamline into the saddle where the flow leaves the wall
+    and stood there (87.6 s of crawl against 71.8 counter-clockwise), so the planner flipped the
+    body; counter-clockwise, the flow circulates between the wall and the circle and the vehicle
+    was held there until the time cap (0.80 laps).  Nudged off the wall where it stands still,
+    as tracking error moves a vehicle, the clockwise route crawls far less than the
+    counter-clockwise one: the flip is not kept, and the flight completes its lap."""
+    m = load_mission(SADDLE)
+    field = m.velocity_field()
+    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
+                          m.speed_m_s, m.field_options)
+    merged = [i for i, b in enumerate(plain.bodies) if len(b.members) == 7]
+    assert len(merged) == 1 and plain.bodies[merged[0]].sense == -1.0
+    assert field.bodies[merged[0]].sense == -1.0
+    cw = np.array([b.sense for b in plain.bodies])
+    ccw = cw.copy()
+    ccw[merged[0]] = 1.0
+    # as the route stands: the flip saves more than CRAWL_FLIP_S
+    assert route_crawl_s(plain, m.start_enu_m, ccw) <= route_crawl_s(plain, m.start_enu_m, cw) - CRAWL_FLIP_S
+    # nudged off the saddle: clockwise crawls far less
+    nudged_cw = route_crawl_s(plain, m.start_enu_m, cw, nudge_m=STILL_NUDGE_M)
+    nudged_ccw = route_crawl_s(plain, m.start_enu_m, ccw, nudge_m=STILL_NUDGE_M)
+    assert nudged_cw <= nudged_ccw - 20.0, (nudged_cw, nudged_ccw)
+    completed_lap(m, min_clearance_m=0.5)
 
 
 def test_a_start_given_to_simulate_plans_the_route_from_there():

@@ -1588,15 +1588,43 @@ _ROUTE_STEPS_MAX = 20_000  # a longer route (about 2.7 km) is not followed: the 
 _CRAWL_NEAR_M = 2.0  # a body is tried the other way when the crawling route comes this close to its wall
 _FLIP_TRIALS_MAX = 4  # the most bodies tried, the closest to the crawling route first
 CRAWL_FLIP_S = 10.0  # the least crawl that has the senses questioned, and the least a flip must save
+_STILL_SHARE = 0.05  # of Kv: below it the ideal route stands still
+STILL_NUDGE_M = 0.05  # how far a nudged route standing still is moved off the nearest wall, a step
 
 
 @_jit
-def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near):
+def _nudge_off_wall(fa, x, y, distance_m):
+    """(x, y) moved ``distance_m`` along the outward normal of the nearest body's hull wall."""
+    bodies, hull = fa[5], fa[9]
+    best, nx, ny = 1e300, 0.0, 0.0
+    for i in range(bodies.shape[0]):
+        first, count = int(bodies[i, 1]), int(bodies[i, 2])
+        kind, k, d = _hull_clearance(hull, first, count, x, y)
+        if d >= best:
+            continue
+        r = hull[k]
+        if kind == 1:
+            best, nx, ny = d, r[3], r[4]
+        else:
+            rho = math.hypot(x - r[0], y - r[1])
+            if rho > _EPS_M:
+                best, nx, ny = d, (x - r[0]) / rho, (y - r[1]) / rho
+    return x + distance_m * nx, y + distance_m * ny
+
+
+@_jit
+def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near, nudge_m):
     """The ideal route, ``p' = Kv W(p)`` from (x, y) (midpoint steps of ``dt_s``), until it has
     flown ``distance_m`` or for ``duration_s``: the seconds it spends slower than ``_CRAWL_SHARE``
     of Kv (where the braking holds it along a shear, or the flow stops: there the route stays,
     and every second to ``duration_s`` counts).  ``near[i]`` becomes the closest the route comes
-    to body i's wall while it crawls (left as it was where it never crawls near)."""
+    to body i's wall while it crawls (left as it was where it never crawls near).
+
+    With ``nudge_m`` > 0, each step the route stands still (slower than ``_STILL_SHARE`` of Kv)
+    moves it ``nudge_m`` off the nearest body's wall, as a vehicle's tracking error would: the
+    route has none, so it can ride a wall's streamline into the saddle where the flow leaves the
+    wall and stand there for the rest of its time, where a vehicle leaves at once.  Nudged, the
+    route leaves a saddle; a sink or a cycle holds it as before."""
     kv = fa[7]
     bodies, hull = fa[5], fa[9]
     crawl = 0.0
@@ -1612,6 +1640,8 @@ def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near):
                 d = _hull_clearance(hull, int(bodies[i, 1]), int(bodies[i, 2]), x, y)[2]
                 if d < near[i]:
                     near[i] = d
+            if nudge_m > 0.0 and speed < _STILL_SHARE and bodies.shape[0] > 0:
+                x, y = _nudge_off_wall(fa, x, y, nudge_m)
         x += dt_s * kv * w[0][0]
         y += dt_s * kv * w[1][0]
         flown += dt_s * kv * speed
@@ -1628,7 +1658,7 @@ def route_length_m(field: "VelocityField", start_enu_m) -> float:
 
 
 def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None,
-                  near_m: np.ndarray | None = None) -> float:
+                  near_m: np.ndarray | None = None, nudge_m: float = 0.0) -> float:
     """How long the ideal route from a start crawls (:func:`_route_crawl_s`) over
     :func:`route_length_m`, within ``_ROUTE_TIME_FACTOR`` times the time that length takes at the
     field's speed, in steps of ``_ROUTE_STEP_M`` at that speed; with the bodies' senses
@@ -1643,7 +1673,8 @@ def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray |
     x, y = (float(c) for c in np.asarray(start_enu_m, dtype=float)[:2])
     distance = route_length_m(field, start_enu_m)
     duration = _ROUTE_TIME_FACTOR * distance / field.speed_m_s
-    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s, near))
+    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s, near,
+                                float(nudge_m)))
 
 
 def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
@@ -1657,7 +1688,12 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     crawls for ``CRAWL_FLIP_S`` or more, the bodies whose sense no obstacle fixes and whose wall
     the crawling route comes within ``_CRAWL_NEAR_M`` of are tried the other way, the closest
     first and at most ``_FLIP_TRIALS_MAX`` of them, and a flip is kept where it saves at least
-    ``CRAWL_FLIP_S`` of crawl.  The flipped bodies' members get that sense as their own, so a
+    ``CRAWL_FLIP_S`` of crawl and the route nudged off saddles (``nudge_m`` ``STILL_NUDGE_M``)
+    crawls no longer.  Without that check, a body reaching across the path was flipped because
+    the route round it the short way stood at the saddle where the flow leaves its wall (87.6 s
+    of crawl against 71.8); the other way round the flow circulates between the wall and the
+    path, and the vehicle was held there until the time cap.  Nudged, the short way crawled
+    40.2 s and the other 65.8.  The flipped bodies' members get that sense as their own, so a
     field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
     the braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
     at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
@@ -1674,6 +1710,7 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     best = route_crawl_s(field, start_enu_m, senses, near)
     if best < CRAWL_FLIP_S:
         return field
+    best_nudged = route_crawl_s(field, start_enu_m, senses, near, STILL_NUDGE_M)
     free = [i for i, b in enumerate(field.bodies)
             if near[i] <= _CRAWL_NEAR_M and all(field.obstacles[m].sense == 0 for m in b.members)]
     flipped = []
@@ -1681,8 +1718,9 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
         trial = senses.copy()
         trial[i] = -trial[i]
         crawl = route_crawl_s(field, start_enu_m, trial)
-        if crawl <= best - CRAWL_FLIP_S:
-            senses, best = trial, crawl
+        nudged = route_crawl_s(field, start_enu_m, trial, None, STILL_NUDGE_M)
+        if crawl <= best - CRAWL_FLIP_S and nudged <= best_nudged:
+            senses, best, best_nudged = trial, crawl, nudged
             flipped.append(i)
     if not flipped:
         return field
