@@ -717,9 +717,10 @@ def test_the_route_is_not_followed_beyond_its_step_limit(monkeypatch):
 
 def test_only_bodies_beside_the_crawl_are_tried_the_other_way(monkeypatch):
     """With twenty more obstacles far from the route (a layout drawn with many), the route is
-    followed as it stands and nudged off saddles, then both ways for at most ``_FLIP_TRIALS_MAX``
-    bodies, those whose wall the crawling route came within ``_CRAWL_NEAR_M`` of, and the senses
-    it keeps are the same as without them."""
+    followed once and then for at most ``_FLIP_TRIALS_MAX`` bodies, those whose wall the crawling
+    route came within ``_CRAWL_NEAR_M`` of, each flip that saves crawl nudged off saddles too
+    (with the senses before it, the first time), and the senses it keeps are the same as without
+    them."""
     from companion.mission import load_mission
 
     m = load_mission(Path(__file__).parent / "data" / "long_way" / "flight_00747.yaml")
@@ -731,7 +732,7 @@ def test_only_bodies_beside_the_crawl_are_tried_the_other_way(monkeypatch):
     real, runs = field_mod._route_crawl_s, []
     monkeypatch.setattr(field_mod, "_route_crawl_s", lambda *a: runs.append(1) or real(*a))
     planned = field_mod.plan_senses(many, m.start_enu_m)
-    assert 4 <= len(runs) <= 2 * (1 + field_mod._FLIP_TRIALS_MAX)
+    assert 2 <= len(runs) <= 2 + 2 * field_mod._FLIP_TRIALS_MAX
     assert [o.sense for o in planned.obstacles] == expected + [0] * len(far)
 
 

@@ -1693,8 +1693,9 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     the route round it the short way stood at the saddle where the flow leaves its wall (87.6 s
     of crawl against 71.8); the other way round the flow circulates between the wall and the
     path, and the vehicle was held there until the time cap.  Nudged, the short way crawled
-    40.2 s and the other 65.8.  The flipped bodies' members get that sense as their own, so a
-    field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
+    40.2 s and the other 65.8.  The nudged route is followed only for a flip that saves crawl
+    (and once for the senses before it).  The flipped bodies' members get that sense as their
+    own, so a field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
     the braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
     at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
     field is left as published.  It runs where a mission is loaded, never in flight
@@ -1710,16 +1711,20 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     best = route_crawl_s(field, start_enu_m, senses, near)
     if best < CRAWL_FLIP_S:
         return field
-    best_nudged = route_crawl_s(field, start_enu_m, senses, near, STILL_NUDGE_M)
     free = [i for i, b in enumerate(field.bodies)
             if near[i] <= _CRAWL_NEAR_M and all(field.obstacles[m].sense == 0 for m in b.members)]
     flipped = []
+    best_nudged = None  # followed only for a flip that saves crawl
     for i in sorted(free, key=lambda i: near[i])[:_FLIP_TRIALS_MAX]:
         trial = senses.copy()
         trial[i] = -trial[i]
         crawl = route_crawl_s(field, start_enu_m, trial)
-        nudged = route_crawl_s(field, start_enu_m, trial, None, STILL_NUDGE_M)
-        if crawl <= best - CRAWL_FLIP_S and nudged <= best_nudged:
+        if crawl > best - CRAWL_FLIP_S:
+            continue
+        if best_nudged is None:
+            best_nudged = route_crawl_s(field, start_enu_m, senses, nudge_m=STILL_NUDGE_M)
+        nudged = route_crawl_s(field, start_enu_m, trial, nudge_m=STILL_NUDGE_M)
+        if nudged <= best_nudged:
             senses, best, best_nudged = trial, crawl, nudged
             flipped.append(i)
     if not flipped:
