@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 from flowpilot.statemachine import IllegalTransition, TransitionTable  # noqa: F401 (re-exported)
 
+from companion.core.control import wind_hold_exceeded
+
 
 class Phase(enum.Enum):
     CONNECTING = "connecting"
@@ -175,7 +177,7 @@ def check_wind(hold_share: float, hold_share_max: float) -> Failsafe | None:
     first tick, the observer's estimate started from the measured tilt): the airframe cannot hold
     itself in that wind, let alone follow the field, so the companion does not follow and the
     vehicle is landed where it is (PX4's COM_WIND_MAX_ACT can do the same on its wind estimate)."""
-    if hold_share >= hold_share_max:
+    if wind_hold_exceeded(hold_share, hold_share_max):
         return Failsafe(f"wind: holding station takes {100.0 * hold_share:.0f} % of the lean limit's tilt "
                         f"(limits.wind_hold_share_max {hold_share_max:g}): the airframe cannot fly in it",
                         hand_to="land")

@@ -52,7 +52,7 @@ import numba
 
 from companion.core import frames
 from companion.core.control import (L_SIZE, LawState, VehicleModel, VehicleState, _tick_kernel, control_step, engaged_config,
-                                    pack_config)
+                                    pack_config, wind_hold_exceeded)
 from companion.core.field import FieldOptions
 from companion.core.frames import rotation_from_quat_kernel, swap_attitude_frames_kernel
 from companion.app.flightlog import columns_from_rows, field_meta, record_row
@@ -372,7 +372,7 @@ def _flight_kernel(cfg, fa, law, y, att_p, quad_p, att_y, paper, n_sub, plant_dt
         row[12] = scalars[4]
         if t >= cap_s - 1e-9:
             return k, _ENDED_CAP, law, y, att_y
-        if k == 0 and scalars[4] >= limits[2]:  # the wind check at engagement (companion.app.phases.check_wind)
+        if k == 0 and wind_hold_exceeded(scalars[4], limits[2]):  # the wind check at engagement (phases.check_wind)
             return k, _ENDED_FAILSAFE, law, y, att_y
         law = new
         # a NaN or an infinity anywhere makes the sum non-finite

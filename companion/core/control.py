@@ -984,6 +984,14 @@ def hold_share(state: VehicleState, config: ControllerConfig) -> float:
     return math.hypot(h[0], h[1]) / math.tan(config.angle_max_rad)
 
 
+@_jit
+def wind_hold_exceeded(hold_share_now: float, hold_share_max: float) -> bool:
+    """The wind check's test, in ``companion fly`` (:func:`companion.app.phases.check_wind`) and in
+    the offline flight's kernel alike: holding station takes ``hold_share_max`` of the lean limit's
+    tilt or more."""
+    return hold_share_now >= hold_share_max
+
+
 WIND_MARGIN_FROM = 0.7  # the share of the lean limit holding station takes up to which there is no wind margin
 
 
