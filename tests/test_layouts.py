@@ -191,6 +191,25 @@ def test_a_flip_whose_saving_is_a_saddle_ride_is_not_kept():
     completed_lap(m, min_clearance_m=0.5)
 
 
+def test_a_flip_that_costs_the_nudged_route_less_than_the_flip_threshold_is_kept():
+    """Seed 4's flight 798 (paper fidelity, one merged body of ten obstacles): flipped, the route
+    crawls 19 s less (68.2 to 49.0 s) and the nudged route 8 s more (7.2 to 15.4 s).  The nudge
+    judges no flip alone: under ``CRAWL_FLIP_S`` more is not a veto, the flip is kept, and the flight
+    completes its lap (refused, the vehicle went 0.05 m into a wall)."""
+    m = load_mission(Path(__file__).parent / "data" / "saddle" / "flight_s4_00798.yaml")
+    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
+                          m.speed_m_s, m.field_options)
+    assert len(plain.bodies) == 1
+    kept = np.array([plain.bodies[0].sense])
+    flip = -kept
+    assert route_crawl_s(plain, m.start_enu_m, flip) <= route_crawl_s(plain, m.start_enu_m, kept) - CRAWL_FLIP_S
+    cost = (route_crawl_s(plain, m.start_enu_m, flip, nudge_m=STILL_NUDGE_M)
+            - route_crawl_s(plain, m.start_enu_m, kept, nudge_m=STILL_NUDGE_M))
+    assert 0.0 < cost < CRAWL_FLIP_S
+    assert m.velocity_field().bodies[0].sense == flip[0]
+    completed_lap(m, min_clearance_m=0.3)
+
+
 def test_a_start_given_to_simulate_plans_the_route_from_there():
     """``SimulationSetup.start_enu_m`` flies the mission from another start, and the field's senses
     are those of the route from that start: from the shipped start of seed 2's flight 43 the

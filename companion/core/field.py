@@ -1688,12 +1688,15 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     crawls for ``CRAWL_FLIP_S`` or more, the bodies whose sense no obstacle fixes and whose wall
     the crawling route comes within ``_CRAWL_NEAR_M`` of are tried the other way, the closest
     first and at most ``_FLIP_TRIALS_MAX`` of them, and a flip is kept where it saves at least
-    ``CRAWL_FLIP_S`` of crawl and the route nudged off saddles (``nudge_m`` ``STILL_NUDGE_M``)
-    crawls no longer.  Without that check, a body reaching across the path was flipped because
-    the route round it the short way stood at the saddle where the flow leaves its wall (87.6 s
-    of crawl against 71.8); the other way round the flow circulates between the wall and the
-    path, and the vehicle was held there until the time cap.  Nudged, the short way crawled
-    40.2 s and the other 65.8.  The nudged route is followed only for a flip that saves crawl
+    ``CRAWL_FLIP_S`` of crawl and does not make the route nudged off saddles (``nudge_m``
+    ``STILL_NUDGE_M``) crawl ``CRAWL_FLIP_S`` longer.  Without that check, a body reaching
+    across the path was flipped because the route round it the short way stood at the saddle
+    where the flow leaves its wall (87.6 s of crawl against 71.8); the other way round the flow
+    circulates between the wall and the path, and the vehicle was held there until the time
+    cap.  Nudged, the short way crawled 40.2 s and the other 65.8.  The nudge also frees the
+    route from holds that hold a vehicle, so it judges no flip alone: with the check at "no
+    longer", a flip that saved 19 s and cost the nudged route 8 s was refused, and that vehicle
+    collided.  The nudged route is followed only for a flip that saves crawl
     (and once for the senses before it).  The flipped bodies' members get that sense as their
     own, so a field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
     the braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
@@ -1724,7 +1727,7 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
         if best_nudged is None:
             best_nudged = route_crawl_s(field, start_enu_m, senses, nudge_m=STILL_NUDGE_M)
         nudged = route_crawl_s(field, start_enu_m, trial, nudge_m=STILL_NUDGE_M)
-        if nudged <= best_nudged:
+        if nudged < best_nudged + CRAWL_FLIP_S:
             senses, best, best_nudged = trial, crawl, nudged
             flipped.append(i)
     if not flipped:
