@@ -85,6 +85,7 @@ def flight_path(mission) -> int:
     docstring); returns the number of control ticks computed."""
     from companion.core.control import LawState, control_step
     from companion.app.flightlog import record_row
+    from companion.app.phases import check_wind
     from companion.mission.progress import Progress, advance
 
     states = _states(mission)
@@ -95,6 +96,8 @@ def flight_path(mission) -> int:
         for k, state in enumerate(states):
             for dt in (0.02, 0.005):
                 out, law = control_step(config, law, state, dt)
+                if ticks == 0:  # the wind check on the engaging tick
+                    check_wind(out.hold_share, mission.limits.wind_hold_share_max)
                 record_row(0.02 * ticks, "follow", state, out, config.field)
                 progress = advance(progress, mission.path, state.pos_enu_m, dt)
                 ticks += 1
