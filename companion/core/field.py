@@ -1696,10 +1696,10 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     cap.  Nudged, the short way crawled 40.2 s and the other 65.8.  The nudge also frees the
     route from holds that hold a vehicle, so it judges no flip alone: with the check at "no
     longer", a flip that saved 19 s and cost the nudged route 8 s was refused, and that vehicle
-    collided.  The nudged route is followed only for a flip that saves crawl
-    (and once for the senses before it).  The flipped bodies' members get that sense as their
-    own, so a field rebuilt from its obstacles has the same senses.  Only for a field with a vortex and
-    the braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
+    collided.  The nudged route is followed only for a flip that saves crawl (and once for the
+    senses before it).  The flipped bodies' members get that sense as their own, so a field
+    rebuilt from its obstacles has the same senses.  Only for a field with a vortex and the
+    braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
     at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
     field is left as published.  It runs where a mission is loaded, never in flight
     (:meth:`companion.mission.model.Mission.changed_in_flight`)."""
