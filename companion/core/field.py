@@ -989,8 +989,9 @@ def field_bodies(obstacles: tuple[Obstacle, ...], options: FieldOptions, path: "
     """The bodies the field flies round (see :class:`Body`): each obstacle's field disc (radius +
     margin, and with a wind margin ``windward_m`` of length delta, grown by delta/2 more and moved
     delta/2 upwind: the module docstring); with ``merge_gap_m`` set, discs whose walls are closer
-    than it (0: discs that touch or overlap) join one group, and groups whose hulls come that close join too, until none do, so
-    that obstacles drawn overlapping, or a gap the margins close, are flown round as one.
+    than it (0: discs that touch or overlap) join one group, and groups whose hulls come that
+    close join too, until none do, so that obstacles drawn overlapping, or a gap the margins
+    close, are flown round as one.
 
     A body's sense (its vortex's) is its members' when they all give the same one; otherwise the
     way the attractive field itself turns round the body (:func:`incoming_turning`), so that the
