@@ -702,7 +702,7 @@ def test_the_route_is_not_followed_beyond_its_step_limit(monkeypatch):
     huge = VelocityField(CirclePath((1030.0, 0.0), 1000.0), obstacles)
 
     def steps(f):
-        return field_mod._ROUTE_TIME_FACTOR * field_mod.route_length_m(f, (0.0, 0.0)) / field_mod._ROUTE_STEP_M
+        return field_mod.route_time_limit_s(f, (0.0, 0.0)) * f.speed_m_s / field_mod._ROUTE_STEP_M
 
     assert steps(small) < field_mod._ROUTE_STEPS_MAX / 20 and steps(huge) > field_mod._ROUTE_STEPS_MAX
 

@@ -21,7 +21,8 @@ import pytest
 
 from companion.app.simulate import SimulationSetup, simulate
 from companion.core.control import VehicleModel
-from companion.core.field import CRAWL_FLIP_S, STILL_NUDGE_M, CirclePath, Obstacle, VelocityField, route_crawl_s
+from companion.core.field import (CRAWL_FLIP_S, CirclePath, Obstacle, VelocityField, nudged_route_cost_s,
+                                  route_crawl_s, route_time_limit_s)
 from companion.mission import load_mission
 from companion.mission.model import EndCondition, Fence, Limits, Mission
 
@@ -69,6 +70,12 @@ def completed_lap(m: Mission, min_clearance_m: float) -> dict:
     assert report["status"] == "completed", report
     assert report["min_clearance_m"] > min_clearance_m and report["laps"] >= 1.0
     return report
+
+
+def plain_field(m: Mission) -> VelocityField:
+    """A mission's field with every body's sense from the attractive field alone (none planned)."""
+    return VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
+                         m.speed_m_s, m.field_options)
 
 
 HELD = sorted((Path(__file__).parent / "data" / "held_layouts").glob("*.yaml"))
@@ -150,8 +157,7 @@ def test_the_senses_the_route_asks_for_take_the_short_way_round(path):
     within 60 % of the cap."""
     m = load_mission(path)
     field = m.velocity_field()
-    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
-                          m.speed_m_s, m.field_options)
+    plain = plain_field(m)
     flipped = [b for b, p in zip(field.bodies, plain.bodies) if b.sense != p.sense]
     assert flipped and all(field.obstacles[i].sense == b.sense for b in flipped for i in b.members)
     assert route_crawl_s(plain, m.start_enu_m) >= 30.0
@@ -167,15 +173,14 @@ def test_a_flip_whose_saving_is_a_saddle_ride_is_not_kept():
     """Seed 3's flight 968 (paper fidelity): a pole on the circle joins the merged body beside it,
     which then reaches across the circle.  The attractive field turns round it clockwise, and the
     ideal route that way rode the wall's streamline into the saddle where the flow leaves the wall
-    and stood there (87.6 s of crawl against 71.8 counter-clockwise), so the planner flipped the
+    and stood there (87.6 s of crawl against 76.4 counter-clockwise), so the planner flipped the
     body; counter-clockwise, the flow circulates between the wall and the circle and the vehicle
     was held there until the time cap (0.80 laps).  Nudged off the wall where it stands still,
-    as tracking error moves a vehicle, the clockwise route crawls far less than the
-    counter-clockwise one: the flip is not kept, and the flight completes its lap."""
+    as tracking error moves a vehicle, the clockwise route flies its lap and the
+    counter-clockwise one does not: the flip is not kept, and the flight completes its lap."""
     m = load_mission(SADDLE)
     field = m.velocity_field()
-    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
-                          m.speed_m_s, m.field_options)
+    plain = plain_field(m)
     merged = [i for i, b in enumerate(plain.bodies) if len(b.members) == 7]
     assert len(merged) == 1 and plain.bodies[merged[0]].sense == -1.0
     assert field.bodies[merged[0]].sense == -1.0
@@ -184,30 +189,70 @@ def test_a_flip_whose_saving_is_a_saddle_ride_is_not_kept():
     ccw[merged[0]] = 1.0
     # as the route stands: the flip saves more than CRAWL_FLIP_S
     assert route_crawl_s(plain, m.start_enu_m, ccw) <= route_crawl_s(plain, m.start_enu_m, cw) - CRAWL_FLIP_S
-    # nudged off the saddle: clockwise crawls far less
-    nudged_cw = route_crawl_s(plain, m.start_enu_m, cw, nudge_m=STILL_NUDGE_M)
-    nudged_ccw = route_crawl_s(plain, m.start_enu_m, ccw, nudge_m=STILL_NUDGE_M)
-    assert nudged_cw <= nudged_ccw - 20.0, (nudged_cw, nudged_ccw)
+    # nudged off the saddle: clockwise flies its lap, counter-clockwise is held
+    limit = route_time_limit_s(plain, m.start_enu_m)
+    assert nudged_route_cost_s(plain, m.start_enu_m, cw) < CRAWL_FLIP_S + 40.0 < limit
+    assert nudged_route_cost_s(plain, m.start_enu_m, ccw) >= limit
     completed_lap(m, min_clearance_m=0.5)
 
 
-def test_a_flip_that_costs_the_nudged_route_less_than_the_flip_threshold_is_kept():
+def test_a_flip_that_costs_the_nudged_route_less_than_it_saves_is_kept():
     """Seed 4's flight 798 (paper fidelity, one merged body of ten obstacles): flipped, the route
-    crawls 19 s less (68.2 to 49.0 s) and the nudged route 8 s more (7.2 to 15.4 s).  The nudge
-    judges no flip alone: under ``CRAWL_FLIP_S`` more is not a veto, the flip is kept, and the flight
-    completes its lap (refused, the vehicle went 0.05 m into a wall)."""
+    crawls 19 s less (68.2 to 49.0 s) and the nudged route 17 s more (10.0 to 26.6 s).  The nudge
+    judges no flip alone: the flip is kept, and the flight completes its lap.  (Refused where the
+    nudged route crawled ``CRAWL_FLIP_S`` longer, the vehicle went 0.05 m into a wall.)"""
     m = load_mission(Path(__file__).parent / "data" / "saddle" / "flight_s4_00798.yaml")
-    plain = VelocityField(m.path, tuple(dataclasses.replace(o, sense=0) for o in m.obstacles), m.gamma_per_m,
-                          m.speed_m_s, m.field_options)
+    plain = plain_field(m)
     assert len(plain.bodies) == 1
     kept = np.array([plain.bodies[0].sense])
     flip = -kept
-    assert route_crawl_s(plain, m.start_enu_m, flip) <= route_crawl_s(plain, m.start_enu_m, kept) - CRAWL_FLIP_S
-    cost = (route_crawl_s(plain, m.start_enu_m, flip, nudge_m=STILL_NUDGE_M)
-            - route_crawl_s(plain, m.start_enu_m, kept, nudge_m=STILL_NUDGE_M))
-    assert 0.0 < cost < CRAWL_FLIP_S
+    saving = route_crawl_s(plain, m.start_enu_m, kept) - route_crawl_s(plain, m.start_enu_m, flip)
+    cost = nudged_route_cost_s(plain, m.start_enu_m, flip) - nudged_route_cost_s(plain, m.start_enu_m, kept)
+    assert CRAWL_FLIP_S < cost < saving, (cost, saving)
     assert m.velocity_field().bodies[0].sense == flip[0]
     completed_lap(m, min_clearance_m=0.3)
+
+
+ROUTE_LAP = Path(__file__).parent / "data" / "route_lap"
+
+
+def test_the_route_is_followed_a_lap_past_where_it_reaches_the_path():
+    """Seed 5's flight 925 (paper fidelity): the route round a body's north side spends the
+    approach-and-a-lap counted from the start on its detour and stops just short of the sink
+    beside the circle that held the vehicle (17.6 s of crawl: nothing was flipped, 0.67 laps).
+    Followed a lap past where it first reaches the circle, it crawls there (and nudged it does not
+    fly its lap); the body is flipped, and the flight completes its lap."""
+    m = load_mission(ROUTE_LAP / "flight_s5_00925.yaml")
+    plain = plain_field(m)
+    merged = [i for i, b in enumerate(plain.bodies) if b.members == (0, 3, 4)]
+    assert len(merged) == 1
+    as_drawn = np.array([b.sense for b in plain.bodies])
+    flipped = as_drawn.copy()
+    flipped[merged[0]] *= -1.0
+    assert route_crawl_s(plain, m.start_enu_m, as_drawn) >= 40.0
+    assert nudged_route_cost_s(plain, m.start_enu_m, as_drawn) >= route_time_limit_s(plain, m.start_enu_m)
+    assert nudged_route_cost_s(plain, m.start_enu_m, flipped) < CRAWL_FLIP_S + 10.0
+    assert [b.sense for b in m.velocity_field().bodies] == list(flipped)
+    completed_lap(m, min_clearance_m=0.5)
+
+
+def test_a_flip_whose_nudged_route_does_not_fly_its_lap_is_not_kept():
+    """Seed 4's flight 500 (paper fidelity, 3.2 m/s of wind): the flip of a merged body saves 17 s
+    of crawl, but from the circle's foot the flipped body's circulation draws the route off the
+    circle into a sink, where the nudged route is held too: the flip is not kept (it was, and the
+    vehicle was held there, 0.54 laps), and the flight completes its lap."""
+    m = load_mission(ROUTE_LAP / "flight_s4_00500.yaml")
+    plain = plain_field(m)
+    merged = [i for i, b in enumerate(plain.bodies) if len(b.members) == 8]
+    assert len(merged) == 1
+    as_drawn = np.array([b.sense for b in plain.bodies])
+    flipped = as_drawn.copy()
+    flipped[merged[0]] *= -1.0
+    assert route_crawl_s(plain, m.start_enu_m, flipped) <= route_crawl_s(plain, m.start_enu_m, as_drawn) - CRAWL_FLIP_S
+    assert nudged_route_cost_s(plain, m.start_enu_m, flipped) >= route_time_limit_s(plain, m.start_enu_m)
+    assert nudged_route_cost_s(plain, m.start_enu_m, as_drawn) < route_time_limit_s(plain, m.start_enu_m)
+    assert [b.sense for b in m.velocity_field().bodies] == list(as_drawn)
+    completed_lap(m, min_clearance_m=0.5)
 
 
 def test_a_start_given_to_simulate_plans_the_route_from_there():

@@ -1589,6 +1589,7 @@ _ROUTE_STEPS_MAX = 20_000  # a longer route (about 2.7 km) is not followed: the 
 _CRAWL_NEAR_M = 2.0  # a body is tried the other way when the crawling route comes this close to its wall
 _FLIP_TRIALS_MAX = 4  # the most bodies tried, the closest to the crawling route first
 CRAWL_FLIP_S = 10.0  # the least crawl that has the senses questioned, and the least a flip must save
+_ROUTE_REACH_M = 0.5  # the route has reached the path within this of it
 _STILL_SHARE = 0.05  # of Kv: below it the ideal route stands still
 STILL_NUDGE_M = 0.05  # how far a nudged route standing still is moved off the nearest wall, a step
 
@@ -1614,12 +1615,13 @@ def _nudge_off_wall(fa, x, y, distance_m):
 
 
 @_jit
-def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near, nudge_m):
+def _route_crawl_s(fa, x, y, distance_m, lap_m, duration_s, dt_s, near, nudge_m):
     """The ideal route, ``p' = Kv W(p)`` from (x, y) (midpoint steps of ``dt_s``), until it has
-    flown ``distance_m`` or for ``duration_s``: the seconds it spends slower than ``_CRAWL_SHARE``
-    of Kv (where the braking holds it along a shear, or the flow stops: there the route stays,
-    and every second to ``duration_s`` counts).  ``near[i]`` becomes the closest the route comes
-    to body i's wall while it crawls (left as it was where it never crawls near).
+    flown ``distance_m`` and ``lap_m`` past where it first comes within ``_ROUTE_REACH_M`` of the
+    path, or for ``duration_s``: (the seconds it spends slower than ``_CRAWL_SHARE`` of Kv, where
+    the braking holds it along a shear or the flow stops: there the route stays, and every second
+    to ``duration_s`` counts; whether it flew both).  ``near[i]`` becomes the closest the route
+    comes to body i's wall while it crawls (left as it was where it never crawls near).
 
     With ``nudge_m`` > 0, each step the route stands still (slower than ``_STILL_SHARE`` of Kv)
     moves it ``nudge_m`` off the nearest body's wall, as a vehicle's tracking error would: the
@@ -1630,8 +1632,11 @@ def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near, nudge_m):
     bodies, hull = fa[5], fa[9]
     crawl = 0.0
     flown = 0.0
+    lapped = -1.0  # flown since the route first came within _ROUTE_REACH_M of the path
     t = 0.0
-    while t < duration_s and flown < distance_m:
+    while t < duration_s and (flown < distance_m or lapped < lap_m):
+        if lapped < 0.0 and abs(_path_kernel(fa[0], fa[1], _at(x, y))[0][0]) < _ROUTE_REACH_M:
+            lapped = 0.0
         v = _compose(fa, _at(x, y), True)
         w = _compose(fa, _at(x + 0.5 * dt_s * kv * v[0][0], y + 0.5 * dt_s * kv * v[1][0]), True)
         speed = math.hypot(w[0][0], w[1][0])
@@ -1646,25 +1651,36 @@ def _route_crawl_s(fa, x, y, distance_m, duration_s, dt_s, near, nudge_m):
         x += dt_s * kv * w[0][0]
         y += dt_s * kv * w[1][0]
         flown += dt_s * kv * speed
+        if lapped >= 0.0:
+            lapped += dt_s * kv * speed
         t += dt_s
-    return crawl
+    return crawl, flown >= distance_m and lapped >= lap_m
+
+
+def route_lap_m(field: "VelocityField") -> float:
+    """How far past where it first reaches the path the ideal route is followed: one lap (or 100 m
+    along an open path), a quarter longer for the detours round the bodies."""
+    return 1.25 * (field.path.length_m() if getattr(field.path, "closed", False) else 100.0)
 
 
 def route_length_m(field: "VelocityField", start_enu_m) -> float:
-    """How far the ideal route is followed to judge the senses: the approach to the path and one
-    lap (or 100 m along an open path), a quarter longer for the detours round the bodies."""
-    length = field.path.length_m() if getattr(field.path, "closed", False) else 100.0
+    """The least the ideal route is followed to judge the senses: the approach to the path and
+    :func:`route_lap_m`, the approach too a quarter longer."""
     approach = abs(float(field.path.signed_distances_m(np.asarray(start_enu_m, dtype=float)[:2])[0]))
-    return 1.25 * (approach + length)
+    return 1.25 * approach + route_lap_m(field)
 
 
-def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None,
-                  near_m: np.ndarray | None = None, nudge_m: float = 0.0) -> float:
-    """How long the ideal route from a start crawls (:func:`_route_crawl_s`) over
-    :func:`route_length_m`, within ``_ROUTE_TIME_FACTOR`` times the time that length takes at the
-    field's speed, in steps of ``_ROUTE_STEP_M`` at that speed; with the bodies' senses
-    ``body_senses`` (default: theirs).  ``near_m`` (one per body, given as +inf) receives the
-    closest the route comes to each body's wall while it crawls."""
+def route_time_limit_s(field: "VelocityField", start_enu_m) -> float:
+    """How long the ideal route is followed at most: ``_ROUTE_TIME_FACTOR`` times the time
+    :func:`route_length_m` takes at the field's speed."""
+    return _ROUTE_TIME_FACTOR * route_length_m(field, start_enu_m) / field.speed_m_s
+
+
+def _follow_route(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None,
+                  near_m: np.ndarray | None, nudge_m: float) -> tuple[float, bool]:
+    """:func:`_route_crawl_s` from a start over :func:`route_length_m` and :func:`route_lap_m`
+    within :func:`route_time_limit_s`, in steps of ``_ROUTE_STEP_M`` at the field's speed, with the
+    bodies' senses ``body_senses`` (default: theirs): (its crawl, s; whether it flew them)."""
     args = list(field.kernel_args())
     if body_senses is not None:
         rows = args[5].copy()
@@ -1672,10 +1688,26 @@ def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray |
         args[5] = rows
     near = np.full(len(field.bodies), np.inf) if near_m is None else near_m
     x, y = (float(c) for c in np.asarray(start_enu_m, dtype=float)[:2])
-    distance = route_length_m(field, start_enu_m)
-    duration = _ROUTE_TIME_FACTOR * distance / field.speed_m_s
-    return float(_route_crawl_s(tuple(args), x, y, distance, duration, _ROUTE_STEP_M / field.speed_m_s, near,
-                                float(nudge_m)))
+    crawl, flown = _route_crawl_s(tuple(args), x, y, route_length_m(field, start_enu_m), route_lap_m(field),
+                                  route_time_limit_s(field, start_enu_m), _ROUTE_STEP_M / field.speed_m_s, near,
+                                  float(nudge_m))
+    return float(crawl), bool(flown)
+
+
+def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None,
+                  near_m: np.ndarray | None = None, nudge_m: float = 0.0) -> float:
+    """How long the ideal route from a start crawls (:func:`_follow_route`), with the bodies'
+    senses ``body_senses`` (default: theirs).  ``near_m`` (one per body, given as +inf) receives
+    the closest the route comes to each body's wall while it crawls."""
+    return _follow_route(field, start_enu_m, body_senses, near_m, nudge_m)[0]
+
+
+def nudged_route_cost_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None) -> float:
+    """The crawl of the route nudged off saddles (``nudge_m`` ``STILL_NUDGE_M``), plus
+    :func:`route_time_limit_s` where it has not flown its approach and lap by then (it is held in
+    a sink, or circles): what a flip costs is weighed on it."""
+    crawl, flown = _follow_route(field, start_enu_m, body_senses, None, STILL_NUDGE_M)
+    return crawl if flown else crawl + route_time_limit_s(field, start_enu_m)
 
 
 def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
@@ -1689,26 +1721,30 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     crawls for ``CRAWL_FLIP_S`` or more, the bodies whose sense no obstacle fixes and whose wall
     the crawling route comes within ``_CRAWL_NEAR_M`` of are tried the other way, the closest
     first and at most ``_FLIP_TRIALS_MAX`` of them, and a flip is kept where it saves at least
-    ``CRAWL_FLIP_S`` of crawl and does not make the route nudged off saddles (``nudge_m``
-    ``STILL_NUDGE_M``) crawl ``CRAWL_FLIP_S`` longer.  Without that check, a body reaching
+    ``CRAWL_FLIP_S`` of crawl and costs the route nudged off saddles
+    (:func:`nudged_route_cost_s`) less than it saves.  Without that check, a body reaching
     across the path was flipped because the route round it the short way stood at the saddle
-    where the flow leaves its wall (87.6 s of crawl against 71.8); the other way round the flow
+    where the flow leaves its wall (87.6 s of crawl against 76.4); the other way round the flow
     circulates between the wall and the path, and the vehicle was held there until the time
-    cap.  Nudged, the short way crawled 40.2 s and the other 65.8.  The nudge also frees the
-    route from holds that hold a vehicle, so it judges no flip alone: with the check at "no
-    longer", a flip that saved 19 s and cost the nudged route 8 s was refused, and that vehicle
-    collided.  The nudged route is followed only for a flip that saves crawl (and once for the
-    senses before it).  The flipped bodies' members get that sense as their own, so a field
-    rebuilt from its obstacles has the same senses.  Only for a field with a vortex and the
-    braking, fixed obstacles (a moving obstacle's route is not known ahead) and a route of
-    at most ``_ROUTE_STEPS_MAX`` steps (its approach and lap within about 2.1 km); the published
-    field is left as published.  It runs where a mission is loaded, never in flight
+    cap.  Nudged, the short way crawled 40.2 s and the other did not fly its lap.  The nudge
+    also frees the route from holds that hold a vehicle, so it judges no flip alone: refused
+    wherever the nudged route crawled any longer, a flip that saved 19 s and cost the nudged
+    route 17 s was refused, and that vehicle collided.  The route is followed a lap past where it
+    first reaches the path: counted from the start alone, routes that went the long way round a
+    body ran out of length before the sink beyond it that held their vehicles (2 of 2,000
+    layouts).  Whether a route flies its lap is judged on the nudged route, since the route
+    alone can stand at a saddle to its time limit where a vehicle goes on.  The nudged route is
+    followed only for a flip that saves crawl (and once for the senses before it).  The flipped
+    bodies' members get that sense as their own, so a field rebuilt from its obstacles has the
+    same senses.  Only for a field with a vortex and the braking, fixed obstacles (a moving
+    obstacle's route is not known ahead) and a route of at most ``_ROUTE_STEPS_MAX`` steps (its
+    approach and lap within about 2.1 km); the published field is left as published.  It runs where a mission is loaded, never in flight
     (:meth:`companion.mission.model.Mission.changed_in_flight`)."""
     if field.options.brake_gain_per_s <= 0.0 or not field.options.circulates:
         return field
     if not field.bodies or any(o.moving or o.follow is not None for o in field.obstacles):
         return field
-    if _ROUTE_TIME_FACTOR * route_length_m(field, start_enu_m) / _ROUTE_STEP_M > _ROUTE_STEPS_MAX:
+    if route_time_limit_s(field, start_enu_m) * field.speed_m_s / _ROUTE_STEP_M > _ROUTE_STEPS_MAX:
         return field
     senses = np.array([b.sense for b in field.bodies], dtype=float)
     near = np.full(len(field.bodies), np.inf)
@@ -1726,9 +1762,9 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
         if crawl > best - CRAWL_FLIP_S:
             continue
         if best_nudged is None:
-            best_nudged = route_crawl_s(field, start_enu_m, senses, nudge_m=STILL_NUDGE_M)
-        nudged = route_crawl_s(field, start_enu_m, trial, nudge_m=STILL_NUDGE_M)
-        if nudged < best_nudged + CRAWL_FLIP_S:
+            best_nudged = nudged_route_cost_s(field, start_enu_m, senses)
+        nudged = nudged_route_cost_s(field, start_enu_m, trial)
+        if nudged - best_nudged < best - crawl:
             senses, best, best_nudged = trial, crawl, nudged
             flipped.append(i)
     if not flipped:
