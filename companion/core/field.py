@@ -1695,11 +1695,11 @@ def _follow_route(field: "VelocityField", start_enu_m, body_senses: np.ndarray |
 
 
 def route_crawl_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None,
-                  near_m: np.ndarray | None = None, nudge_m: float = 0.0) -> float:
+                  near_m: np.ndarray | None = None) -> float:
     """How long the ideal route from a start crawls (:func:`_follow_route`), with the bodies'
     senses ``body_senses`` (default: theirs).  ``near_m`` (one per body, given as +inf) receives
     the closest the route comes to each body's wall while it crawls."""
-    return _follow_route(field, start_enu_m, body_senses, near_m, nudge_m)[0]
+    return _follow_route(field, start_enu_m, body_senses, near_m, 0.0)[0]
 
 
 def nudged_route_cost_s(field: "VelocityField", start_enu_m, body_senses: np.ndarray | None = None) -> float:
@@ -1738,7 +1738,8 @@ def plan_senses(field: "VelocityField", start_enu_m) -> "VelocityField":
     bodies' members get that sense as their own, so a field rebuilt from its obstacles has the
     same senses.  Only for a field with a vortex and the braking, fixed obstacles (a moving
     obstacle's route is not known ahead) and a route of at most ``_ROUTE_STEPS_MAX`` steps (its
-    approach and lap within about 2.1 km); the published field is left as published.  It runs where a mission is loaded, never in flight
+    approach and lap within about 2.1 km); the published field is left as published.  It runs
+    where a mission is loaded, never in flight
     (:meth:`companion.mission.model.Mission.changed_in_flight`)."""
     if field.options.brake_gain_per_s <= 0.0 or not field.options.circulates:
         return field
