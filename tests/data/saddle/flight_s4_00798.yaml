@@ -1,7 +1,10 @@
 # flight 798 of campaign missions/campaign_random.yaml with seed: 4 (paper fidelity, 10
 # obstacles, one merged body). The route the attractive field's way stands at saddles for most of
-# its crawl (68.2 s, 7.2 s nudged); flipped, it crawls 49.0 s (15.4 s nudged). Refused because the
-# nudged route crawled longer, the flip was not kept and the vehicle collided (0.05 m into a wall).
+# its crawl (68.2 s; nudged, 10.0 s); flipped, it crawls 49.0 s (26.6 s nudged), each followed a
+# lap past where it reaches the circle (over the approach and a lap counted from the start, the
+# nudged routes crawled 7.2 and 15.4 s). Refused where the nudged route crawled any longer, or
+# where it crawled 10 s longer over the longer route, the flip was not kept and the vehicle
+# collided (0.05 m into a wall).
 name: campaign_00798
 start: {east_m: 0.0, north_m: 0.0}
 altitude_m: 10.0
